@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# Install hppo-uav and its test tools into the current Python (3.11+).
+# The pinned CPU build of PyTorch goes first: an unpinned torch would pull a CUDA build of several GB.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PIP="python -m pip --disable-pip-version-check -q"
+$PIP install "torch==2.13.0"
+$PIP install -e ".[test]"

@@ -1,0 +1,80 @@
+"""Stable-Baselines3 adapter: the batched environment as an SB3 ``VecEnv``.
+
+SB3 resets a finished sub-env inside the same step and hands the last observation over in
+``infos[i]["terminal_observation"]``; a time-limit end is flagged ``"TimeLimit.truncated"`` so SB3
+bootstraps from it. Both come from the vector env's SAME_STEP autoreset, so there is still one
+physics core. Importing this module imports SB3 (and torch).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.vec_env import VecEnv
+
+from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
+
+
+class SB3VecEnv(VecEnv):
+    """Wraps a ``ManeuverVectorEnv`` in SAME_STEP autoreset mode for any SB3 algorithm."""
+
+    def __init__(self, venv: ManeuverVectorEnv) -> None:
+        if venv.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnv needs a ManeuverVectorEnv with autoreset_mode=SAME_STEP")
+        self.venv = venv
+        super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self._actions: np.ndarray | None = None
+        self._seed_next: int | None = None
+
+    def reset(self) -> np.ndarray:
+        seed, self._seed_next = self._seed_next, None
+        obs, _ = self.venv.reset(seed=seed)
+        return obs
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        self._seed_next = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions).reshape(self.num_envs, 2)
+
+    def step_wait(self):
+        assert self._actions is not None, "step_async first"
+        obs, reward, terminated, truncated, info = self.venv.step(self._actions)
+        done = terminated | truncated
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        for i in np.flatnonzero(done):
+            d = infos[i]
+            d["terminal_observation"] = info["final_obs"][i]
+            d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            d["is_success"] = bool(info["is_success"][i])
+            d["event"] = EVENT_NAMES[int(info["event"][i])]
+            d["reward_terms"] = {name: float(info["reward_terms"][name][i]) for name in TERM_NAMES}
+        return obs, reward, done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self.venv, attr_name) for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
+        method = getattr(self.venv, method_name)
+        return [method(*args, **kwargs) for _ in self._indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def _indices(self, indices: Any) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices

@@ -1,0 +1,319 @@
+"""The batched environment: N UAVs in one set of arrays, with Gymnasium's vector API and autoreset.
+
+This class owns the state arrays; ``hppo_uav.world.physics`` steps them. ``ManeuverEnv`` (the
+single environment) is this class with ``num_envs=1``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from hppo_uav.errors import UserError
+from hppo_uav.world import physics
+from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
+from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_scenario, load_scenario, pack_generator
+
+_THREADS = max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1))
+_PARALLEL_RESETS = 16  # resets per step from which layouts are drawn on all cores
+
+
+def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
+    """A WorldConfig from an object, a dict of field values, or None, plus keyword overrides.
+    ``observation="rich"`` alone selects the rich variant (16 rays unless n_rays is given)."""
+    if isinstance(config, WorldConfig):
+        if not overrides:
+            return config
+        values = {f: getattr(config, f) for f in config.__dataclass_fields__}
+        values.update(overrides)
+        return WorldConfig.from_dict(values)
+    values = dict(config or {})
+    values.update(overrides)
+    if values.get("observation") == "rich":
+        return WorldConfig.variant("rich", **{k: v for k, v in values.items() if k != "observation"})
+    return WorldConfig.from_dict(values)
+
+
+def observation_bounds(cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Per-entry bounds of the observation (see ``physics._observe_one`` for the layout)."""
+    n = cfg.n_rays
+    overshoot = 0.05  # an out-of-bounds final position lies at most one step outside the arena
+    low = [-overshoot, -overshoot, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
+    high = [1 + overshoot, 1 + overshoot, 1.0, 1.0, 1.0] + [1.0] * n
+    if cfg.observation == "rich":
+        low += [-np.inf] * (2 * n)
+        high += [np.inf] * (2 * n)
+    low += [0.0, 0.0, -1.0]
+    high += [1.0, 1.0, 1.0]
+    if cfg.observation == "rich":
+        low += [0.0]
+        high += [1.0 + overshoot]
+    return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+
+
+class ManeuverVectorEnv(VectorEnv):
+    """N independent UAV maneuvering episodes stepped as one array program.
+
+    Args:
+        num_envs: batch size N.
+        scenario: a preset name (``paper-5``, ``paper-10``, ``paper-15``), a YAML file path, or a
+            ``FixedMap`` / ``GeneratorSpec``.
+        config: a ``WorldConfig`` or a dict of its fields; keyword ``overrides`` replace fields.
+        seed: the seed used by the first ``reset()`` that is given none (sub-env i gets seed + i).
+        autoreset_mode: Gymnasium's ``AutoresetMode`` (NEXT_STEP by default, as Gymnasium).
+        copy: return copies of the observation buffer (True) or the buffer itself.
+
+    Actions are in [-1, 1]^2 and scale to (a / a_max, omega / omega_max). ``info`` holds, per
+    sub-env: ``event`` (codes of ``EVENT_NAMES``), ``reward_terms`` (the unweighted R_app, R_safe,
+    R_mot, R_p, R_s), ``cost`` (1 when the keep-out margin was violated or the arena left),
+    ``clearance_m`` (closest approach to a threat edge during the step) and ``is_success``.
+    """
+
+    def __init__(self, num_envs: int = 1, scenario: str | Scenario = "paper-5",
+                 config: WorldConfig | dict[str, Any] | None = None, *, seed: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, copy: bool = True,
+                 render_mode: str | None = None, **overrides: Any) -> None:
+        if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise UserError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise UserError("the vector env does not render; use ManeuverEnv(render_mode='rgb_array')")
+        self.scenario: Scenario = load_scenario(scenario)
+        self.config = resolve_config(config, overrides)
+        self.num_envs = int(num_envs)
+        self.copy = copy
+        self.autoreset_mode = AutoresetMode(autoreset_mode)
+        self.metadata = {"autoreset_mode": self.autoreset_mode, "render_modes": []}
+        self.render_mode = None
+
+        cfg = self.config
+        low, high = observation_bounds(cfg)
+        self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        n, k = self.num_envs, max(1, self.scenario.n_threats)
+        arena = self.scenario.arena
+        self._params = physics.pack_params(cfg, arena.length_m, arena.width_m)
+        parallel = self.num_envs >= physics.PARALLEL_MIN_BATCH
+        self._step_kernel = physics.step_kernel if parallel else physics.step_kernel_serial
+        self._ray_cos = np.cos(cfg.ray_offsets_rad)
+        self._ray_sin = np.sin(cfg.ray_offsets_rad)
+        self._front = cfg.front_ray_mask
+        self.pos = np.zeros((n, 2))
+        self.speed = np.full(n, cfg.initial_speed_mps)
+        self.heading = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.target = np.zeros((n, 2))
+        self.threat_pos = np.zeros((n, k, 2))
+        self.threat_vel = np.zeros((n, k, 2))
+        self.threat_radius = np.zeros((n, k))
+        self._engaged = np.zeros((n, k), dtype=np.bool_)
+        self._avoided = np.zeros((n, k), dtype=np.bool_)
+        self._obs = np.zeros((n, cfg.observation_size()), dtype=np.float32)
+        self._reward = np.zeros(n, dtype=np.float32)
+        self._terms = np.zeros((n, len(TERM_NAMES)), dtype=np.float32)
+        self._cost = np.zeros(n, dtype=np.float32)
+        self._terminated = np.zeros(n, dtype=np.bool_)
+        self._truncated = np.zeros(n, dtype=np.bool_)
+        self._event = np.zeros(n, dtype=np.int8)
+        self._clearance = np.zeros(n)
+        self._needs_reset = np.zeros(n, dtype=np.bool_)
+        self._all = np.ones(n, dtype=np.bool_)
+        self._started = False
+        self._default_seed = seed
+        self._rngs: list[np.random.Generator] | None = None
+        self.generator_stats = np.zeros(3, dtype=np.int64)
+        """[accepted layouts, draws rejected by the path check, threat redraws]."""
+        self._pool: ThreadPoolExecutor | None = None
+        self._stats_lock = threading.Lock()
+        if isinstance(self.scenario, GeneratorSpec):
+            self._gen = pack_generator(self.scenario, cfg.initial_speed_mps)
+            if self.num_envs >= _PARALLEL_RESETS:
+                self._pool = ThreadPoolExecutor(_THREADS, thread_name_prefix="hppo-uav-reset")
+        else:
+            self._gen = None
+            self._map_state = _map_arrays(self.scenario, cfg, k)
+
+    # -- Gymnasium API ----------------------------------------------------------------------
+
+    def reset(self, *, seed: int | list[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-env, or only those in ``options["reset_mask"]``.
+
+        ``seed``: an int (sub-env i gets seed + i) or one seed per sub-env.
+        """
+        if seed is not None or self._rngs is None:
+            self._seed(seed if seed is not None else self._default_seed)
+        mask = None if options is None else options.get("reset_mask")
+        if mask is None:
+            idx = np.arange(self.num_envs)
+        else:
+            mask = np.asarray(mask, dtype=np.bool_)
+            if mask.shape != (self.num_envs,):
+                raise ValueError(f"reset_mask must have shape ({self.num_envs},), got {mask.shape}")
+            idx = np.flatnonzero(mask)
+        self._reset_envs(idx)
+        self._started = True
+        return self._out(self._obs), {}
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        actions = np.asarray(actions, dtype=np.float64)
+        if actions.shape != (self.num_envs, 2):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {actions.shape}")
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED and self._needs_reset.any():
+            raise gym.error.ResetNeeded(
+                "sub-envs " + ", ".join(map(str, np.flatnonzero(self._needs_reset)))
+                + " ended; reset them with reset(options={'reset_mask': ...})")
+        pending = np.flatnonzero(self._needs_reset) if mode == AutoresetMode.NEXT_STEP else None
+        active = self._all if pending is None or pending.size == 0 else ~self._needs_reset
+        p = self
+        self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed, p.heading,
+                            p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
+                            p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
+                            p._terminated, p._truncated, p._event, p._clearance)
+        if pending is not None and pending.size:
+            self._reset_envs(pending)
+            for arr in (self._reward, self._terms, self._cost, self._event, self._clearance):
+                arr[pending] = 0
+            self._terminated[pending] = False
+            self._truncated[pending] = False
+        done = self._terminated | self._truncated
+        info = self._info()
+        obs = self._out(self._obs)
+        if mode == AutoresetMode.SAME_STEP and done.any():
+            ended = np.flatnonzero(done)
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in ended:
+                final_obs[i] = obs[i].copy()
+            info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+            info["final_info"], info["_final_info"] = info.copy(), done.copy()
+            self._reset_envs(ended)
+            obs = self._out(self._obs)
+            self._needs_reset[:] = False
+        else:
+            self._needs_reset[:] = done
+        return obs, self._reward.copy(), self._terminated.copy(), self._truncated.copy(), info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    # -- internals -----------------------------------------------------------------------------
+
+    def _seed(self, seed: int | list[int | None] | None) -> None:
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+            if seed is None:
+                root = np.random.SeedSequence()
+                self._rngs = [np.random.default_rng(s) for s in root.spawn(self.num_envs)]
+                return
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+        self._rngs = [np.random.default_rng(s) for s in seeds]
+
+    def set_rng(self, i: int, rng: np.random.Generator) -> None:
+        """Use ``rng`` for sub-env i's layouts (the single env hands over Gymnasium's np_random)."""
+        if self._rngs is None:
+            self._seed(None)
+        assert self._rngs is not None
+        self._rngs[i] = rng
+
+    def _reset_envs(self, idx: np.ndarray) -> None:
+        if idx.size == 0:
+            return
+        if self._gen is not None:
+            assert self._rngs is not None
+            if idx.size >= _PARALLEL_RESETS and self._pool is not None:
+                # Each sub-env draws from its own Generator, so splitting the work across threads
+                # (the compiled draw releases the GIL) changes no result.
+                ok = all(self._pool.map(self._draw_layouts, np.array_split(idx, _THREADS)))
+            else:
+                ok = self._draw_layouts(idx)
+            if not ok:
+                raise UserError(f"scenario {self.scenario.name}: no solvable layout in "
+                                f"{self.scenario.max_draws} draws; loosen the generator settings")
+        else:
+            pos, speed, heading, target, tpos, tvel, trad = self._map_state
+            self.pos[idx] = pos
+            self.speed[idx] = speed
+            self.heading[idx] = heading
+            self.target[idx] = target
+            self.threat_pos[idx] = tpos
+            self.threat_vel[idx] = tvel
+            self.threat_radius[idx] = trad
+        self.steps[idx] = 0
+        self._needs_reset[idx] = False
+        small = idx.size < physics.PARALLEL_MIN_BATCH
+        observe = physics.observe_kernel_serial if small else physics.observe_kernel
+        observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
+                self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
+                self.threat_radius, self._engaged, self._avoided, self._obs)
+
+    def _draw_layouts(self, idx: np.ndarray) -> bool:
+        assert self._rngs is not None and self._gen is not None
+        stats = np.zeros(3, dtype=np.int64)
+        ok = True
+        for i in idx:
+            ok &= draw_scenario(self._rngs[i], self._gen, int(i), self.pos, self.speed, self.heading,
+                                self.target, self.threat_pos, self.threat_vel, self.threat_radius, stats)
+        with self._stats_lock:
+            self.generator_stats += stats
+        return ok
+
+    def _info(self) -> dict[str, Any]:
+        return {
+            "event": self._event.copy(),
+            "reward_terms": {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)},
+            "cost": self._cost.copy(),
+            "clearance_m": self._clearance.copy(),
+            "is_success": self._event == physics.EV_ARRIVAL,
+        }
+
+    def _out(self, arr: np.ndarray) -> np.ndarray:
+        return arr.copy() if self.copy else arr
+
+    @property
+    def threats_avoided(self) -> np.ndarray:
+        """Threats counted as avoided so far in each sub-env's episode."""
+        return self._avoided.sum(axis=1)
+
+    @property
+    def rejected_share(self) -> float:
+        """Share of generated draws the path check rejected so far (nan for fixed maps)."""
+        accepted, rejected = int(self.generator_stats[0]), int(self.generator_stats[1])
+        return rejected / (accepted + rejected) if accepted + rejected else math.nan
+
+    @staticmethod
+    def event_name(code: int) -> str:
+        return EVENT_NAMES[int(code)]
+
+
+def _map_arrays(m: FixedMap, cfg: WorldConfig, k: int) -> tuple:
+    threats = m.static_threats + m.moving_threats
+    tpos = np.zeros((k, 2))
+    tvel = np.zeros((k, 2))
+    trad = np.zeros(k)
+    for j, t in enumerate(threats):
+        tpos[j] = (t.x_m, t.y_m)
+        tvel[j] = (t.vx_mps, t.vy_mps)
+        trad[j] = t.radius_m
+    speed = cfg.initial_speed_mps if m.speed_mps is None else min(max(m.speed_mps, cfg.min_speed_mps),
+                                                                 cfg.max_speed_mps)
+    heading = math.atan2(math.sin(math.radians(m.heading_deg)), math.cos(math.radians(m.heading_deg)))
+    return (np.array(m.start_xy_m), speed, heading, np.array(m.target_xy_m), tpos, tvel, trad)

@@ -1,0 +1,84 @@
+"""Test episodes and their statistics: success rate, range, flight time, events, decision time."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hppo_uav.envs.single import ManeuverEnv
+from hppo_uav.rollout import Controller
+from hppo_uav.world.physics import EVENT_NAMES
+
+
+@dataclass
+class EvalResult:
+    episodes: int
+    success_rate: float
+    success_ci95: tuple[float, float]
+    """Wilson score interval of the success rate."""
+    mean_range_m: float
+    """Mean path length of the successful flights (the paper's "range")."""
+    mean_flight_time_s: float
+    """Mean flight time of the successful flights."""
+    decision_us_per_step: float
+    """Median wall time of one controller call, in microseconds."""
+    events: dict[str, int] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {
+            "episodes": self.episodes,
+            "success_rate": self.success_rate,
+            "success_ci95": list(self.success_ci95),
+            "mean_range_m": self.mean_range_m,
+            "mean_flight_time_s": self.mean_flight_time_s,
+            "decision_us_per_step": self.decision_us_per_step,
+            "events": self.events,
+        }
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
+    """95% Wilson score interval for a binomial proportion."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int = 0,
+             progress=None) -> EvalResult:
+    """Fly ``episodes`` episodes, episode j reset with seed + j; ``progress(j)`` after each."""
+    events: Counter[str] = Counter({name: 0 for name in EVENT_NAMES[1:]})
+    ranges, times, decision = [], [], []
+    for j in range(episodes):
+        obs, _ = env.reset(seed=seed + j)
+        while True:
+            t0 = time.perf_counter()
+            action = np.asarray(controller(obs[None, :]), dtype=np.float64)[0]
+            decision.append(time.perf_counter() - t0)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        events[info["event"]] += 1
+        if info["event"] == "arrival":
+            flight = env.flight()
+            ranges.append(flight.path_length_m)
+            times.append(flight.flight_time_s)
+        if progress is not None:
+            progress(j + 1)
+    wins = events["arrival"]
+    return EvalResult(
+        episodes=episodes,
+        success_rate=wins / episodes if episodes else math.nan,
+        success_ci95=wilson_interval(wins, episodes),
+        mean_range_m=float(np.mean(ranges)) if ranges else math.nan,
+        mean_flight_time_s=float(np.mean(times)) if times else math.nan,
+        decision_us_per_step=float(np.median(decision) * 1e6) if decision else math.nan,
+        events=dict(events),
+    )

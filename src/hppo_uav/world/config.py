@@ -1,0 +1,180 @@
+"""Settings of the maneuvering world: kinematic limits, sensors, episode rules and reward.
+
+Every field the paper gives carries the paper's value; every field the paper leaves open carries
+the reading documented in ``docs/environment.md`` (SPEC section 6). The arena, start, target and
+threats are not here: they belong to a scenario (``hppo_uav.world.scenario``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from hppo_uav.errors import UserError
+
+OBSERVATIONS = ("paper", "rich")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Low-level reward of paper section 4.3: R = e1 R_app + e2 R_safe + e3 R_mot + e4 R_p + e5 R_s."""
+
+    weights: tuple[float, float, float, float, float] = (0.1, 0.2, 0.2, 0.3, 0.2)
+    """epsilon_1..epsilon_5 for (R_app, R_safe, R_mot, R_p, R_s); paper section 5.2."""
+    avoid_bonus: float = 100.0
+    """R_p for each threat avoided (counted once per threat per episode)."""
+    collision_penalty: float = -50.0
+    """R_p on entering a threat."""
+    out_of_bounds_penalty: float = -50.0
+    """R_p on leaving the arena (not in the paper; treated like entering a no-fly zone)."""
+    arrival_bonus: float = 60.0
+    """R_s on arrival at the target."""
+    no_arrival_penalty: float = -5.0
+    """R_s when the episode ends without arrival (the paper prints "5"; read as -5)."""
+    time_penalty_per_s: float = 0.001
+    """R_s at other times is -time_penalty_per_s * t, t the elapsed time in seconds."""
+    avoid_engage_range_m: float | None = None
+    """A threat is engaged once its edge is closer than this (None: the detection range) and
+    counts as avoided when it is left behind beyond this range, or when the UAV arrives."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Physics, sensing and episode settings (paper Table 1 and section 2; gaps per SPEC 6)."""
+
+    dt_s: float = 1.0
+    """Integration step of eq. (4). Not given; 600 steps and 130-350 s flight times fit 1 s."""
+    min_speed_mps: float = 5.0
+    """V_min, the cruise speed (Table 1)."""
+    max_speed_mps: float = 15.0
+    """V_max (Table 1)."""
+    max_accel_mps2: float = 10.0
+    """a_max: |a| <= a_max (Table 1)."""
+    max_turn_rate_rad_s: float = 0.5
+    """omega_max: not given. 0.5 rad/s turns 90 degrees in about 3 s."""
+    max_overload_g: float = 0.6
+    """n_max: lateral acceleration v*omega <= n_max * g. Not given; 0.6 g caps the turn rate at
+    0.39 rad/s at 15 m/s (turn radius 38 m), so a 200 m threat seen at 200 m can be flown around."""
+    gravity_mps2: float = 9.81
+    initial_speed_mps: float = 10.0
+    """Speed at the start of every generated episode (fixed maps give their own)."""
+    detection_range_m: float = 200.0
+    """L, the detection radius (Table 1)."""
+    n_rays: int = 6
+    """Number of range rays (paper: six)."""
+    fov_deg: float = 360.0
+    """Field of view covered by the rays. 360: six rays 60 degrees apart around the UAV (default);
+    a value below 360 spreads the rays evenly over a forward cone, edges included."""
+    safety_margin_m: float = 10.0
+    """d_safe: the keep-out condition is distance >= R + d_safe (section 2.3). Coming closer is a
+    cost (Safety-Gymnasium style); entering R itself is a collision and ends the episode."""
+    arrival_radius_m: float = 20.0
+    """The episode is won when the flown segment comes within this distance of the target."""
+    max_steps: int = 600
+    """Episode length T (Table 2); reaching it truncates the episode."""
+    observation: str = "paper"
+    """"paper": the 14 numbers of section 4.1. "rich": adds per-ray threat velocities and the
+    target distance (use with more rays, e.g. n_rays=16)."""
+    reward: RewardConfig = field(default_factory=RewardConfig)
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("dt_s", self.dt_s > 0, "must be > 0"),
+            ("min_speed_mps", self.min_speed_mps > 0, "must be > 0"),
+            ("max_speed_mps", self.max_speed_mps >= self.min_speed_mps, "must be >= min_speed_mps"),
+            ("max_accel_mps2", self.max_accel_mps2 >= 0, "must be >= 0"),
+            ("max_turn_rate_rad_s", self.max_turn_rate_rad_s >= 0, "must be >= 0"),
+            ("max_overload_g", self.max_overload_g > 0, "must be > 0"),
+            ("gravity_mps2", self.gravity_mps2 > 0, "must be > 0"),
+            (
+                "initial_speed_mps",
+                self.min_speed_mps <= self.initial_speed_mps <= self.max_speed_mps,
+                "must lie within [min_speed_mps, max_speed_mps]",
+            ),
+            ("detection_range_m", self.detection_range_m > 0, "must be > 0"),
+            ("n_rays", isinstance(self.n_rays, int) and self.n_rays >= 1, "must be an integer >= 1"),
+            ("fov_deg", 0 < self.fov_deg <= 360, "must lie in (0, 360]"),
+            ("safety_margin_m", self.safety_margin_m >= 0, "must be >= 0"),
+            ("arrival_radius_m", self.arrival_radius_m > 0, "must be > 0"),
+            ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "must be an integer >= 1"),
+            ("observation", self.observation in OBSERVATIONS, f"must be one of {', '.join(OBSERVATIONS)}"),
+            ("reward.weights", len(self.reward.weights) == 5, "must have 5 numbers"),
+        ]
+        for name, ok, why in checks:
+            if not ok:
+                raise UserError(f"world config: {name} {why} (got {_get(self, name)!r})")
+
+    @property
+    def ray_offsets_rad(self) -> np.ndarray:
+        """Ray directions relative to the heading, counter-clockwise positive.
+
+        Full circle: 0, 60, 120, 180, -120, -60 degrees for six rays (dead ahead first).
+        Cone: evenly from -fov/2 to +fov/2, edges included.
+        """
+        n = self.n_rays
+        if self.fov_deg >= 360.0:
+            deg = (np.arange(n) * 360.0 / n + 180.0) % 360.0 - 180.0
+        elif n == 1:
+            deg = np.zeros(1)
+        else:
+            deg = np.linspace(-self.fov_deg / 2, self.fov_deg / 2, n)
+        return np.deg2rad(deg)
+
+    @property
+    def front_ray_mask(self) -> np.ndarray:
+        """Rays within 90 degrees of the heading: l_1..l_3 of R_safe for the paper's six rays."""
+        return np.abs(self.ray_offsets_rad) <= math.pi / 2 + 1e-9
+
+    @property
+    def engage_range_m(self) -> float:
+        r = self.reward.avoid_engage_range_m
+        return self.detection_range_m if r is None else float(r)
+
+    def observation_size(self) -> int:
+        if self.observation == "paper":
+            return 5 + self.n_rays + 3
+        return 5 + 3 * self.n_rays + 4
+
+    @classmethod
+    def variant(cls, name: str, **overrides: Any) -> WorldConfig:
+        """Named variants: "paper" (the default) and "rich" (16 rays, threat velocities)."""
+        if name == "paper":
+            base: dict[str, Any] = {}
+        elif name == "rich":
+            base = {"observation": "rich", "n_rays": 16}
+        else:
+            raise UserError(f"world config: unknown variant {name!r} (known: paper, rich)")
+        base.update(overrides)
+        return cls.from_dict(base)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> WorldConfig:
+        """Build from plain values (e.g. keyword overrides or YAML), naming any unknown field."""
+        values = dict(values)
+        reward_values = values.pop("reward", {}) or {}
+        if isinstance(reward_values, RewardConfig):
+            reward = reward_values
+        else:
+            known_r = {f.name for f in dataclasses.fields(RewardConfig)}
+            for key in reward_values:
+                if key not in known_r:
+                    raise UserError(f"world config: unknown field reward.{key}")
+            if "weights" in reward_values:
+                reward_values = {**reward_values, "weights": tuple(float(w) for w in reward_values["weights"])}
+            reward = RewardConfig(**reward_values)
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in values:
+            if key not in known:
+                raise UserError(f"world config: unknown field {key}")
+        return cls(reward=reward, **values)
+
+
+def _get(cfg: WorldConfig, dotted: str) -> Any:
+    obj: Any = cfg
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj

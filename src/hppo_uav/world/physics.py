@@ -1,0 +1,412 @@
+"""The one physics core: a batch of UAVs stepped by compiled loops (numba), in place.
+
+Everything that moves, senses, collides or scores lives here, once. The Gymnasium environments
+(``hppo_uav.envs``) own the arrays and call these kernels; the single environment is a batch of one.
+
+State of a batch of N UAVs with up to K threat circles each (radius 0 marks an empty slot):
+
+    pos (N, 2) m, speed (N,) m/s, heading (N,) rad in (-pi, pi], steps (N,) int,
+    target (N, 2) m, threat_pos (N, K, 2) m, threat_vel (N, K, 2) m/s, threat_radius (N, K) m,
+    engaged (N, K) bool, avoided (N, K) bool  (bookkeeping of the avoidance reward R_p).
+
+Geometry is exact: a step flies the straight segment of eq. (4); each threat moves linearly during
+the step, and contact is the first root of |relative segment| = R (swept test, so a 15 m step
+cannot tunnel through a 10 m threat). Rays are exact ray-circle intersections.
+
+With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (the benchmark's naive loop).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from hppo_uav.world.config import WorldConfig
+
+# Events that end an episode (info["event"]).
+EV_NONE, EV_ARRIVAL, EV_COLLISION, EV_OUT_OF_BOUNDS, EV_TIMEOUT = 0, 1, 2, 3, 4
+EVENT_NAMES = ("none", "arrival", "collision", "out_of_bounds", "timeout")
+
+# Reward terms (unweighted), in the order of the weights epsilon_1..epsilon_5.
+TERM_NAMES = ("app", "safe", "mot", "p", "s")
+N_TERMS = 5
+
+# Layout of the parameter vector handed to the kernels.
+(P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
+ P_W1, P_W2, P_W3, P_W4, P_W5, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
+ P_ENGAGE, P_RICH, P_ARENA_X, P_ARENA_Y, P_SIZE) = range(26)
+
+_NO_HIT = 2.0  # "no contact within this step" for the contact parameter s in [0, 1]
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+
+
+def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -> np.ndarray:
+    """The settings as the float vector the kernels read (indices P_*)."""
+    p = np.zeros(P_SIZE)
+    p[P_DT] = cfg.dt_s
+    p[P_VMIN] = cfg.min_speed_mps
+    p[P_VMAX] = cfg.max_speed_mps
+    p[P_AMAX] = cfg.max_accel_mps2
+    p[P_WMAX] = cfg.max_turn_rate_rad_s
+    p[P_LATMAX] = cfg.max_overload_g * cfg.gravity_mps2
+    p[P_RANGE] = cfg.detection_range_m
+    p[P_MARGIN] = cfg.safety_margin_m
+    p[P_ARRIVE] = cfg.arrival_radius_m
+    p[P_MAXSTEPS] = cfg.max_steps
+    p[P_W1:P_W5 + 1] = cfg.reward.weights
+    p[P_AVOID] = cfg.reward.avoid_bonus
+    p[P_COLL] = cfg.reward.collision_penalty
+    p[P_OOB] = cfg.reward.out_of_bounds_penalty
+    p[P_ARRBONUS] = cfg.reward.arrival_bonus
+    p[P_NOARR] = cfg.reward.no_arrival_penalty
+    p[P_TIMEPEN] = cfg.reward.time_penalty_per_s
+    p[P_ENGAGE] = cfg.engage_range_m
+    p[P_RICH] = 1.0 if cfg.observation == "rich" else 0.0
+    p[P_ARENA_X] = arena_length_m
+    p[P_ARENA_Y] = arena_width_m
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry primitives (also the functions the oracle tests check against shapely).
+
+
+@_jit
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    return a + 2.0 * math.pi * math.floor((math.pi - a) / (2.0 * math.pi))
+
+
+@_jit
+def segment_first_contact(px: float, py: float, dx: float, dy: float, radius: float) -> float:
+    """First s in [0, 1] where p + s d comes strictly inside the circle |q| < radius at the origin.
+
+    Returns 0 when p starts inside, and 2 (no contact) when the segment stays outside or only
+    touches the circle. Moving circles reduce to this in the circle's frame.
+    """
+    c = px * px + py * py - radius * radius
+    if c < 0.0:
+        return 0.0
+    a = dx * dx + dy * dy
+    b = px * dx + py * dy
+    if a == 0.0 or b >= 0.0:
+        return _NO_HIT
+    disc = b * b - a * c
+    if disc <= 0.0:
+        return _NO_HIT
+    s = (-b - math.sqrt(disc)) / a
+    if s > 1.0:
+        return _NO_HIT
+    return s
+
+
+@_jit
+def segment_min_distance(px: float, py: float, dx: float, dy: float) -> float:
+    """Smallest |p + s d| over s in [0, 1]: the closest approach of a segment to the origin."""
+    a = dx * dx + dy * dy
+    s = 0.0
+    if a > 0.0:
+        s = -(px * dx + py * dy) / a
+        s = min(1.0, max(0.0, s))
+    qx = px + s * dx
+    qy = py + s * dy
+    return math.sqrt(qx * qx + qy * qy)
+
+
+@_jit
+def ray_circle_distance(px: float, py: float, ux: float, uy: float,
+                        cx: float, cy: float, radius: float, max_range: float) -> float:
+    """Distance along the unit ray p + t u (t >= 0) to the edge of circle (c, radius), capped at
+    max_range; 0 when p is inside the circle."""
+    fx = px - cx
+    fy = py - cy
+    c = fx * fx + fy * fy - radius * radius
+    if c <= 0.0:
+        return 0.0
+    b = fx * ux + fy * uy
+    if b >= 0.0:
+        return max_range
+    disc = b * b - c
+    if disc < 0.0:
+        return max_range
+    t = -b - math.sqrt(disc)
+    return min(t, max_range)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sensing and observation.
+
+
+@_jit
+def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                 threat_pos, threat_vel, threat_radius, obs) -> float:
+    """Write env i's observation row and return R_safe (section 4.1 and 4.3).
+
+    paper: [x/X, y/Y, v/Vmax, beta/pi, t/T | l_1/L .. l_n/L | xt/X, yt/Y, phi/pi]
+    rich:  paper's, with n ray-hit threat velocities (body frame, /Vmax) after the rays, and
+           the target distance / arena diagonal at the end.
+    ray_cos, ray_sin: cosine and sine of each ray's offset from the heading.
+    """
+    n_rays = ray_cos.shape[0]
+    big_l = P[P_RANGE]
+    ax = P[P_ARENA_X]
+    ay = P[P_ARENA_Y]
+    x = pos[i, 0]
+    y = pos[i, 1]
+    b = heading[i]
+    tx = target[i, 0]
+    ty = target[i, 1]
+    obs[i, 0] = x / ax
+    obs[i, 1] = y / ay
+    obs[i, 2] = speed[i] / P[P_VMAX]
+    obs[i, 3] = b / math.pi
+    obs[i, 4] = steps[i] / P[P_MAXSTEPS]
+    rich = P[P_RICH] > 0.5
+    cb = math.cos(b)
+    sb = math.sin(b)
+    vel0 = 5 + n_rays
+    for r in range(n_rays):
+        obs[i, 5 + r] = big_l
+        if rich:
+            obs[i, vel0 + 2 * r] = 0.0
+            obs[i, vel0 + 2 * r + 1] = 0.0
+    # Ray ranges: the rays' slots hold raw distances in metres until normalised below. A threat
+    # whose edge lies beyond the range cannot be seen by any ray and is skipped.
+    for k in range(threat_radius.shape[1]):
+        rad = threat_radius[i, k]
+        if rad <= 0.0:
+            continue
+        cx = threat_pos[i, k, 0]
+        cy = threat_pos[i, k, 1]
+        if math.hypot(x - cx, y - cy) - rad >= big_l:
+            continue
+        for r in range(n_rays):
+            ux = cb * ray_cos[r] - sb * ray_sin[r]
+            uy = sb * ray_cos[r] + cb * ray_sin[r]
+            d = ray_circle_distance(x, y, ux, uy, cx, cy, rad, big_l)
+            if d < obs[i, 5 + r]:
+                obs[i, 5 + r] = d
+                if rich:
+                    wx = threat_vel[i, k, 0]
+                    wy = threat_vel[i, k, 1]
+                    obs[i, vel0 + 2 * r] = (wx * cb + wy * sb) / P[P_VMAX]
+                    obs[i, vel0 + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
+    front_sum = 0.0
+    n_front = 0
+    rear_min = big_l
+    n_rear = 0
+    for r in range(n_rays):
+        d = obs[i, 5 + r]
+        obs[i, 5 + r] = d / big_l
+        if front_mask[r]:
+            front_sum += d
+            n_front += 1
+        else:
+            rear_min = min(rear_min, d)
+            n_rear += 1
+    j = 5 + n_rays * (3 if rich else 1)
+    obs[i, j] = tx / ax
+    obs[i, j + 1] = ty / ay
+    phi = wrap_angle(math.atan2(ty - y, tx - x) - b)
+    obs[i, j + 2] = phi / math.pi
+    if rich:
+        obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+    # R_safe: (sum of front ranges + min of rear ranges) / ((n_front + 1) L), in [0, 1]; positive
+    # when nothing is detected, shifted to [-1, 0) as soon as any ray sees a threat.
+    if n_rear > 0:
+        frac = (front_sum + rear_min) / ((n_front + 1) * big_l)
+    else:
+        frac = front_sum / (n_front * big_l)
+    return frac if frac >= 1.0 else frac - 1.0
+
+
+def _observe_batch(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+    """After a reset of the envs in idx: zero the avoidance bookkeeping, mark threats already in
+    engagement range, and write the first observations."""
+    n_threats = threat_radius.shape[1]
+    for j in nb.prange(idx.shape[0]):
+        i = idx[j]
+        for k in range(n_threats):
+            avoided[i, k] = False
+            rad = threat_radius[i, k]
+            edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
+            engaged[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
+        _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                     threat_pos, threat_vel, threat_radius, obs)
+
+
+# ---------------------------------------------------------------------------------------------
+# The step.
+
+
+@_jit
+def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+              threat_pos, threat_vel, threat_radius, engaged, avoided,
+              obs, reward, terms, cost, terminated, truncated, event, clearance):
+    dt = P[P_DT]
+    ax = P[P_ARENA_X]
+    ay = P[P_ARENA_Y]
+    # Action in [-1, 1]^2 scaled to (a, omega); omega also capped by the overload v*omega <= n g.
+    a = min(1.0, max(-1.0, actions[i, 0])) * P[P_AMAX]
+    w = min(1.0, max(-1.0, actions[i, 1])) * P[P_WMAX]
+    v = speed[i]
+    b = heading[i]
+    w_lim = P[P_LATMAX] / max(v, 1e-9)
+    w = min(w_lim, max(-w_lim, w))
+    # Eq. (4): position from the previous speed and heading, then speed and heading.
+    x0 = pos[i, 0]
+    y0 = pos[i, 1]
+    dx = v * dt * math.cos(b)
+    dy = v * dt * math.sin(b)
+    v1 = min(P[P_VMAX], max(P[P_VMIN], v + a * dt))
+    b1 = wrap_angle(b + w * dt)
+
+    # Threats: swept contact in each threat's frame, then move them (reflecting at the border).
+    s_hit = _NO_HIT
+    min_clear = np.inf
+    n_threats = threat_radius.shape[1]
+    for k in range(n_threats):
+        rad = threat_radius[i, k]
+        if rad <= 0.0:
+            continue
+        cx = threat_pos[i, k, 0]
+        cy = threat_pos[i, k, 1]
+        ux = threat_vel[i, k, 0]
+        uy = threat_vel[i, k, 1]
+        rx = x0 - cx
+        ry = y0 - cy
+        rdx = dx - ux * dt
+        rdy = dy - uy * dt
+        s = segment_first_contact(rx, ry, rdx, rdy, rad)
+        if s < s_hit:
+            s_hit = s
+        min_clear = min(min_clear, segment_min_distance(rx, ry, rdx, rdy) - rad)
+        if ux != 0.0 or uy != 0.0:
+            nx = cx + ux * dt
+            ny = cy + uy * dt
+            if nx < 0.0:
+                nx = -nx
+                ux = -ux
+            elif nx > ax:
+                nx = 2.0 * ax - nx
+                ux = -ux
+            if ny < 0.0:
+                ny = -ny
+                uy = -uy
+            elif ny > ay:
+                ny = 2.0 * ay - ny
+                uy = -uy
+            threat_pos[i, k, 0] = nx
+            threat_pos[i, k, 1] = ny
+            threat_vel[i, k, 0] = ux
+            threat_vel[i, k, 1] = uy
+
+    tx = target[i, 0]
+    ty = target[i, 1]
+    s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
+    x1 = x0 + dx
+    y1 = y0 + dy
+    s_out = _NO_HIT
+    if x1 < 0.0:
+        s_out = min(s_out, x0 / (x0 - x1))
+    elif x1 > ax:
+        s_out = min(s_out, (ax - x0) / (x1 - x0))
+    if y1 < 0.0:
+        s_out = min(s_out, y0 / (y0 - y1))
+    elif y1 > ay:
+        s_out = min(s_out, (ay - y0) / (y1 - y0))
+
+    ev = EV_NONE
+    s_end = 1.0
+    if s_hit <= 1.0 and s_hit <= s_arr and s_hit <= s_out:
+        ev = EV_COLLISION
+        s_end = s_hit
+    elif s_arr <= 1.0 and s_arr <= s_out:
+        ev = EV_ARRIVAL
+        s_end = s_arr
+    elif s_out <= 1.0:
+        ev = EV_OUT_OF_BOUNDS
+        s_end = 1.0  # the UAV is out: keep the full step so the position shows it
+    x1 = x0 + s_end * dx
+    y1 = y0 + s_end * dy
+    pos[i, 0] = x1
+    pos[i, 1] = y1
+    speed[i] = v1
+    heading[i] = b1
+    steps[i] += 1
+    if ev == EV_NONE and steps[i] >= P[P_MAXSTEPS]:
+        ev = EV_TIMEOUT
+
+    r_safe = _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                          threat_pos, threat_vel, threat_radius, obs)
+
+    # Reward terms of section 4.3 (unweighted).
+    d0 = math.hypot(x0 - tx, y0 - ty)
+    d1 = math.hypot(x1 - tx, y1 - ty)
+    r_app = d0 - d1
+    r_mot = v1 * math.cos(wrap_angle(math.atan2(ty - y1, tx - x1) - b1))
+    r_p = 0.0
+    if ev == EV_COLLISION:
+        r_p = P[P_COLL]
+    elif ev == EV_OUT_OF_BOUNDS:
+        r_p = P[P_OOB]
+    else:
+        engage = P[P_ENGAGE]
+        for k in range(n_threats):
+            rad = threat_radius[i, k]
+            if rad <= 0.0 or avoided[i, k]:
+                continue
+            edge = math.hypot(x1 - threat_pos[i, k, 0], y1 - threat_pos[i, k, 1]) - rad
+            if ev == EV_ARRIVAL:
+                if engaged[i, k] or edge < engage:
+                    avoided[i, k] = True
+                    r_p += P[P_AVOID]
+            elif edge < engage:
+                engaged[i, k] = True
+            elif engaged[i, k]:
+                avoided[i, k] = True
+                r_p += P[P_AVOID]
+    if ev == EV_ARRIVAL:
+        r_s = P[P_ARRBONUS]
+    elif ev != EV_NONE:
+        r_s = P[P_NOARR]
+    else:
+        r_s = -P[P_TIMEPEN] * steps[i] * dt
+
+    terms[i, 0] = r_app
+    terms[i, 1] = r_safe
+    terms[i, 2] = r_mot
+    terms[i, 3] = r_p
+    terms[i, 4] = r_s
+    reward[i] = (P[P_W1] * r_app + P[P_W2] * r_safe + P[P_W3] * r_mot
+                 + P[P_W4] * r_p + P[P_W5] * r_s)
+    cost[i] = 1.0 if (min_clear < P[P_MARGIN] or ev == EV_OUT_OF_BOUNDS) else 0.0
+    clearance[i] = min_clear
+    event[i] = ev
+    terminated[i] = ev == EV_ARRIVAL or ev == EV_COLLISION or ev == EV_OUT_OF_BOUNDS
+    truncated[i] = ev == EV_TIMEOUT
+
+
+def _step_batch(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                obs, reward, terms, cost, terminated, truncated, event, clearance):
+    """Advance every env i with active[i] by one step of dt, writing all outputs in place.
+    Inactive envs keep their state; their outputs are left for the caller to fill."""
+    for i in nb.prange(active.shape[0]):
+        if active[i]:
+            _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                      threat_pos, threat_vel, threat_radius, engaged, avoided,
+                      obs, reward, terms, cost, terminated, truncated, event, clearance)
+
+
+# Each batch kernel is compiled twice: spread over all cores for large batches, and on one core
+# for small ones, where waking the worker threads costs more than it saves.
+observe_kernel = nb.njit(cache=True, parallel=True)(_observe_batch)
+observe_kernel_serial = nb.njit(cache=True)(_observe_batch)
+step_kernel = nb.njit(cache=True, parallel=True)(_step_batch)
+step_kernel_serial = nb.njit(cache=True)(_step_batch)
+PARALLEL_MIN_BATCH = 64
+"""Batches from this size use the multi-core kernels."""

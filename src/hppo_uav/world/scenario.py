@@ -1,0 +1,628 @@
+"""Scenarios: fixed maps and the random generator of paper section 5, with presets and YAML files.
+
+A scenario is either a ``FixedMap`` (one arena, start, target and threat layout, replayed at every
+reset) or a ``GeneratorSpec`` (a new random layout at every reset). Generated layouts are always
+solvable: every threat keeps the start and the target clear by a margin (a threat that does not is
+redrawn), and a 4-connected path of grid cells whose centres keep R + margin from every threat at
+t = 0 must join start and target, or the whole draw is rejected and drawn again.
+
+The file format is documented in ``docs/scenarios.md``; ``load_scenario`` reads it safely and names
+the field of any malformed entry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba as nb
+import numpy as np
+import yaml
+
+from hppo_uav.errors import UserError
+from hppo_uav.world.physics import wrap_angle
+
+
+@dataclass(frozen=True)
+class Arena:
+    length_m: float = 1000.0
+    """Extent along x (paper: 1000 m)."""
+    width_m: float = 600.0
+    """Extent along y (paper: 600 m)."""
+
+
+@dataclass(frozen=True)
+class Threat:
+    """A circular threat zone; a moving one has a non-zero velocity and reflects at the border."""
+
+    x_m: float
+    y_m: float
+    radius_m: float
+    vx_mps: float = 0.0
+    vy_mps: float = 0.0
+
+
+@dataclass(frozen=True)
+class FixedMap:
+    """One fixed layout, replayed at every reset."""
+
+    start_xy_m: tuple[float, float]
+    target_xy_m: tuple[float, float]
+    heading_deg: float = 0.0
+    speed_mps: float | None = None
+    """None: the world config's initial speed."""
+    static_threats: tuple[Threat, ...] = ()
+    moving_threats: tuple[Threat, ...] = ()
+    arena: Arena = field(default_factory=Arena)
+    name: str = "map"
+
+    @property
+    def n_threats(self) -> int:
+        return len(self.static_threats) + len(self.moving_threats)
+
+
+@dataclass(frozen=True)
+class GeneratorSpec:
+    """Random layouts as in paper section 5.1 (start and target boxes, threat counts and radii)."""
+
+    n_static: int = 4
+    n_moving: int = 1
+    radius_range_m: tuple[float, float] = (10.0, 200.0)
+    threat_speed_mps: float = 2.0
+    start_box_m: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 60.0), (0.0, 300.0))
+    """((x_lo, x_hi), (y_lo, y_hi)) of the start (paper: x0 in [0, 60], y0 in [0, 300])."""
+    target_box_m: tuple[tuple[float, float], tuple[float, float]] = ((900.0, 1000.0), (500.0, 600.0))
+    """((x_lo, x_hi), (y_lo, y_hi)) of the target (paper: xt in [900, 1000], yt in [500, 600])."""
+    start_clearance_m: float = 50.0
+    """Every threat edge keeps at least this from the start (else the threat is redrawn)."""
+    target_clearance_m: float = 50.0
+    """Every threat edge keeps at least this from the target (else the threat is redrawn)."""
+    heading_jitter_deg: float = 0.0
+    """The start heading points at the target, plus a uniform error of up to this."""
+    path_margin_m: float = 10.0
+    """The path check keeps this clearance from every threat (the world's d_safe by default)."""
+    grid_cell_m: float = 10.0
+    """Cell size of the path check."""
+    max_threat_redraws: int = 200
+    max_draws: int = 10_000
+    arena: Arena = field(default_factory=Arena)
+    name: str = "generator"
+
+    @property
+    def n_threats(self) -> int:
+        return self.n_static + self.n_moving
+
+
+Scenario = FixedMap | GeneratorSpec
+
+PRESETS: dict[str, GeneratorSpec] = {
+    "paper-5": GeneratorSpec(n_static=4, n_moving=1, name="paper-5"),
+    "paper-10": GeneratorSpec(n_static=7, n_moving=3, name="paper-10"),
+    "paper-15": GeneratorSpec(n_static=8, n_moving=7, name="paper-15"),
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Compiled generator and path check.
+
+(G_X0LO, G_X0HI, G_Y0LO, G_Y0HI, G_XTLO, G_XTHI, G_YTLO, G_YTHI, G_NSTATIC, G_NMOVING, G_RMIN,
+ G_RMAX, G_TSPEED, G_SCLEAR, G_TCLEAR, G_JITTER, G_V0, G_CELL, G_MARGIN, G_ARENA_X, G_ARENA_Y,
+ G_MAXREDRAW, G_MAXDRAWS, G_SIZE) = range(24)
+
+
+def pack_generator(spec: GeneratorSpec, initial_speed_mps: float) -> np.ndarray:
+    g = np.zeros(G_SIZE)
+    (g[G_X0LO], g[G_X0HI]), (g[G_Y0LO], g[G_Y0HI]) = spec.start_box_m
+    (g[G_XTLO], g[G_XTHI]), (g[G_YTLO], g[G_YTHI]) = spec.target_box_m
+    g[G_NSTATIC] = spec.n_static
+    g[G_NMOVING] = spec.n_moving
+    g[G_RMIN], g[G_RMAX] = spec.radius_range_m
+    g[G_TSPEED] = spec.threat_speed_mps
+    g[G_SCLEAR] = spec.start_clearance_m
+    g[G_TCLEAR] = spec.target_clearance_m
+    g[G_JITTER] = math.radians(spec.heading_jitter_deg)
+    g[G_V0] = initial_speed_mps
+    g[G_CELL] = spec.grid_cell_m
+    g[G_MARGIN] = spec.path_margin_m
+    g[G_ARENA_X] = spec.arena.length_m
+    g[G_ARENA_Y] = spec.arena.width_m
+    g[G_MAXREDRAW] = spec.max_threat_redraws
+    g[G_MAXDRAWS] = spec.max_draws
+    return g
+
+
+@nb.njit(cache=True, nogil=True)
+def _trivially_connected(centres, radii, arena_x, arena_y, margin) -> bool:
+    """True when the inflated discs are pairwise disjoint and each touches at most one side of the
+    arena: then no chain of discs can cut the arena, and free space is connected."""
+    n = radii.shape[0]
+    for k in range(n):
+        if radii[k] <= 0.0:
+            continue
+        reach = radii[k] + margin
+        x = centres[k, 0]
+        y = centres[k, 1]
+        sides = (x - reach < 0.0) + (x + reach > arena_x) + (y - reach < 0.0) + (y + reach > arena_y)
+        if sides > 1:
+            return False
+        for m in range(k + 1, n):
+            if radii[m] <= 0.0:
+                continue
+            if math.hypot(x - centres[m, 0], y - centres[m, 1]) < reach + radii[m] + margin:
+                return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@nb.njit(cache=True, nogil=True)
+def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) -> bool:
+    """Is there a 4-connected chain of free grid cells from the start's cell to the target's cell?
+
+    A cell is free when its centre keeps radius + margin from every circle (radius 0: empty slot).
+    Consecutive free centres are one cell apart, so the polyline through them keeps at least
+    margin - cell^2 / (8 (R + margin)) from every threat edge. The start and the target must
+    themselves keep radius + margin from every circle.
+
+    The grid is never drawn: each column's blocked rows are intervals (one per circle), their
+    complement is a few free runs, and runs of neighbouring columns that share a row are joined
+    in a union-find. That is the same answer as a flood fill of the cells, at a fraction of the cost.
+    """
+    n = radii.shape[0]
+    for k in range(n):
+        if radii[k] > 0.0:
+            reach = radii[k] + margin
+            if (math.hypot(sx - centres[k, 0], sy - centres[k, 1]) < reach
+                    or math.hypot(tx - centres[k, 0], ty - centres[k, 1]) < reach):
+                return False
+    if _trivially_connected(centres, radii, arena_x, arena_y, margin):
+        return True
+    nx = max(1, int(math.ceil(arena_x / cell)))
+    ny = max(1, int(math.ceil(arena_y / cell)))
+    # Blocked row intervals per column: cells with centre strictly inside an inflated disc.
+    lo = np.empty((nx, n + 1), dtype=np.int64)
+    hi = np.empty((nx, n + 1), dtype=np.int64)
+    count = np.zeros(nx, dtype=np.int64)
+    for k in range(n):
+        rad = radii[k]
+        if rad <= 0.0:
+            continue
+        reach = rad + margin
+        cx = centres[k, 0]
+        cy = centres[k, 1]
+        i0 = max(0, int(math.floor((cx - reach) / cell - 0.5)))
+        i1 = min(nx - 1, int(math.ceil((cx + reach) / cell - 0.5)))
+        for ci in range(i0, i1 + 1):
+            gx = (ci + 0.5) * cell - cx
+            h2 = reach * reach - gx * gx
+            if h2 <= 0.0:
+                continue
+            h = math.sqrt(h2)
+            j0 = max(0, int(math.floor((cy - h) / cell - 0.5)) + 1)
+            j1 = min(ny - 1, int(math.ceil((cy + h) / cell - 0.5)) - 1)
+            if j0 > j1:
+                continue
+            # insertion into the column's list, kept sorted by start row
+            m = count[ci]
+            while m > 0 and lo[ci, m - 1] > j0:
+                lo[ci, m] = lo[ci, m - 1]
+                hi[ci, m] = hi[ci, m - 1]
+                m -= 1
+            lo[ci, m] = j0
+            hi[ci, m] = j1
+            count[ci] += 1
+    # Free runs per column (the complement of the merged blocked intervals).
+    max_runs = nx * (n + 2)
+    run_lo = np.empty(max_runs, dtype=np.int64)
+    run_hi = np.empty(max_runs, dtype=np.int64)
+    first = np.empty(nx + 1, dtype=np.int64)
+    r = 0
+    for ci in range(nx):
+        first[ci] = r
+        row = 0
+        for m in range(count[ci]):
+            if lo[ci, m] > row:
+                run_lo[r] = row
+                run_hi[r] = lo[ci, m] - 1
+                r += 1
+            row = max(row, hi[ci, m] + 1)
+        if row <= ny - 1:
+            run_lo[r] = row
+            run_hi[r] = ny - 1
+            r += 1
+    first[nx] = r
+    parent = np.arange(r)
+    for ci in range(nx - 1):
+        a = first[ci]
+        b = first[ci + 1]
+        while a < first[ci + 1] and b < first[ci + 2]:
+            if max(run_lo[a], run_lo[b]) <= min(run_hi[a], run_hi[b]):
+                ra = _find(parent, a)
+                rb = _find(parent, b)
+                if ra != rb:
+                    parent[ra] = rb
+            if run_hi[a] < run_hi[b]:
+                a += 1
+            else:
+                b += 1
+    si = min(nx - 1, max(0, int(sx / cell)))
+    sj = min(ny - 1, max(0, int(sy / cell)))
+    ti = min(nx - 1, max(0, int(tx / cell)))
+    tj = min(ny - 1, max(0, int(ty / cell)))
+    start_run = -1
+    for q in range(first[si], first[si + 1]):
+        if run_lo[q] <= sj <= run_hi[q]:
+            start_run = q
+    target_run = -1
+    for q in range(first[ti], first[ti + 1]):
+        if run_lo[q] <= tj <= run_hi[q]:
+            target_run = q
+    if start_run < 0 or target_run < 0:
+        return False
+    return _find(parent, start_run) == _find(parent, target_run)
+
+
+@nb.njit(cache=True, nogil=True)
+def draw_scenario(rng, g, i, pos, speed, heading, target, threat_pos, threat_vel, threat_radius,
+                  stats) -> bool:
+    """Draw one solvable layout for env i from the numpy Generator rng, in place.
+
+    stats (int64, 3) accumulates: [accepted draws, draws rejected by the path check, threat
+    redraws for start/target clearance]. Returns False if max_draws draws all failed.
+    """
+    n_static = int(g[G_NSTATIC])
+    n_threats = n_static + int(g[G_NMOVING])
+    ax = g[G_ARENA_X]
+    ay = g[G_ARENA_Y]
+    for _ in range(int(g[G_MAXDRAWS])):
+        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * rng.random()
+        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * rng.random()
+        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * rng.random()
+        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * rng.random()
+        jitter = g[G_JITTER] * (2.0 * rng.random() - 1.0)
+        ok = True
+        for k in range(n_threats):
+            placed = False
+            for _attempt in range(int(g[G_MAXREDRAW])):
+                rad = g[G_RMIN] + (g[G_RMAX] - g[G_RMIN]) * rng.random()
+                cx = ax * rng.random()
+                cy = ay * rng.random()
+                if (math.hypot(cx - sx, cy - sy) - rad >= g[G_SCLEAR]
+                        and math.hypot(cx - tx, cy - ty) - rad >= g[G_TCLEAR]):
+                    placed = True
+                    break
+                stats[2] += 1
+            if not placed:
+                ok = False
+                break
+            threat_pos[i, k, 0] = cx
+            threat_pos[i, k, 1] = cy
+            threat_radius[i, k] = rad
+            if k >= n_static:
+                ang = 2.0 * math.pi * rng.random()
+                threat_vel[i, k, 0] = g[G_TSPEED] * math.cos(ang)
+                threat_vel[i, k, 1] = g[G_TSPEED] * math.sin(ang)
+            else:
+                threat_vel[i, k, 0] = 0.0
+                threat_vel[i, k, 1] = 0.0
+        if ok and path_exists(sx, sy, tx, ty, threat_pos[i, :n_threats], threat_radius[i, :n_threats],
+                              ax, ay, g[G_CELL], g[G_MARGIN]):
+            for k in range(n_threats, threat_radius.shape[1]):
+                threat_radius[i, k] = 0.0
+            pos[i, 0] = sx
+            pos[i, 1] = sy
+            target[i, 0] = tx
+            target[i, 1] = ty
+            heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
+            speed[i] = g[G_V0]
+            stats[0] += 1
+            return True
+        stats[1] += 1
+    return False
+
+
+def rejection_stats(spec: GeneratorSpec, n_scenarios: int, seed: int = 0) -> dict[str, float]:
+    """Draw n_scenarios layouts and report how many whole draws the path check rejected."""
+    k = spec.n_threats
+    pos = np.zeros((1, 2))
+    speed = np.zeros(1)
+    heading = np.zeros(1)
+    target = np.zeros((1, 2))
+    tpos = np.zeros((1, k, 2))
+    tvel = np.zeros((1, k, 2))
+    trad = np.zeros((1, k))
+    stats = np.zeros(3, dtype=np.int64)
+    g = pack_generator(spec, 10.0)
+    rng = np.random.default_rng(seed)
+    for _ in range(n_scenarios):
+        if not draw_scenario(rng, g, 0, pos, speed, heading, target, tpos, tvel, trad, stats):
+            raise UserError(f"scenario {spec.name}: no solvable layout in {spec.max_draws} draws")
+    accepted, rejected, redraws = (int(v) for v in stats)
+    draws = accepted + rejected
+    return {
+        "scenarios": accepted,
+        "draws": draws,
+        "rejected_share": rejected / draws,
+        "threat_redraws_per_scenario": redraws / accepted,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and saving.
+
+
+def load_scenario(source: str | Path | Scenario) -> Scenario:
+    """A preset name ("paper-5", "paper-10", "paper-15"), a YAML file path, or a scenario object."""
+    if isinstance(source, (FixedMap, GeneratorSpec)):
+        return source
+    text = str(source)
+    if text in PRESETS:
+        return PRESETS[text]
+    path = Path(text)
+    if path.suffix.lower() not in (".yaml", ".yml") and not path.exists():
+        raise UserError(f"unknown scenario {text!r}: not a preset ({', '.join(PRESETS)}) nor a YAML file")
+    if not path.is_file():
+        raise UserError(f"scenario file {text}: no such file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise UserError(f"scenario file {text}: not valid YAML{where}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"scenario file {text}: cannot be read ({exc.__class__.__name__})") from None
+    return scenario_from_dict(data, where=f"scenario file {text}", default_name=path.stem)
+
+
+def scenario_from_dict(data: Any, where: str = "scenario", default_name: str = "scenario") -> Scenario:
+    """Validate plain data (as read from YAML) into a scenario, naming the first bad field."""
+    r = _Reader(where)
+    r.mapping(data, "")
+    kind = data.get("kind")
+    if kind == "map":
+        return _read_map(r, data, default_name)
+    if kind == "generator":
+        return _read_generator(r, data, default_name)
+    if "kind" not in data:
+        r.fail("kind", "is missing (must be 'map' or 'generator')")
+    r.fail("kind", f"must be 'map' or 'generator', got {kind!r}")
+    raise AssertionError("unreachable")
+
+
+def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
+    """The YAML-ready form of a scenario; ``scenario_from_dict`` reads it back unchanged."""
+    arena = {"length_m": scenario.arena.length_m, "width_m": scenario.arena.width_m}
+    if isinstance(scenario, FixedMap):
+        out: dict[str, Any] = {
+            "kind": "map",
+            "name": scenario.name,
+            "arena": arena,
+            "start": {"x_m": scenario.start_xy_m[0], "y_m": scenario.start_xy_m[1],
+                      "heading_deg": scenario.heading_deg},
+            "target": {"x_m": scenario.target_xy_m[0], "y_m": scenario.target_xy_m[1]},
+            "static_threats": [{"x_m": t.x_m, "y_m": t.y_m, "radius_m": t.radius_m}
+                               for t in scenario.static_threats],
+            "moving_threats": [{"x_m": t.x_m, "y_m": t.y_m, "radius_m": t.radius_m,
+                                "vx_mps": t.vx_mps, "vy_mps": t.vy_mps} for t in scenario.moving_threats],
+        }
+        if scenario.speed_mps is not None:
+            out["start"]["speed_mps"] = scenario.speed_mps
+        return out
+    s = scenario
+    return {
+        "kind": "generator",
+        "name": s.name,
+        "arena": arena,
+        "start_box": {"x_m": list(s.start_box_m[0]), "y_m": list(s.start_box_m[1])},
+        "target_box": {"x_m": list(s.target_box_m[0]), "y_m": list(s.target_box_m[1])},
+        "static_threats": s.n_static,
+        "moving_threats": s.n_moving,
+        "radius_m": list(s.radius_range_m),
+        "threat_speed_mps": s.threat_speed_mps,
+        "start_clearance_m": s.start_clearance_m,
+        "target_clearance_m": s.target_clearance_m,
+        "heading_jitter_deg": s.heading_jitter_deg,
+        "path_margin_m": s.path_margin_m,
+        "grid_cell_m": s.grid_cell_m,
+        "max_threat_redraws": s.max_threat_redraws,
+        "max_draws": s.max_draws,
+    }
+
+
+def save_scenario(scenario: Scenario, path: str | Path) -> None:
+    Path(path).write_text(yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
+
+
+def sample_map(spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> FixedMap:
+    """One generated layout frozen as a fixed map (what the env's first reset with this seed draws)."""
+    k = spec.n_threats
+    pos, target = np.zeros((1, 2)), np.zeros((1, 2))
+    speed, heading = np.zeros(1), np.zeros(1)
+    tpos, tvel, trad = np.zeros((1, k, 2)), np.zeros((1, k, 2)), np.zeros((1, k))
+    stats = np.zeros(3, dtype=np.int64)
+    rng = np.random.default_rng(seed)
+    if not draw_scenario(rng, pack_generator(spec, initial_speed_mps), 0, pos, speed, heading, target,
+                         tpos, tvel, trad, stats):
+        raise UserError(f"scenario {spec.name}: no solvable layout in {spec.max_draws} draws")
+    threats = [Threat(float(tpos[0, j, 0]), float(tpos[0, j, 1]), float(trad[0, j]),
+                      float(tvel[0, j, 0]), float(tvel[0, j, 1])) for j in range(k)]
+    return FixedMap(
+        start_xy_m=(float(pos[0, 0]), float(pos[0, 1])),
+        target_xy_m=(float(target[0, 0]), float(target[0, 1])),
+        heading_deg=math.degrees(float(heading[0])),
+        speed_mps=float(speed[0]),
+        static_threats=tuple(threats[: spec.n_static]),
+        moving_threats=tuple(threats[spec.n_static:]),
+        arena=spec.arena,
+        name=f"{spec.name}-seed{seed}",
+    )
+
+
+def map_is_solvable(m: FixedMap, margin_m: float = 10.0, cell_m: float = 10.0) -> bool:
+    """The generator's path check applied to a fixed map's layout at t = 0."""
+    threats = m.static_threats + m.moving_threats
+    centres = np.array([[t.x_m, t.y_m] for t in threats], dtype=float).reshape(-1, 2)
+    radii = np.array([t.radius_m for t in threats], dtype=float)
+    return bool(path_exists(m.start_xy_m[0], m.start_xy_m[1], m.target_xy_m[0], m.target_xy_m[1],
+                            centres, radii, m.arena.length_m, m.arena.width_m, cell_m, margin_m))
+
+
+class _Reader:
+    """Field-by-field validation with messages like "scenario file x.yaml: start.x_m: ..."."""
+
+    def __init__(self, where: str) -> None:
+        self.where = where
+
+    def fail(self, path: str, why: str) -> None:
+        raise UserError(f"{self.where}: {path}: {why}" if path else f"{self.where}: {why}")
+
+    def mapping(self, value: Any, path: str, allowed: set[str] | None = None) -> dict:
+        if not isinstance(value, dict):
+            self.fail(path, f"must be a mapping, got {type(value).__name__}")
+        if allowed is not None:
+            for key in value:
+                if key not in allowed:
+                    self.fail(_join(path, str(key)), "is not a known field")
+        return value
+
+    def number(self, parent: dict, key: str, path: str, default: Any = ..., lo: float | None = None,
+               hi: float | None = None, positive: bool = False) -> float:
+        full = _join(path, key)
+        if key not in parent:
+            if default is ...:
+                self.fail(full, "is missing")
+            return default
+        v = parent[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            self.fail(full, f"must be a finite number, got {v!r}")
+        if positive and v <= 0:
+            self.fail(full, f"must be > 0, got {v!r}")
+        if lo is not None and v < lo:
+            self.fail(full, f"must be >= {lo:g}, got {v!r}")
+        if hi is not None and v > hi:
+            self.fail(full, f"must be <= {hi:g}, got {v!r}")
+        return float(v)
+
+    def integer(self, parent: dict, key: str, path: str, default: int, lo: int = 0) -> int:
+        full = _join(path, key)
+        v = parent.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+            self.fail(full, f"must be an integer >= {lo}, got {v!r}")
+        return int(v)
+
+    def interval(self, parent: dict, key: str, path: str, default: tuple[float, float],
+                 lo: float, hi: float) -> tuple[float, float]:
+        full = _join(path, key)
+        if key not in parent:
+            return default
+        v = parent[key]
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or any(isinstance(e, bool) or not isinstance(e, (int, float)) or not math.isfinite(e)
+                       for e in v)):
+            self.fail(full, f"must be a pair of numbers [low, high], got {v!r}")
+        a, b = float(v[0]), float(v[1])
+        if a > b:
+            self.fail(full, f"low must not exceed high, got {v!r}")
+        if a < lo or b > hi:
+            self.fail(full, f"must lie within [{lo:g}, {hi:g}], got {v!r}")
+        return (a, b)
+
+
+def _join(path: str, key: str) -> str:
+    return f"{path}.{key}" if path else key
+
+
+def _read_arena(r: _Reader, data: dict) -> Arena:
+    a = r.mapping(data.get("arena", {}), "arena", {"length_m", "width_m"})
+    return Arena(r.number(a, "length_m", "arena", 1000.0, positive=True),
+                 r.number(a, "width_m", "arena", 600.0, positive=True))
+
+
+def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
+    r.mapping(data, "", {"kind", "name", "arena", "start", "target", "static_threats", "moving_threats"})
+    arena = _read_arena(r, data)
+    ax, ay = arena.length_m, arena.width_m
+    if "start" not in data:
+        r.fail("start", "is missing")
+    s = r.mapping(data["start"], "start", {"x_m", "y_m", "heading_deg", "speed_mps"})
+    start = (r.number(s, "x_m", "start", lo=0, hi=ax), r.number(s, "y_m", "start", lo=0, hi=ay))
+    heading = r.number(s, "heading_deg", "start", 0.0)
+    speed = r.number(s, "speed_mps", "start", None, positive=True)
+    if "target" not in data:
+        r.fail("target", "is missing")
+    t = r.mapping(data["target"], "target", {"x_m", "y_m"})
+    target = (r.number(t, "x_m", "target", lo=0, hi=ax), r.number(t, "y_m", "target", lo=0, hi=ay))
+
+    def threats(key: str, moving: bool) -> tuple[Threat, ...]:
+        items = data.get(key, []) or []
+        if not isinstance(items, list):
+            r.fail(key, f"must be a list, got {type(items).__name__}")
+        allowed = {"x_m", "y_m", "radius_m"} | ({"vx_mps", "vy_mps"} if moving else set())
+        out = []
+        for j, item in enumerate(items):
+            p = f"{key}[{j}]"
+            d = r.mapping(item, p, allowed)
+            th = Threat(r.number(d, "x_m", p, lo=0, hi=ax), r.number(d, "y_m", p, lo=0, hi=ay),
+                        r.number(d, "radius_m", p, positive=True),
+                        r.number(d, "vx_mps", p, 0.0) if moving else 0.0,
+                        r.number(d, "vy_mps", p, 0.0) if moving else 0.0)
+            for label, (px, py) in (("start", start), ("target", target)):
+                if math.hypot(px - th.x_m, py - th.y_m) < th.radius_m:
+                    r.fail(p, f"covers the {label} point")
+            out.append(th)
+        return tuple(out)
+
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        r.fail("name", f"must be a string, got {name!r}")
+    return FixedMap(start, target, heading, speed, threats("static_threats", False),
+                    threats("moving_threats", True), arena, name)
+
+
+def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
+    known = {"kind", "name", "arena", "start_box", "target_box", "static_threats", "moving_threats",
+             "radius_m", "threat_speed_mps", "start_clearance_m", "target_clearance_m",
+             "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws"}
+    r.mapping(data, "", known)
+    base = GeneratorSpec()
+    arena = _read_arena(r, data)
+    ax, ay = arena.length_m, arena.width_m
+
+    def box(key: str, default: tuple) -> tuple:
+        if key not in data:
+            return default
+        b = r.mapping(data[key], key, {"x_m", "y_m"})
+        return (r.interval(b, "x_m", key, default[0], 0, ax), r.interval(b, "y_m", key, default[1], 0, ay))
+
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        r.fail("name", f"must be a string, got {name!r}")
+    radius = r.interval(data, "radius_m", "", base.radius_range_m, 0, math.inf)
+    if radius[0] <= 0:
+        r.fail("radius_m", f"must be > 0, got {list(radius)!r}")
+    spec = GeneratorSpec(
+        n_static=r.integer(data, "static_threats", "", base.n_static),
+        n_moving=r.integer(data, "moving_threats", "", base.n_moving),
+        radius_range_m=radius,
+        threat_speed_mps=r.number(data, "threat_speed_mps", "", base.threat_speed_mps, lo=0),
+        start_box_m=box("start_box", base.start_box_m),
+        target_box_m=box("target_box", base.target_box_m),
+        start_clearance_m=r.number(data, "start_clearance_m", "", base.start_clearance_m, lo=0),
+        target_clearance_m=r.number(data, "target_clearance_m", "", base.target_clearance_m, lo=0),
+        heading_jitter_deg=r.number(data, "heading_jitter_deg", "", base.heading_jitter_deg, lo=0, hi=180),
+        path_margin_m=r.number(data, "path_margin_m", "", base.path_margin_m, lo=0),
+        grid_cell_m=r.number(data, "grid_cell_m", "", base.grid_cell_m, positive=True),
+        max_threat_redraws=r.integer(data, "max_threat_redraws", "", base.max_threat_redraws, lo=1),
+        max_draws=r.integer(data, "max_draws", "", base.max_draws, lo=1),
+        arena=arena,
+        name=name,
+    )
+    return spec

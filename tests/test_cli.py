@@ -1,0 +1,95 @@
+"""The command line: the main job, pictures, scenario commands, and one-line errors with exit code 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from PIL import Image
+
+from hppo_uav.cli import main
+
+
+def test_demo_writes_table_png_and_gif(tmp_path, capsys):
+    assert main(["demo", "--episodes", "4", "--out", str(tmp_path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["episodes"] == 4
+    assert sum(result["events"].values()) == 4
+    assert 0.0 <= result["success_rate"] <= 1.0
+    assert Image.open(tmp_path / "demo.png").format == "PNG"
+    assert Image.open(tmp_path / "demo.gif").n_frames > 1
+
+
+def test_render_png_and_gif_next_to_it(tmp_path, capsys):
+    out = tmp_path / "sub" / "flight.png"
+    assert main(["render", "--scenario", "paper-10", "--seed", "2", "--out", str(out), "--gif"]) == 0
+    assert out.is_file() and out.with_suffix(".gif").is_file()
+    assert "paper-10 seed 2" in capsys.readouterr().out
+
+
+def test_scenario_sample_check_and_refuse_overwrite(tmp_path, capsys):
+    target = tmp_path / "m.yaml"
+    assert main(["scenario", "sample", "--scenario", "paper-15", "--seed", "3", "--out", str(target)]) == 0
+    data = yaml.safe_load(target.read_text())
+    assert data["kind"] == "map" and len(data["static_threats"]) == 8 and len(data["moving_threats"]) == 7
+    before = target.read_text()
+    assert main(["scenario", "sample", "--seed", "4", "--out", str(target)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert target.read_text() == before, "a refused command must not touch the file"
+    assert main(["scenario", "check", str(target)]) == 0
+    assert "a path exists" in capsys.readouterr().out
+
+
+def test_scenario_check_reports_blocked_map(tmp_path, capsys):
+    wall = [{"x_m": 500, "y_m": y, "radius_m": 60} for y in range(0, 601, 100)]
+    path = tmp_path / "wall.yaml"
+    path.write_text(yaml.safe_dump({"kind": "map", "start": {"x_m": 30, "y_m": 100},
+                                    "target": {"x_m": 950, "y_m": 550}, "static_threats": wall}))
+    assert main(["scenario", "check", str(path)]) == 1
+    assert "NO path" in capsys.readouterr().out
+
+
+def test_scenario_stats_json(capsys):
+    assert main(["scenario", "stats", "--scenario", "paper-5", "--draws", "50", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["scenario"] == "paper-5" and row["scenarios"] == 50
+    assert 0.0 <= row["rejected_share"] < 1.0
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["render", "--scenario", "no-such-preset", "--out", "x.png"], "unknown scenario 'no-such-preset'"),
+        (["render", "--scenario", "paper-5", "--out", "x.jpg"], "must end in .png"),
+        (["demo", "--episodes", "0"], "--episodes must be >= 1"),
+        (["demo", "--episodes", "many"], "invalid int value"),
+        (["scenario", "check", "missing.yaml"], "no such file"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(argv, fragment, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exc_info:
+        raise SystemExit(main(argv))
+    assert exc_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("hppo-uav: error:") and fragment in err
+    assert len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == [], "nothing may be written on bad input"
+
+
+def test_malformed_file_from_a_real_process(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("kind: map\nstart: {x_m: 30, y_m: 150}\ntarget: {x_m: 950, y_m: 550}\n"
+                   "static_threats:\n  - {x_m: 400, y_m: 180, radius_m: abc}\n")
+    proc = subprocess.run([sys.executable, "-m", "hppo_uav.cli", "render", "--scenario", str(bad),
+                           "--out", str(tmp_path / "f.png")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"hppo-uav: error: scenario file {bad}: static_threats[0].radius_m: must be a finite number, got 'abc'"]
+    assert "Traceback" not in proc.stderr
+    assert not Path(tmp_path / "f.png").exists()
