@@ -43,12 +43,14 @@ def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[
     return WorldConfig.from_dict(values)
 
 
-def observation_bounds(cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+def observation_bounds(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Per-entry bounds of the observation (see ``physics._observe_one`` for the layout)."""
     n = cfg.n_rays
-    overshoot = 0.05  # an out-of-bounds final position lies at most one step outside the arena
-    low = [-overshoot, -overshoot, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
-    high = [1 + overshoot, 1 + overshoot, 1.0, 1.0, 1.0] + [1.0] * n
+    # An out-of-bounds final position lies at most one step outside the arena.
+    over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
+    over_y = cfg.max_speed_mps * cfg.dt_s / arena_width_m
+    low = [-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
+    high = [1 + over_x, 1 + over_y, 1.0, 1.0, 1.0] + [1.0] * n
     if cfg.observation == "rich":
         low += [-np.inf] * (2 * n)
         high += [np.inf] * (2 * n)
@@ -56,7 +58,7 @@ def observation_bounds(cfg: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
     high += [1.0, 1.0, 1.0]
     if cfg.observation == "rich":
         low += [0.0]
-        high += [1.0 + overshoot]
+        high += [1.0 + max(over_x, over_y)]
     return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
 
 
@@ -95,14 +97,14 @@ class ManeuverVectorEnv(VectorEnv):
         self.render_mode = None
 
         cfg = self.config
-        low, high = observation_bounds(cfg)
+        arena = self.scenario.arena
+        low, high = observation_bounds(cfg, arena.length_m, arena.width_m)
         self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
         n, k = self.num_envs, max(1, self.scenario.n_threats)
-        arena = self.scenario.arena
         self._params = physics.pack_params(cfg, arena.length_m, arena.width_m)
         parallel = self.num_envs >= physics.PARALLEL_MIN_BATCH
         self._step_kernel = physics.step_kernel if parallel else physics.step_kernel_serial
@@ -215,12 +217,11 @@ class ManeuverVectorEnv(VectorEnv):
     # -- internals -----------------------------------------------------------------------------
 
     def _seed(self, seed: int | list[int | None] | None) -> None:
-        if seed is None or isinstance(seed, (int, np.integer)):
-            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
-            if seed is None:
-                root = np.random.SeedSequence()
-                self._rngs = [np.random.default_rng(s) for s in root.spawn(self.num_envs)]
-                return
+        if seed is None:
+            self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence().spawn(self.num_envs)]
+            return
+        if isinstance(seed, (int, np.integer)):
+            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:

@@ -76,7 +76,13 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
 @_jit
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
-    return a + 2.0 * math.pi * math.floor((math.pi - a) / (2.0 * math.pi))
+    a = a + 2.0 * math.pi * math.floor((math.pi - a) / (2.0 * math.pi))
+    # the floor can be off by one within an ulp of an odd multiple of pi
+    if a > math.pi:
+        a -= 2.0 * math.pi
+    elif a <= -math.pi:
+        a += 2.0 * math.pi
+    return a
 
 
 @_jit

@@ -185,8 +185,9 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
                 return False
     if _trivially_connected(centres, radii, arena_x, arena_y, margin):
         return True
-    nx = max(1, int(math.ceil(arena_x / cell)))
-    ny = max(1, int(math.ceil(arena_y / cell)))
+    # Cells whose centre lies inside the arena: centre (i + 0.5) cell <= arena size.
+    nx = max(1, int(math.floor(arena_x / cell + 0.5)))
+    ny = max(1, int(math.floor(arena_y / cell + 0.5)))
     # Blocked row intervals per column: cells with centre strictly inside an inflated disc.
     lo = np.empty((nx, n + 1), dtype=np.int64)
     hi = np.empty((nx, n + 1), dtype=np.int64)
@@ -329,30 +330,55 @@ def draw_scenario(rng, g, i, pos, speed, heading, target, threat_pos, threat_vel
     return False
 
 
+class _LayoutDraws:
+    """Draws layouts of one generator into the arrays of a batch of one (sample_map, rejection_stats)."""
+
+    def __init__(self, spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> None:
+        k = spec.n_threats
+        self.spec = spec
+        self.rng = np.random.default_rng(seed)
+        self.params = pack_generator(spec, initial_speed_mps)
+        self.pos, self.target = np.zeros((1, 2)), np.zeros((1, 2))
+        self.speed, self.heading = np.zeros(1), np.zeros(1)
+        self.tpos, self.tvel, self.trad = np.zeros((1, k, 2)), np.zeros((1, k, 2)), np.zeros((1, k))
+        self.stats = np.zeros(3, dtype=np.int64)
+
+    def next(self) -> None:
+        if not draw_scenario(self.rng, self.params, 0, self.pos, self.speed, self.heading, self.target,
+                             self.tpos, self.tvel, self.trad, self.stats):
+            raise UserError(f"scenario {self.spec.name}: no solvable layout in {self.spec.max_draws} draws")
+
+
 def rejection_stats(spec: GeneratorSpec, n_scenarios: int, seed: int = 0) -> dict[str, float]:
     """Draw n_scenarios layouts and report how many whole draws the path check rejected."""
-    k = spec.n_threats
-    pos = np.zeros((1, 2))
-    speed = np.zeros(1)
-    heading = np.zeros(1)
-    target = np.zeros((1, 2))
-    tpos = np.zeros((1, k, 2))
-    tvel = np.zeros((1, k, 2))
-    trad = np.zeros((1, k))
-    stats = np.zeros(3, dtype=np.int64)
-    g = pack_generator(spec, 10.0)
-    rng = np.random.default_rng(seed)
+    draws = _LayoutDraws(spec, seed)
     for _ in range(n_scenarios):
-        if not draw_scenario(rng, g, 0, pos, speed, heading, target, tpos, tvel, trad, stats):
-            raise UserError(f"scenario {spec.name}: no solvable layout in {spec.max_draws} draws")
-    accepted, rejected, redraws = (int(v) for v in stats)
-    draws = accepted + rejected
+        draws.next()
+    accepted, rejected, redraws = (int(v) for v in draws.stats)
     return {
         "scenarios": accepted,
-        "draws": draws,
-        "rejected_share": rejected / draws,
+        "draws": accepted + rejected,
+        "rejected_share": rejected / (accepted + rejected),
         "threat_redraws_per_scenario": redraws / accepted,
     }
+
+
+def sample_map(spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> FixedMap:
+    """One generated layout frozen as a fixed map (what the env's first reset with this seed draws)."""
+    d = _LayoutDraws(spec, seed, initial_speed_mps)
+    d.next()
+    threats = [Threat(float(d.tpos[0, j, 0]), float(d.tpos[0, j, 1]), float(d.trad[0, j]),
+                      float(d.tvel[0, j, 0]), float(d.tvel[0, j, 1])) for j in range(spec.n_threats)]
+    return FixedMap(
+        start_xy_m=(float(d.pos[0, 0]), float(d.pos[0, 1])),
+        target_xy_m=(float(d.target[0, 0]), float(d.target[0, 1])),
+        heading_deg=math.degrees(float(d.heading[0])),
+        speed_mps=float(d.speed[0]),
+        static_threats=tuple(threats[: spec.n_static]),
+        moving_threats=tuple(threats[spec.n_static:]),
+        arena=spec.arena,
+        name=f"{spec.name}-seed{seed}",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -441,31 +467,6 @@ def save_scenario(scenario: Scenario, path: str | Path) -> None:
     Path(path).write_text(yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
 
 
-def sample_map(spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> FixedMap:
-    """One generated layout frozen as a fixed map (what the env's first reset with this seed draws)."""
-    k = spec.n_threats
-    pos, target = np.zeros((1, 2)), np.zeros((1, 2))
-    speed, heading = np.zeros(1), np.zeros(1)
-    tpos, tvel, trad = np.zeros((1, k, 2)), np.zeros((1, k, 2)), np.zeros((1, k))
-    stats = np.zeros(3, dtype=np.int64)
-    rng = np.random.default_rng(seed)
-    if not draw_scenario(rng, pack_generator(spec, initial_speed_mps), 0, pos, speed, heading, target,
-                         tpos, tvel, trad, stats):
-        raise UserError(f"scenario {spec.name}: no solvable layout in {spec.max_draws} draws")
-    threats = [Threat(float(tpos[0, j, 0]), float(tpos[0, j, 1]), float(trad[0, j]),
-                      float(tvel[0, j, 0]), float(tvel[0, j, 1])) for j in range(k)]
-    return FixedMap(
-        start_xy_m=(float(pos[0, 0]), float(pos[0, 1])),
-        target_xy_m=(float(target[0, 0]), float(target[0, 1])),
-        heading_deg=math.degrees(float(heading[0])),
-        speed_mps=float(speed[0]),
-        static_threats=tuple(threats[: spec.n_static]),
-        moving_threats=tuple(threats[spec.n_static:]),
-        arena=spec.arena,
-        name=f"{spec.name}-seed{seed}",
-    )
-
-
 def map_is_solvable(m: FixedMap, margin_m: float = 10.0, cell_m: float = 10.0) -> bool:
     """The generator's path check applied to a fixed map's layout at t = 0."""
     threats = m.static_threats + m.moving_threats
@@ -490,7 +491,8 @@ class _Reader:
         if allowed is not None:
             for key in value:
                 if key not in allowed:
-                    self.fail(_join(path, str(key)), "is not a known field")
+                    name = str(key) if str(key).isprintable() else repr(key)
+                    self.fail(_join(path, name), "is not a known field")
         return value
 
     def number(self, parent: dict, key: str, path: str, default: Any = ..., lo: float | None = None,
