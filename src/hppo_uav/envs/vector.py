@@ -7,9 +7,6 @@ single environment) is this class with ``num_envs=1``.
 from __future__ import annotations
 
 import math
-import os
-import threading
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
@@ -22,9 +19,6 @@ from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_scenario, load_scenario, pack_generator
-
-_THREADS = max(1, min(8, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1))
-_PARALLEL_RESETS = 16  # resets per step from which layouts are drawn on all cores
 
 
 def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
@@ -136,12 +130,8 @@ class ManeuverVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] | None = None
         self.generator_stats = np.zeros(3, dtype=np.int64)
         """[accepted layouts, draws rejected by the path check, threat redraws]."""
-        self._pool: ThreadPoolExecutor | None = None
-        self._stats_lock = threading.Lock()
         if isinstance(self.scenario, GeneratorSpec):
             self._gen = pack_generator(self.scenario, cfg.initial_speed_mps)
-            if self.num_envs >= _PARALLEL_RESETS:
-                self._pool = ThreadPoolExecutor(_THREADS, thread_name_prefix="hppo-uav-reset")
         else:
             self._gen = None
             self._map_state = _map_arrays(self.scenario, cfg, k)
@@ -210,9 +200,7 @@ class ManeuverVectorEnv(VectorEnv):
         return obs, self._reward.copy(), self._terminated.copy(), self._truncated.copy(), info
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
+        pass
 
     # -- internals -----------------------------------------------------------------------------
 
@@ -240,13 +228,7 @@ class ManeuverVectorEnv(VectorEnv):
             return
         if self._gen is not None:
             assert self._rngs is not None
-            if idx.size >= _PARALLEL_RESETS and self._pool is not None:
-                # Each sub-env draws from its own Generator, so splitting the work across threads
-                # (the compiled draw releases the GIL) changes no result.
-                ok = all(self._pool.map(self._draw_layouts, np.array_split(idx, _THREADS)))
-            else:
-                ok = self._draw_layouts(idx)
-            if not ok:
+            if not self._draw_layouts(idx):
                 raise UserError(f"scenario {self.scenario.name}: no solvable layout in "
                                 f"{self.scenario.max_draws} draws; loosen the generator settings")
         else:
@@ -268,14 +250,12 @@ class ManeuverVectorEnv(VectorEnv):
 
     def _draw_layouts(self, idx: np.ndarray) -> bool:
         assert self._rngs is not None and self._gen is not None
-        stats = np.zeros(3, dtype=np.int64)
-        ok = True
         for i in idx:
-            ok &= draw_scenario(self._rngs[i], self._gen, int(i), self.pos, self.speed, self.heading,
-                                self.target, self.threat_pos, self.threat_vel, self.threat_radius, stats)
-        with self._stats_lock:
-            self.generator_stats += stats
-        return ok
+            if not draw_scenario(self._rngs[i], self._gen, int(i), self.pos, self.speed, self.heading,
+                                 self.target, self.threat_pos, self.threat_vel, self.threat_radius,
+                                 self.generator_stats):
+                return False
+        return True
 
     def _info(self) -> dict[str, Any]:
         return {

@@ -228,20 +228,18 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
     return frac if frac >= 1.0 else frac - 1.0
 
 
-def _observe_batch(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
-    """After a reset of the envs in idx: zero the avoidance bookkeeping, mark threats already in
-    engagement range, and write the first observations."""
-    n_threats = threat_radius.shape[1]
-    for j in nb.prange(idx.shape[0]):
-        i = idx[j]
-        for k in range(n_threats):
-            avoided[i, k] = False
-            rad = threat_radius[i, k]
-            edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
-            engaged[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
-        _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                     threat_pos, threat_vel, threat_radius, obs)
+@_jit
+def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+               threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+    """After a reset of env i: zero the avoidance bookkeeping, mark the threats already in
+    engagement range, and write the first observation."""
+    for k in range(threat_radius.shape[1]):
+        avoided[i, k] = False
+        rad = threat_radius[i, k]
+        edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
+        engaged[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
+    _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                 threat_pos, threat_vel, threat_radius, obs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -396,11 +394,37 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
     truncated[i] = ev == EV_TIMEOUT
 
 
-def _step_batch(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+# The batch kernels, each twice: spread over all cores for large batches, and on one core for small
+# ones, where waking the worker threads costs more than it saves. (Two functions, not one compiled
+# twice: numba's on-disk cache would hand one variant's machine code to the other.)
+PARALLEL_MIN_BATCH = 64
+"""Batches from this size use the multi-core kernels."""
+
+
+@nb.njit(cache=True, parallel=True)
+def observe_kernel(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+    """Start the episodes of the envs in idx (see ``_start_one``), on all cores."""
+    for j in nb.prange(idx.shape[0]):
+        _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+
+
+@nb.njit(cache=True)
+def observe_kernel_serial(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                          threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+    """``observe_kernel`` on one core."""
+    for j in range(idx.shape[0]):
+        _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+
+
+@nb.njit(cache=True, parallel=True)
+def step_kernel(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                 threat_pos, threat_vel, threat_radius, engaged, avoided,
                 obs, reward, terms, cost, terminated, truncated, event, clearance):
-    """Advance every env i with active[i] by one step of dt, writing all outputs in place.
-    Inactive envs keep their state; their outputs are left for the caller to fill."""
+    """Advance every env i with active[i] by one step of dt, writing all outputs in place, on all
+    cores. Inactive envs keep their state; their outputs are left for the caller to fill."""
     for i in nb.prange(active.shape[0]):
         if active[i]:
             _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
@@ -408,11 +432,13 @@ def _step_batch(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, he
                       obs, reward, terms, cost, terminated, truncated, event, clearance)
 
 
-# Each batch kernel is compiled twice: spread over all cores for large batches, and on one core
-# for small ones, where waking the worker threads costs more than it saves.
-observe_kernel = nb.njit(cache=True, parallel=True)(_observe_batch)
-observe_kernel_serial = nb.njit(cache=True)(_observe_batch)
-step_kernel = nb.njit(cache=True, parallel=True)(_step_batch)
-step_kernel_serial = nb.njit(cache=True)(_step_batch)
-PARALLEL_MIN_BATCH = 64
-"""Batches from this size use the multi-core kernels."""
+@nb.njit(cache=True)
+def step_kernel_serial(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                       threat_pos, threat_vel, threat_radius, engaged, avoided,
+                       obs, reward, terms, cost, terminated, truncated, event, clearance):
+    """``step_kernel`` on one core."""
+    for i in range(active.shape[0]):
+        if active[i]:
+            _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                      threat_pos, threat_vel, threat_radius, engaged, avoided,
+                      obs, reward, terms, cost, terminated, truncated, event, clearance)
