@@ -11,6 +11,7 @@ import pytest
 import shapely
 from shapely.geometry import Point, box
 
+import hppo_uav
 from hppo_uav import ManeuverVectorEnv
 from hppo_uav.errors import UserError
 from hppo_uav.world.scenario import (
@@ -349,3 +350,22 @@ def test_unknown_scenario_name_and_missing_file(tmp_path):
         load_scenario(str(tmp_path / "absent.yaml"))
     with pytest.raises(UserError):
         ManeuverVectorEnv(1, str(tmp_path / "absent.yaml"))
+
+
+def test_layouts_that_outgrow_their_block_of_numbers(monkeypatch):
+    """A draw that needs more uniforms than one block takes more from the same stream: the layout is
+    still valid and still a function of the seed alone."""
+    from hppo_uav.world import scenario as sc
+
+    monkeypatch.setattr(sc, "LAYOUT_BLOCK", 16)  # far fewer than one paper-15 draw needs
+    spec = sc.PRESETS["paper-15"]
+    first = [sc.sample_map(spec, seed) for seed in range(5)]
+    assert first == [sc.sample_map(spec, seed) for seed in range(5)]
+    for m in first:
+        assert m.n_threats == 15 and sc.map_is_solvable(m)
+    env = hppo_uav.make_vec_env(6, spec, seed=0)
+    env.reset()
+    assert env.generator_stats[0] == 6
+    single = hppo_uav.ManeuverEnv(spec)
+    single.reset(seed=3)
+    np.testing.assert_array_equal(single.batch.threat_radius[0], env.threat_radius[3])

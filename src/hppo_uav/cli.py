@@ -190,10 +190,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
             return 0
         table = Table(title=f"Generated layouts rejected by the solvability check ({draws} accepted each, "
                             f"seed {args.seed})")
-        for col in ("scenario", "draws", "rejected share", "threat redraws / layout"):
+        for col in ("scenario", "draws", "rejected share (95% CI)", "threat redraws / layout"):
             table.add_column(col, justify="right")
         for row in rows:
-            table.add_row(row["scenario"], str(row["draws"]), f"{100 * row['rejected_share']:.1f} %",
+            lo, hi = row["rejected_share_ci95"]
+            table.add_row(row["scenario"], str(row["draws"]),
+                          f"{100 * row['rejected_share']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})",
                           f"{row['threat_redraws_per_scenario']:.2f}")
         Console().print(table)
         return 0

@@ -11,6 +11,7 @@ import numpy as np
 
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.rollout import Controller
+from hppo_uav.stats import wilson_interval
 from hppo_uav.world.physics import EVENT_NAMES
 
 
@@ -38,17 +39,6 @@ class EvalResult:
             "decision_us_per_step": self.decision_us_per_step,
             "events": self.events,
         }
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval for a binomial proportion."""
-    if n == 0:
-        return (math.nan, math.nan)
-    p = successes / n
-    denom = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
 
 
 def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int = 0,

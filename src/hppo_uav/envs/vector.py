@@ -18,7 +18,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
-from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_scenario, load_scenario, pack_generator
+from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_layouts, load_scenario, pack_generator
 
 
 def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
@@ -228,9 +228,9 @@ class ManeuverVectorEnv(VectorEnv):
             return
         if self._gen is not None:
             assert self._rngs is not None
-            if not self._draw_layouts(idx):
-                raise UserError(f"scenario {self.scenario.name}: no solvable layout in "
-                                f"{self.scenario.max_draws} draws; loosen the generator settings")
+            draw_layouts(self._rngs, idx, self._gen, self.pos, self.speed, self.heading, self.target,
+                         self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
+                         self.scenario.name)
         else:
             pos, speed, heading, target, tpos, tvel, trad = self._map_state
             self.pos[idx] = pos
@@ -247,15 +247,6 @@ class ManeuverVectorEnv(VectorEnv):
         observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
                 self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
                 self.threat_radius, self._engaged, self._avoided, self._obs)
-
-    def _draw_layouts(self, idx: np.ndarray) -> bool:
-        assert self._rngs is not None and self._gen is not None
-        for i in idx:
-            if not draw_scenario(self._rngs[i], self._gen, int(i), self.pos, self.speed, self.heading,
-                                 self.target, self.threat_pos, self.threat_vel, self.threat_radius,
-                                 self.generator_stats):
-                return False
-        return True
 
     def _info(self) -> dict[str, Any]:
         return {

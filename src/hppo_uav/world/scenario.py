@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from hppo_uav.errors import UserError
+from hppo_uav.stats import wilson_interval
 from hppo_uav.world.physics import wrap_angle
 
 
@@ -271,36 +272,54 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
     return _find(parent, start_run) == _find(parent, target_run)
 
 
-@nb.njit(cache=True, nogil=True)
-def draw_scenario(rng, g, i, pos, speed, heading, target, threat_pos, threat_vel, threat_radius,
-                  stats) -> bool:
-    """Draw one solvable layout for env i from the numpy Generator rng, in place.
+LAYOUT_BLOCK = 1024
+"""Uniform numbers drawn from a sub-env's Generator for each new layout (more if it runs out)."""
+_OK, _FAILED, _RAN_OUT = 0, 1, 2
 
-    stats (int64, 3) accumulates: [accepted draws, draws rejected by the path check, threat
-    redraws for start/target clearance]. Returns False if max_draws draws all failed.
+
+@nb.njit(cache=True, nogil=True)
+def _uniform(u, cursor):
+    """The next number of the block u; past its end, a placeholder (the caller then discards the
+    layout and retries with a longer block)."""
+    k = cursor[0]
+    cursor[0] = k + 1
+    return u[k] if k < u.shape[0] else 0.5
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_one(u, g, i, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts) -> int:
+    """Draw one solvable layout for env i from the uniform numbers u, in place.
+
+    counts (int64, 3) receives: [1 if accepted, draws rejected by the path check, threat redraws for
+    the start/target clearances]. Returns _OK, _FAILED (max_draws draws failed) or _RAN_OUT.
     """
     n_static = int(g[G_NSTATIC])
     n_threats = n_static + int(g[G_NMOVING])
     ax = g[G_ARENA_X]
     ay = g[G_ARENA_Y]
+    cur = np.zeros(1, dtype=np.int64)
+    n_u = u.shape[0]
+    counts[:] = 0
     for _ in range(int(g[G_MAXDRAWS])):
-        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * rng.random()
-        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * rng.random()
-        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * rng.random()
-        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * rng.random()
-        jitter = g[G_JITTER] * (2.0 * rng.random() - 1.0)
+        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * _uniform(u, cur)
+        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * _uniform(u, cur)
+        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * _uniform(u, cur)
+        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * _uniform(u, cur)
+        jitter = g[G_JITTER] * (2.0 * _uniform(u, cur) - 1.0)
         ok = True
         for k in range(n_threats):
+            if cur[0] > n_u:
+                return _RAN_OUT
             placed = False
             for _attempt in range(int(g[G_MAXREDRAW])):
-                rad = g[G_RMIN] + (g[G_RMAX] - g[G_RMIN]) * rng.random()
-                cx = ax * rng.random()
-                cy = ay * rng.random()
+                rad = g[G_RMIN] + (g[G_RMAX] - g[G_RMIN]) * _uniform(u, cur)
+                cx = ax * _uniform(u, cur)
+                cy = ay * _uniform(u, cur)
                 if (math.hypot(cx - sx, cy - sy) - rad >= g[G_SCLEAR]
                         and math.hypot(cx - tx, cy - ty) - rad >= g[G_TCLEAR]):
                     placed = True
                     break
-                stats[2] += 1
+                counts[2] += 1
             if not placed:
                 ok = False
                 break
@@ -308,12 +327,14 @@ def draw_scenario(rng, g, i, pos, speed, heading, target, threat_pos, threat_vel
             threat_pos[i, k, 1] = cy
             threat_radius[i, k] = rad
             if k >= n_static:
-                ang = 2.0 * math.pi * rng.random()
+                ang = 2.0 * math.pi * _uniform(u, cur)
                 threat_vel[i, k, 0] = g[G_TSPEED] * math.cos(ang)
                 threat_vel[i, k, 1] = g[G_TSPEED] * math.sin(ang)
             else:
                 threat_vel[i, k, 0] = 0.0
                 threat_vel[i, k, 1] = 0.0
+        if cur[0] > n_u:
+            return _RAN_OUT
         if ok and path_exists(sx, sy, tx, ty, threat_pos[i, :n_threats], threat_radius[i, :n_threats],
                               ax, ay, g[G_CELL], g[G_MARGIN]):
             for k in range(n_threats, threat_radius.shape[1]):
@@ -324,10 +345,56 @@ def draw_scenario(rng, g, i, pos, speed, heading, target, threat_pos, threat_vel
             target[i, 1] = ty
             heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
             speed[i] = g[G_V0]
-            stats[0] += 1
-            return True
-        stats[1] += 1
-    return False
+            counts[0] = 1
+            return _OK
+        counts[1] += 1
+    return _FAILED
+
+
+@nb.njit(cache=True, parallel=True)
+def _draw_batch(u, idx, g, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts, status):
+    for j in nb.prange(idx.shape[0]):
+        status[j] = _draw_one(u[j], g, idx[j], pos, speed, heading, target, threat_pos, threat_vel,
+                              threat_radius, counts[j])
+
+
+@nb.njit(cache=True)
+def _draw_batch_serial(u, idx, g, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts,
+                       status):
+    for j in range(idx.shape[0]):
+        status[j] = _draw_one(u[j], g, idx[j], pos, speed, heading, target, threat_pos, threat_vel,
+                              threat_radius, counts[j])
+
+
+def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray, pos: np.ndarray,
+                 speed: np.ndarray, heading: np.ndarray, target: np.ndarray, threat_pos: np.ndarray,
+                 threat_vel: np.ndarray, threat_radius: np.ndarray, stats: np.ndarray, name: str) -> None:
+    """Draw a fresh solvable layout into row i of the state arrays for every i in idx.
+
+    Sub-env i takes a block of LAYOUT_BLOCK uniform numbers from its own Generator rngs[i] (and
+    doubles it, from the same stream, in the rare case that the draw needs more), so its layouts
+    depend on its seed alone, not on the batch, the order or the number of cores. The draws run on
+    all cores. stats (int64, 3) accumulates [accepted layouts, draws rejected by the path check,
+    threat redraws].
+    """
+    m = idx.size
+    u = np.empty((m, LAYOUT_BLOCK))
+    for j, i in enumerate(idx):
+        rngs[i].random(out=u[j])
+    counts = np.zeros((m, 3), dtype=np.int64)
+    status = np.zeros(m, dtype=np.int8)
+    kernel = _draw_batch if m >= 8 else _draw_batch_serial
+    arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
+    kernel(u, idx, g, *arrays, counts, status)
+    for j in np.flatnonzero(status == _RAN_OUT):
+        block = u[j]
+        while status[j] == _RAN_OUT:
+            block = np.concatenate([block, rngs[idx[j]].random(block.size)])
+            _draw_batch_serial(block[None], idx[j:j + 1], g, *arrays, counts[j:j + 1], status[j:j + 1])
+    if (status == _FAILED).any():
+        raise UserError(f"scenario {name}: no solvable layout in {int(g[G_MAXDRAWS])} draws; "
+                        "loosen the generator settings")
+    stats += counts.sum(axis=0)
 
 
 class _LayoutDraws:
@@ -336,17 +403,17 @@ class _LayoutDraws:
     def __init__(self, spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> None:
         k = spec.n_threats
         self.spec = spec
-        self.rng = np.random.default_rng(seed)
+        self.rngs = [np.random.default_rng(seed)]
         self.params = pack_generator(spec, initial_speed_mps)
         self.pos, self.target = np.zeros((1, 2)), np.zeros((1, 2))
         self.speed, self.heading = np.zeros(1), np.zeros(1)
         self.tpos, self.tvel, self.trad = np.zeros((1, k, 2)), np.zeros((1, k, 2)), np.zeros((1, k))
         self.stats = np.zeros(3, dtype=np.int64)
+        self._idx = np.zeros(1, dtype=np.int64)
 
     def next(self) -> None:
-        if not draw_scenario(self.rng, self.params, 0, self.pos, self.speed, self.heading, self.target,
-                             self.tpos, self.tvel, self.trad, self.stats):
-            raise UserError(f"scenario {self.spec.name}: no solvable layout in {self.spec.max_draws} draws")
+        draw_layouts(self.rngs, self._idx, self.params, self.pos, self.speed, self.heading, self.target,
+                     self.tpos, self.tvel, self.trad, self.stats, self.spec.name)
 
 
 def rejection_stats(spec: GeneratorSpec, n_scenarios: int, seed: int = 0) -> dict[str, float]:
@@ -359,6 +426,7 @@ def rejection_stats(spec: GeneratorSpec, n_scenarios: int, seed: int = 0) -> dic
         "scenarios": accepted,
         "draws": accepted + rejected,
         "rejected_share": rejected / (accepted + rejected),
+        "rejected_share_ci95": list(wilson_interval(rejected, accepted + rejected)),
         "threat_redraws_per_scenario": redraws / accepted,
     }
 
