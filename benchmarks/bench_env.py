@@ -32,7 +32,8 @@ BATCHES = (1, 64, 256, 1024, 4096)
 PRESET = "paper-15"
 
 
-def _measure(make_env, n_envs: int, env_steps: int, repeats: int = 3) -> float:
+def _measure(make_env, n_envs: int, env_steps: int, repeats: int = 3) -> tuple[float, float]:
+    """Median env-steps/s over repeats, and the mean episode length seen."""
     env = make_env(n_envs)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -40,14 +41,15 @@ def _measure(make_env, n_envs: int, env_steps: int, repeats: int = 3) -> float:
     for k in range(5):
         env.step(actions[k])
     steps = max(50, env_steps // n_envs)
-    rates = []
+    rates, ended = [], 0
     for _ in range(repeats):
         t0 = time.perf_counter()
         for k in range(steps):
-            env.step(actions[k % 64])
+            _, _, terminated, truncated, _ = env.step(actions[k % 64])
+            ended += int((terminated | truncated).sum())
         rates.append(steps * n_envs / (time.perf_counter() - t0))
     env.close()
-    return statistics.median(rates)
+    return statistics.median(rates), repeats * steps * n_envs / max(ended, 1)
 
 
 def _scenarios():
@@ -95,25 +97,29 @@ def main() -> None:
     naive = json.loads(out.stdout.strip().splitlines()[-1])
 
     results: dict[str, dict[int, float]] = {}
+    episode_len: dict[str, float] = {}
     for name, scenario in _scenarios().items():
-        results[name] = {n: _measure(lambda k, sc=scenario: hppo_uav.make_vec_env(k, sc), n, budget)
-                         for n in BATCHES}
+        results[name] = {}
+        for n in BATCHES:
+            rate, length = _measure(lambda k, sc=scenario: hppo_uav.make_vec_env(k, sc), n, budget)
+            results[name][n] = rate
+            episode_len[name] = length
 
     cpu = os.cpu_count()
     print(f"# env-steps/s, {PRESET} (8 static + 7 moving threats), random actions, median of 3; "
           f"{cpu} CPUs, {platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print("each cell: env-steps/s (ratio to the naive loop of the same scenario: numba off, 64 single envs "
-          "stepped one at a time)")
-    header = "| scenario | naive loop | " + " | ".join(f"batch {n}" for n in BATCHES) + " |"
-    print(header)
-    print("|" + "---|" * (len(BATCHES) + 2))
+          "stepped one at a time, random actions)")
+    header = "| scenario | mean episode (steps) | naive loop | " + " | ".join(f"batch {n}" for n in BATCHES)
+    print(header + " |")
+    print("|" + "---|" * (len(BATCHES) + 3))
     for name, per_batch in results.items():
         cells = " | ".join(f"{r / 1e6:.2f} M ({r / naive[name]:.0f}x)" for r in per_batch.values())
-        print(f"| {name} | {naive[name]:,.0f} | {cells} |")
+        print(f"| {name} | {episode_len[name]:.0f} | {naive[name]:,.0f} | {cells} |")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"naive": naive, "rows": {k: {str(n): r for n, r in v.items()} for k, v in results.items()},
-                       "cpus": cpu}, f, indent=2)
+            json.dump({"naive": naive, "episode_len": episode_len, "cpus": cpu,
+                       "rows": {k: {str(n): r for n, r in v.items()} for k, v in results.items()}}, f, indent=2)
 
 
 if __name__ == "__main__":
