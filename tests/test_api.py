@@ -70,13 +70,13 @@ def test_check_env_yaml_scenario(tmp_path):
 
 
 def test_check_env_rich_observation():
-    env = gym.make(ENV_ID, scenario="paper-10", observation="rich")
+    env = gym.make(ENV_ID, scenario="paper-10", variant="rich")
     cfg = env.unwrapped.config
     assert cfg.observation == "rich" and cfg.n_rays == 16
     assert env.observation_space.shape == (5 + 3 * 16 + 4,)
-    msgs = _check_quietly(env.unwrapped)
-    # The per-ray threat velocities are unbounded by design; nothing else may be reported.
-    assert all("infinity" in m for m in msgs), msgs
+    assert _check_quietly(env.unwrapped) == []
+    # observation="rich" alone changes the observation, not the number of rays
+    assert gym.make(ENV_ID, scenario="paper-10", observation="rich").unwrapped.config.n_rays == 6
 
 
 def test_make_vec_env_spaces():
@@ -283,7 +283,7 @@ def test_collision_terminates_with_penalty_and_cost():
     assert info["reward_terms"]["p"] == REWARD.collision_penalty == -50.0
     assert info["reward_terms"]["s"] == REWARD.no_arrival_penalty
     assert info["cost"] == 1.0
-    assert info["clearance_m"] < 0
+    assert abs(info["clearance_m"]) <= 1e-9  # the UAV stops at the point of contact
     np.testing.assert_allclose(env.batch.pos[0], [128.0, 300.0], atol=1e-9)
     # The first step kept 35 - 22 = 13 m > d_safe: no cost.
     assert rows[0][4]["cost"] == 0.0 and rows[0][4]["clearance_m"] == pytest.approx(13.0)
@@ -383,9 +383,12 @@ def test_info_has_all_reward_terms_every_step():
     rng = np.random.default_rng(0)
     for _ in range(25):
         _, _, _, _, info = env.step(rng.uniform(-1, 1, (4, 2)))
-        assert set(info["reward_terms"]) == set(TERM_NAMES) == {"app", "safe", "mot", "p", "s"}
-        for v in info["reward_terms"].values():
+        terms = {k: v for k, v in info["reward_terms"].items() if not k.startswith("_")}
+        assert set(terms) == set(TERM_NAMES) == {"app", "safe", "mot", "p", "s"}
+        for name, v in terms.items():
             assert v.shape == (4,) and np.all(np.isfinite(v))
+            # Gymnasium's vector masks: False only for sub-envs that were merely reset this step
+            np.testing.assert_array_equal(info["reward_terms"][f"_{name}"], info["_event"])
         for key in ("event", "cost", "clearance_m", "is_success"):
             assert info[key].shape == (4,)
     single = ManeuverEnv("paper-5", max_steps=10)

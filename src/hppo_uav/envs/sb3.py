@@ -46,28 +46,39 @@ class SB3VecEnv(VecEnv):
         assert self._actions is not None, "step_async first"
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         done = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        # Every sub-env's info carries this step's event, reward terms and cost, as the Gymnasium
+        # envs do; a finished one also what SB3 needs to bootstrap and log.
+        events = info["event"].tolist()
+        costs = info["cost"].tolist()
+        terms = [info["reward_terms"][name].tolist() for name in TERM_NAMES]
+        infos: list[dict[str, Any]] = [
+            {"event": EVENT_NAMES[events[i]], "cost": costs[i],
+             "reward_terms": {name: column[i] for name, column in zip(TERM_NAMES, terms, strict=True)}}
+            for i in range(self.num_envs)
+        ]
         for i in np.flatnonzero(done):
             d = infos[i]
             d["terminal_observation"] = info["final_obs"][i]
             d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             d["is_success"] = bool(info["is_success"][i])
-            d["event"] = EVENT_NAMES[int(info["event"][i])]
-            d["reward_terms"] = {name: float(info["reward_terms"][name][i]) for name in TERM_NAMES}
         return obs, reward, done, infos
 
     def close(self) -> None:
         self.venv.close()
 
+    # The sub-envs share one batched env, so attributes and methods are the batch's: get_attr gives
+    # its value once per index, and env_method calls the method once (it acts on the whole batch).
+
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-        return [getattr(self.venv, attr_name) for _ in self._indices(indices)]
+        value = getattr(self.venv, attr_name)
+        return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any) -> list[Any]:
-        method = getattr(self.venv, method_name)
-        return [method(*args, **kwargs) for _ in self._indices(indices)]
+        result = getattr(self.venv, method_name)(*args, **kwargs)
+        return [result for _ in self._indices(indices)]
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False for _ in self._indices(indices)]

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode
 from hppo_uav.envs.vector import ManeuverVectorEnv
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.flight import Flight
-from hppo_uav.world.physics import EVENT_NAMES
+from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 from hppo_uav.world.scenario import Scenario
 
 
@@ -54,7 +54,7 @@ class ManeuverEnv(gym.Env):
         self._record(float(reward[0]))
         one = {
             "event": EVENT_NAMES[int(info["event"][0])],
-            "reward_terms": {k: float(v[0]) for k, v in info["reward_terms"].items()},
+            "reward_terms": {name: float(info["reward_terms"][name][0]) for name in TERM_NAMES},
             "cost": float(info["cost"][0]),
             "clearance_m": float(info["clearance_m"][0]),
             "is_success": bool(info["is_success"][0]),

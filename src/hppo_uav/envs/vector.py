@@ -17,28 +17,39 @@ from gymnasium.vector.utils import batch_space
 from hppo_uav.errors import UserError
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
-from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
+from hppo_uav.world.physics import TERM_NAMES
 from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_layouts, load_scenario, pack_generator
 
 
 def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
     """A WorldConfig from an object, a dict of field values, or None, plus keyword overrides.
-    ``observation="rich"`` alone selects the rich variant (16 rays unless n_rays is given)."""
+
+    ``variant="rich"`` (or ``"paper"``, the default) starts from a named variant of
+    ``WorldConfig.variant``; ``config`` and the other overrides then replace its fields.
+    """
+    overrides = dict(overrides)
+    variant = overrides.pop("variant", None)
     if isinstance(config, WorldConfig):
+        if variant is not None:
+            raise UserError("give either config=WorldConfig(...) or variant=..., not both")
         if not overrides:
             return config
         values = {f: getattr(config, f) for f in config.__dataclass_fields__}
-        values.update(overrides)
-        return WorldConfig.from_dict(values)
-    values = dict(config or {})
+    else:
+        values = {} if variant is None else dict(WorldConfig.variant(variant).__dict__)
+        values.update(config or {})
     values.update(overrides)
-    if values.get("observation") == "rich":
-        return WorldConfig.variant("rich", **{k: v for k, v in values.items() if k != "observation"})
     return WorldConfig.from_dict(values)
 
 
-def observation_bounds(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -> tuple[np.ndarray, np.ndarray]:
+def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """Per-entry bounds of the observation (see ``physics._observe_one`` for the layout)."""
+    arena_length_m, arena_width_m = scenario.arena.length_m, scenario.arena.width_m
+    if isinstance(scenario, GeneratorSpec):
+        threat_speed = scenario.threat_speed_mps if scenario.n_moving else 0.0
+    else:
+        threat_speed = max((math.hypot(t.vx_mps, t.vy_mps) for t in scenario.moving_threats), default=0.0)
+    vel = threat_speed / cfg.max_speed_mps
     n = cfg.n_rays
     # An out-of-bounds final position lies at most one step outside the arena.
     over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
@@ -46,8 +57,8 @@ def observation_bounds(cfg: WorldConfig, arena_length_m: float, arena_width_m: f
     low = [-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
     high = [1 + over_x, 1 + over_y, 1.0, 1.0, 1.0] + [1.0] * n
     if cfg.observation == "rich":
-        low += [-np.inf] * (2 * n)
-        high += [np.inf] * (2 * n)
+        low += [-vel] * (2 * n)
+        high += [vel] * (2 * n)
     low += [0.0, 0.0, -1.0]
     high += [1.0, 1.0, 1.0]
     if cfg.observation == "rich":
@@ -92,7 +103,7 @@ class ManeuverVectorEnv(VectorEnv):
 
         cfg = self.config
         arena = self.scenario.arena
-        low, high = observation_bounds(cfg, arena.length_m, arena.width_m)
+        low, high = observation_bounds(cfg, self.scenario)
         self.single_observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -164,6 +175,9 @@ class ManeuverVectorEnv(VectorEnv):
         actions = np.asarray(actions, dtype=np.float64)
         if actions.shape != (self.num_envs, 2):
             raise ValueError(f"actions must have shape ({self.num_envs}, 2), got {actions.shape}")
+        if not np.isfinite(actions).all():
+            raise ValueError("actions must be finite; got NaN or inf for sub-envs "
+                             + ", ".join(map(str, np.flatnonzero(~np.isfinite(actions).all(axis=1)))))
         mode = self.autoreset_mode
         if mode == AutoresetMode.DISABLED and self._needs_reset.any():
             raise gym.error.ResetNeeded(
@@ -183,15 +197,16 @@ class ManeuverVectorEnv(VectorEnv):
             self._terminated[pending] = False
             self._truncated[pending] = False
         done = self._terminated | self._truncated
-        info = self._info()
+        stepped = active if pending is not None and pending.size else self._all
+        info = self._info(stepped)
         obs = self._out(self._obs)
         if mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in ended:
                 final_obs[i] = obs[i].copy()
+            info["final_info"], info["_final_info"] = self._info(done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
-            info["final_info"], info["_final_info"] = info.copy(), done.copy()
             self._reset_envs(ended)
             obs = self._out(self._obs)
             self._needs_reset[:] = False
@@ -248,14 +263,21 @@ class ManeuverVectorEnv(VectorEnv):
                 self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
                 self.threat_radius, self._engaged, self._avoided, self._obs)
 
-    def _info(self) -> dict[str, Any]:
-        return {
+    def _info(self, mask: np.ndarray) -> dict[str, Any]:
+        """This step's info for every sub-env; ``_key`` masks (Gymnasium's vector convention) are
+        False for sub-envs that were only reset in this step (NEXT_STEP)."""
+        mask = mask.copy()
+        terms = {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)}
+        terms.update({f"_{name}": mask for name in TERM_NAMES})
+        info: dict[str, Any] = {
             "event": self._event.copy(),
-            "reward_terms": {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)},
+            "reward_terms": terms,
             "cost": self._cost.copy(),
             "clearance_m": self._clearance.copy(),
             "is_success": self._event == physics.EV_ARRIVAL,
         }
+        info.update({f"_{key}": mask for key in list(info)})
+        return info
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
         return arr.copy() if self.copy else arr
@@ -264,16 +286,6 @@ class ManeuverVectorEnv(VectorEnv):
     def threats_avoided(self) -> np.ndarray:
         """Threats counted as avoided so far in each sub-env's episode."""
         return self._avoided.sum(axis=1)
-
-    @property
-    def rejected_share(self) -> float:
-        """Share of generated draws the path check rejected so far (nan for fixed maps)."""
-        accepted, rejected = int(self.generator_stats[0]), int(self.generator_stats[1])
-        return rejected / (accepted + rejected) if accepted + rejected else math.nan
-
-    @staticmethod
-    def event_name(code: int) -> str:
-        return EVENT_NAMES[int(code)]
 
 
 def _map_arrays(m: FixedMap, cfg: WorldConfig, k: int) -> tuple:
@@ -285,7 +297,12 @@ def _map_arrays(m: FixedMap, cfg: WorldConfig, k: int) -> tuple:
         tpos[j] = (t.x_m, t.y_m)
         tvel[j] = (t.vx_mps, t.vy_mps)
         trad[j] = t.radius_m
-    speed = cfg.initial_speed_mps if m.speed_mps is None else min(max(m.speed_mps, cfg.min_speed_mps),
-                                                                 cfg.max_speed_mps)
-    heading = math.atan2(math.sin(math.radians(m.heading_deg)), math.cos(math.radians(m.heading_deg)))
+    speed = cfg.initial_speed_mps if m.speed_mps is None else m.speed_mps
+    if not cfg.min_speed_mps <= speed <= cfg.max_speed_mps:
+        raise UserError(f"scenario {m.name}: start.speed_mps {speed:g} lies outside the speed limits "
+                        f"[{cfg.min_speed_mps:g}, {cfg.max_speed_mps:g}] m/s")
+    if math.dist(m.start_xy_m, m.target_xy_m) <= cfg.arrival_radius_m:
+        raise UserError(f"scenario {m.name}: the start lies within the arrival radius "
+                        f"({cfg.arrival_radius_m:g} m) of the target")
+    heading = physics.wrap_angle(math.radians(m.heading_deg))
     return (np.array(m.start_xy_m), speed, heading, np.array(m.target_xy_m), tpos, tvel, trad)

@@ -37,9 +37,11 @@ class RewardConfig:
     """R_s when the episode ends without arrival (the paper prints "5"; read as -5)."""
     time_penalty_per_s: float = 0.001
     """R_s at other times is -time_penalty_per_s * t, t the elapsed time in seconds."""
-    avoid_engage_range_m: float | None = None
-    """A threat is engaged once its edge is closer than this (None: the detection range) and
-    counts as avoided when it is left behind beyond this range, or when the UAV arrives."""
+    avoid_engage_range_m: float = 50.0
+    """The warning band of R_p: a threat is engaged once the UAV comes closer than this to its edge,
+    and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
+    paper; 50 m is 3 s of flight at V_max. (At the full 200 m detection range most threats would pay
+    merely for being flown past at a distance.)"""
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,7 @@ class WorldConfig:
             ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "must be an integer >= 1"),
             ("observation", self.observation in OBSERVATIONS, f"must be one of {', '.join(OBSERVATIONS)}"),
             ("reward.weights", len(self.reward.weights) == 5, "must have 5 numbers"),
+            ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
         ]
         for name, ok, why in checks:
             if not ok:
@@ -128,11 +131,6 @@ class WorldConfig:
     def front_ray_mask(self) -> np.ndarray:
         """Rays within 90 degrees of the heading: l_1..l_3 of R_safe for the paper's six rays."""
         return np.abs(self.ray_offsets_rad) <= math.pi / 2 + 1e-9
-
-    @property
-    def engage_range_m(self) -> float:
-        r = self.reward.avoid_engage_range_m
-        return self.detection_range_m if r is None else float(r)
 
     def observation_size(self) -> int:
         if self.observation == "paper":

@@ -31,7 +31,6 @@ EVENT_NAMES = ("none", "arrival", "collision", "out_of_bounds", "timeout")
 
 # Reward terms (unweighted), in the order of the weights epsilon_1..epsilon_5.
 TERM_NAMES = ("app", "safe", "mot", "p", "s")
-N_TERMS = 5
 
 # Layout of the parameter vector handed to the kernels.
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
@@ -62,7 +61,7 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
     p[P_ARRBONUS] = cfg.reward.arrival_bonus
     p[P_NOARR] = cfg.reward.no_arrival_penalty
     p[P_TIMEPEN] = cfg.reward.time_penalty_per_s
-    p[P_ENGAGE] = cfg.engage_range_m
+    p[P_ENGAGE] = cfg.reward.avoid_engage_range_m
     p[P_RICH] = 1.0 if cfg.observation == "rich" else 0.0
     p[P_ARENA_X] = arena_length_m
     p[P_ARENA_Y] = arena_width_m
@@ -83,6 +82,20 @@ def wrap_angle(a: float) -> float:
     elif a <= -math.pi:
         a += 2.0 * math.pi
     return a
+
+
+@_jit
+def _fold(x: float, u: float, size: float):
+    """Reflect a coordinate x (moving at u) back into [0, size], however far it went: a triangle
+    wave of period 2 size. Returns the folded coordinate and the velocity, its sign flipped when
+    the number of reflections is odd."""
+    if 0.0 <= x <= size:
+        return x, u
+    period = 2.0 * size
+    m = x - period * math.floor(x / period)
+    if m > size:
+        return period - m, -u
+    return m, u
 
 
 @_jit
@@ -231,13 +244,14 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
 @_jit
 def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
-    """After a reset of env i: zero the avoidance bookkeeping, mark the threats already in
-    engagement range, and write the first observation."""
+    """After a reset of env i: clear the avoidance bookkeeping and write the first observation.
+    A threat whose edge is already within the engage range at the start never pays R_p: the UAV
+    did not fly up to it (it is marked avoided without a reward)."""
     for k in range(threat_radius.shape[1]):
-        avoided[i, k] = False
         rad = threat_radius[i, k]
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
-        engaged[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
+        engaged[i, k] = False
+        avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
     _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                  threat_pos, threat_vel, threat_radius, obs)
 
@@ -268,46 +282,16 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
     v1 = min(P[P_VMAX], max(P[P_VMIN], v + a * dt))
     b1 = wrap_angle(b + w * dt)
 
-    # Threats: swept contact in each threat's frame, then move them (reflecting at the border).
-    s_hit = _NO_HIT
-    min_clear = np.inf
+    # First contact along the step: with a threat (swept, in each threat's frame), with the arrival
+    # circle, with the arena border. The earliest ends the episode (a tie counts as a collision).
     n_threats = threat_radius.shape[1]
+    s_hit = _NO_HIT
     for k in range(n_threats):
         rad = threat_radius[i, k]
-        if rad <= 0.0:
-            continue
-        cx = threat_pos[i, k, 0]
-        cy = threat_pos[i, k, 1]
-        ux = threat_vel[i, k, 0]
-        uy = threat_vel[i, k, 1]
-        rx = x0 - cx
-        ry = y0 - cy
-        rdx = dx - ux * dt
-        rdy = dy - uy * dt
-        s = segment_first_contact(rx, ry, rdx, rdy, rad)
-        if s < s_hit:
-            s_hit = s
-        min_clear = min(min_clear, segment_min_distance(rx, ry, rdx, rdy) - rad)
-        if ux != 0.0 or uy != 0.0:
-            nx = cx + ux * dt
-            ny = cy + uy * dt
-            if nx < 0.0:
-                nx = -nx
-                ux = -ux
-            elif nx > ax:
-                nx = 2.0 * ax - nx
-                ux = -ux
-            if ny < 0.0:
-                ny = -ny
-                uy = -uy
-            elif ny > ay:
-                ny = 2.0 * ay - ny
-                uy = -uy
-            threat_pos[i, k, 0] = nx
-            threat_pos[i, k, 1] = ny
-            threat_vel[i, k, 0] = ux
-            threat_vel[i, k, 1] = uy
-
+        if rad > 0.0:
+            s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
+                                      dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
+            s_hit = min(s_hit, s)
     tx = target[i, 0]
     ty = target[i, 1]
     s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
@@ -332,8 +316,24 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
         ev = EV_ARRIVAL
         s_end = s_arr
     elif s_out <= 1.0:
-        ev = EV_OUT_OF_BOUNDS
-        s_end = 1.0  # the UAV is out: keep the full step so the position shows it
+        ev = EV_OUT_OF_BOUNDS  # the UAV is out: keep the full step so the position shows it
+
+    # Closest approach over the part of the step actually flown (the cost), then move the threats
+    # over the whole step, folding their path back into the arena at the border (a reflection).
+    min_clear = np.inf
+    for k in range(n_threats):
+        rad = threat_radius[i, k]
+        if rad <= 0.0:
+            continue
+        ux = threat_vel[i, k, 0]
+        uy = threat_vel[i, k, 1]
+        min_clear = min(min_clear, segment_min_distance(
+            x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
+            s_end * (dx - ux * dt), s_end * (dy - uy * dt)) - rad)
+        if ux != 0.0 or uy != 0.0:
+            threat_pos[i, k, 0], threat_vel[i, k, 0] = _fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
+            threat_pos[i, k, 1], threat_vel[i, k, 1] = _fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
+
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
     pos[i, 0] = x1
@@ -360,17 +360,13 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
     else:
         engage = P[P_ENGAGE]
         for k in range(n_threats):
-            rad = threat_radius[i, k]
-            if rad <= 0.0 or avoided[i, k]:
+            if threat_radius[i, k] <= 0.0 or avoided[i, k]:
                 continue
-            edge = math.hypot(x1 - threat_pos[i, k, 0], y1 - threat_pos[i, k, 1]) - rad
-            if ev == EV_ARRIVAL:
-                if engaged[i, k] or edge < engage:
-                    avoided[i, k] = True
-                    r_p += P[P_AVOID]
-            elif edge < engage:
+            edge = math.hypot(x1 - threat_pos[i, k, 0], y1 - threat_pos[i, k, 1]) - threat_radius[i, k]
+            if edge < engage:
                 engaged[i, k] = True
-            elif engaged[i, k]:
+            # An engaged threat is avoided when left behind beyond the engage range, or on arrival.
+            if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
                 avoided[i, k] = True
                 r_p += P[P_AVOID]
     if ev == EV_ARRIVAL:
