@@ -110,7 +110,7 @@ def main() -> None:
           f"{cpu} CPUs, {platform.processor() or platform.machine()}, Python {platform.python_version()}")
     print("each cell: env-steps/s (ratio to the naive loop of the same scenario: numba off, 64 single envs "
           "stepped one at a time, random actions)")
-    header = "| scenario | mean episode (steps) | naive loop | " + " | ".join(f"batch {n}" for n in BATCHES)
+    header = "| scenario | mean episode (steps, batch 4096) | naive loop | " + " | ".join(f"batch {n}" for n in BATCHES)
     print(header + " |")
     print("|" + "---|" * (len(BATCHES) + 3))
     for name, per_batch in results.items():

@@ -102,8 +102,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from hppo_uav.viz.render import save_gif, save_png
 
     episodes = _positive(args.episodes, "--episodes")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a folder")
     env = ManeuverEnv(args.scenario)
-    out = _writable_dir(Path(args.out), "--out")
     ctl = _controller("greedy", env.config)
     console = Console(stderr=True)
     with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
@@ -111,6 +113,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         task = bar.add_task(f"test episodes on {env.scenario.name}", total=episodes)
         result = evaluate(env, ctl, episodes, seed=args.seed, progress=lambda j: bar.update(task, completed=j))
     flight = fly(env, ctl, seed=args.seed)
+    _writable_dir(out, "--out")
     png = save_png(flight, out / "demo.png")
     gif = save_gif(flight, out / "demo.gif")
     if args.json:
@@ -149,10 +152,10 @@ def _cmd_render(args: argparse.Namespace) -> int:
     if args.fps < 1:
         raise UserError(f"--fps must be >= 1, got {args.fps}")
     env = ManeuverEnv(args.scenario)
+    flight = fly(env, _controller(args.controller, env.config), seed=args.seed)
     for path in (png_path, gif_path):
         if path is not None:
             _writable_dir(path.parent, "--out" if path is png_path else "--gif")
-    flight = fly(env, _controller(args.controller, env.config), seed=args.seed)
     written = [save_png(flight, png_path)]
     if gif_path is not None:
         written.append(save_gif(flight, gif_path, fps=args.fps))
@@ -220,8 +223,10 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
               f"{'a path exists' if ok else 'NO path from start to target'} at t = 0 "
               f"(10 m grid, 10 m margin)")
         return 0 if ok else 1
+    stats = rejection_stats(scenario, 20, seed=0)
     print(f"{args.file}: valid generator '{scenario.name}', {scenario.n_static} static + "
-          f"{scenario.n_moving} moving threats")
+          f"{scenario.n_moving} moving threats; 20 solvable layouts drawn, "
+          f"{100 * stats['rejected_share']:.0f} % of draws rejected")
     return 0
 
 
@@ -241,6 +246,10 @@ def main(argv: list[str] | None = None) -> int:
         return handlers[args.command](args)
     except UserError as exc:
         print(f"hppo-uav: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # an output that cannot be written
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"hppo-uav: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("hppo-uav: interrupted", file=sys.stderr)

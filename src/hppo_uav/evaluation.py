@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from hppo_uav.envs.single import ManeuverEnv
-from hppo_uav.rollout import Controller
+from hppo_uav.rollout import Controller, fly
 from hppo_uav.stats import wilson_interval
 from hppo_uav.world.physics import EVENT_NAMES
 
@@ -47,17 +46,9 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
     events: Counter[str] = Counter({name: 0 for name in EVENT_NAMES[1:]})
     ranges, times, decision = [], [], []
     for j in range(episodes):
-        obs, _ = env.reset(seed=seed + j)
-        while True:
-            t0 = time.perf_counter()
-            action = np.asarray(controller(obs[None, :]), dtype=np.float64)[0]
-            decision.append(time.perf_counter() - t0)
-            obs, _, terminated, truncated, info = env.step(action)
-            if terminated or truncated:
-                break
-        events[info["event"]] += 1
-        if info["event"] == "arrival":
-            flight = env.flight()
+        flight = fly(env, controller, seed=seed + j, decision_times=decision)
+        events[flight.event] += 1
+        if flight.event == "arrival":
             ranges.append(flight.path_length_m)
             times.append(flight.flight_time_s)
         if progress is not None:

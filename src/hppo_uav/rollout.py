@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -13,11 +14,16 @@ Controller = Callable[[np.ndarray], np.ndarray]
 """Maps a batch of observations (N, D) to actions (N, 2) in [-1, 1]."""
 
 
-def fly(env: ManeuverEnv, controller: Controller, seed: int | None = None) -> Flight:
-    """Reset env with seed, fly controller until the episode ends, return the recorded flight."""
+def fly(env: ManeuverEnv, controller: Controller, seed: int | None = None,
+        decision_times: list[float] | None = None) -> Flight:
+    """Reset env with seed, fly controller until the episode ends, return the recorded flight.
+    If ``decision_times`` is given, the wall time of each controller call is appended to it (s)."""
     obs, _ = env.reset(seed=seed)
     while True:
+        t0 = time.perf_counter()
         action = np.asarray(controller(obs[None, :]), dtype=np.float64)[0]
+        if decision_times is not None:
+            decision_times.append(time.perf_counter() - t0)
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             return env.flight()

@@ -23,13 +23,13 @@ class GreedyAvoidController:
         off = config.ray_offsets_rad
         self._ray_dir = np.stack([np.cos(off), np.sin(off)], axis=1)  # body frame
         self._front = np.abs(off) <= np.pi / 3 + 1e-9
-        n = config.n_rays
-        self._phi = 5 + n * (3 if config.observation == "rich" else 1) + 2
+        layout = config.observation_layout()
+        self._rays = layout["rays"]
+        self._phi = layout["target"].start + 2
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
-        n = self.config.n_rays
-        rays = obs[:, 5:5 + n]
+        rays = obs[:, self._rays]
         phi = obs[:, self._phi] * np.pi
         heading = obs[:, 3] * np.pi
         want = np.stack([np.cos(phi), np.sin(phi)], axis=1)

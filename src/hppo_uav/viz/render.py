@@ -337,20 +337,25 @@ class _PaletteMap:
         extra = np.asarray(spread.getpalette() or [0, 0, 0], dtype=np.uint8).reshape(-1, 3)[used]
         merged = np.unique(np.concatenate([top, _packed(extra)]))[:256]
         self.palette = np.stack([(merged >> 16) & 255, (merged >> 8) & 255, merged & 255], axis=1)
-        self._lut = np.full(1 << 24, -1, dtype=np.int16)
+        self._known = np.zeros(0, dtype=np.int32)  # colours seen so far (sorted) and their entries
+        self._entry = np.zeros(0, dtype=np.uint8)
 
     def indices(self, rgb: np.ndarray) -> np.ndarray:
         """The palette index of every pixel of an (H, W, 3) uint8 frame."""
-        packed = _packed(rgb)
-        idx = self._lut[packed]
-        missing = idx < 0
-        if missing.any():
-            new = np.unique(packed[missing])
+        colours, inverse = np.unique(_packed(rgb).ravel(), return_inverse=True)
+        at = np.searchsorted(self._known, colours)
+        hit = at < len(self._known)
+        hit[hit] = self._known[at[hit]] == colours[hit]
+        new = colours[~hit]
+        if new.size:
             cols = np.stack([(new >> 16) & 255, (new >> 8) & 255, new & 255], axis=1)
             d = ((cols[:, None, :] - self.palette[None, :, :]) ** 2).sum(axis=2)
-            self._lut[new] = d.argmin(axis=1)
-            idx = self._lut[packed]
-        return idx.astype(np.uint8)
+            known = np.concatenate([self._known, new])
+            entry = np.concatenate([self._entry, d.argmin(axis=1).astype(np.uint8)])
+            order = np.argsort(known)
+            self._known, self._entry = known[order], entry[order]
+        entries = self._entry[np.searchsorted(self._known, colours)]
+        return entries[inverse].reshape(rgb.shape[:2])
 
     def image(self, rgb: np.ndarray) -> Image.Image:
         im = Image.fromarray(self.indices(rgb))  # "L", made "P" by putpalette

@@ -132,10 +132,23 @@ class WorldConfig:
         """Rays within 90 degrees of the heading: l_1..l_3 of R_safe for the paper's six rays."""
         return np.abs(self.ray_offsets_rad) <= math.pi / 2 + 1e-9
 
+    def observation_layout(self) -> dict[str, slice]:
+        """Where each part of the observation lies (written by ``physics._observe_one``):
+        ``own`` x, y, v, heading, t; ``rays``; ``ray_velocities`` (rich only; forward, left per ray);
+        ``target`` xt, yt, bearing; ``target_distance`` (rich only)."""
+        n = self.n_rays
+        rich = self.observation == "rich"
+        j = 5 + n * (3 if rich else 1)
+        layout = {"own": slice(0, 5), "rays": slice(5, 5 + n)}
+        if rich:
+            layout["ray_velocities"] = slice(5 + n, j)
+        layout["target"] = slice(j, j + 3)
+        if rich:
+            layout["target_distance"] = slice(j + 3, j + 4)
+        return layout
+
     def observation_size(self) -> int:
-        if self.observation == "paper":
-            return 5 + self.n_rays + 3
-        return 5 + 3 * self.n_rays + 4
+        return max(part.stop for part in self.observation_layout().values())
 
     @classmethod
     def variant(cls, name: str, **overrides: Any) -> WorldConfig:

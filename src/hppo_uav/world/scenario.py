@@ -13,6 +13,7 @@ the field of any malformed entry.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ import yaml
 
 from hppo_uav.errors import UserError
 from hppo_uav.stats import wilson_interval
-from hppo_uav.world.physics import wrap_angle
+from hppo_uav.world.physics import segment_min_distance, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -98,6 +99,11 @@ class GeneratorSpec:
 
 Scenario = FixedMap | GeneratorSpec
 
+MAX_THREATS = 500
+"""Most threats of each kind a scenario file may ask for."""
+MAX_GRID = 10_000
+"""Most path-check cells along the longer side of the arena."""
+
 PRESETS: dict[str, GeneratorSpec] = {
     "paper-5": GeneratorSpec(n_static=4, n_moving=1, name="paper-5"),
     "paper-10": GeneratorSpec(n_static=7, n_moving=3, name="paper-10"),
@@ -135,28 +141,6 @@ def pack_generator(spec: GeneratorSpec, initial_speed_mps: float) -> np.ndarray:
 
 
 @nb.njit(cache=True, nogil=True)
-def _trivially_connected(centres, radii, arena_x, arena_y, margin) -> bool:
-    """True when the inflated discs are pairwise disjoint and each touches at most one side of the
-    arena: then no chain of discs can cut the arena, and free space is connected."""
-    n = radii.shape[0]
-    for k in range(n):
-        if radii[k] <= 0.0:
-            continue
-        reach = radii[k] + margin
-        x = centres[k, 0]
-        y = centres[k, 1]
-        sides = (x - reach < 0.0) + (x + reach > arena_x) + (y - reach < 0.0) + (y + reach > arena_y)
-        if sides > 1:
-            return False
-        for m in range(k + 1, n):
-            if radii[m] <= 0.0:
-                continue
-            if math.hypot(x - centres[m, 0], y - centres[m, 1]) < reach + radii[m] + margin:
-                return False
-    return True
-
-
-@nb.njit(cache=True, nogil=True)
 def _find(parent, a):
     while parent[a] != a:
         parent[a] = parent[parent[a]]
@@ -166,12 +150,14 @@ def _find(parent, a):
 
 @nb.njit(cache=True, nogil=True)
 def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) -> bool:
-    """Is there a 4-connected chain of free grid cells from the start's cell to the target's cell?
+    """Can the start reach the target keeping ``margin`` from every circle? Decided on a grid.
 
     A cell is free when its centre keeps radius + margin from every circle (radius 0: empty slot).
-    Consecutive free centres are one cell apart, so the polyline through them keeps at least
-    margin - cell^2 / (8 (R + margin)) from every threat edge. The start and the target must
-    themselves keep radius + margin from every circle.
+    The start and the target must themselves keep radius + margin from every circle; each joins the
+    grid at a free cell among its own and the eight around it whose centre it reaches in a straight
+    line with the margin kept. Between cells the path is a 4-connected chain of free cells: their
+    centres are one cell apart, so the polyline through them keeps at least
+    margin - cell^2 / (8 (R + margin)) from every threat edge.
 
     The grid is never drawn: each column's blocked rows are intervals (one per circle), their
     complement is a few free runs, and runs of neighbouring columns that share a row are joined
@@ -184,8 +170,6 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
             if (math.hypot(sx - centres[k, 0], sy - centres[k, 1]) < reach
                     or math.hypot(tx - centres[k, 0], ty - centres[k, 1]) < reach):
                 return False
-    if _trivially_connected(centres, radii, arena_x, arena_y, margin):
-        return True
     # Cells whose centre lies inside the arena: centre (i + 0.5) cell <= arena size.
     nx = max(1, int(math.floor(arena_x / cell + 0.5)))
     ny = max(1, int(math.floor(arena_y / cell + 0.5)))
@@ -255,21 +239,45 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
                 a += 1
             else:
                 b += 1
-    si = min(nx - 1, max(0, int(sx / cell)))
-    sj = min(ny - 1, max(0, int(sy / cell)))
-    ti = min(nx - 1, max(0, int(tx / cell)))
-    tj = min(ny - 1, max(0, int(ty / cell)))
-    start_run = -1
-    for q in range(first[si], first[si + 1]):
-        if run_lo[q] <= sj <= run_hi[q]:
-            start_run = q
-    target_run = -1
-    for q in range(first[ti], first[ti + 1]):
-        if run_lo[q] <= tj <= run_hi[q]:
-            target_run = q
-    if start_run < 0 or target_run < 0:
-        return False
-    return _find(parent, start_run) == _find(parent, target_run)
+    # The start and the target join the grid through the free cells among their own cell and its
+    # eight neighbours whose centre they can reach in a straight line with the margin kept.
+    start_roots = np.full(9, -1, dtype=np.int64)
+    _entry_roots(sx, sy, centres, radii, margin, cell, nx, ny, first, run_lo, run_hi, parent, start_roots)
+    target_roots = np.full(9, -2, dtype=np.int64)
+    _entry_roots(tx, ty, centres, radii, margin, cell, nx, ny, first, run_lo, run_hi, parent, target_roots)
+    for a in range(9):
+        if start_roots[a] >= 0:
+            for b in range(9):
+                if start_roots[a] == target_roots[b]:
+                    return True
+    return False
+
+
+@nb.njit(cache=True, nogil=True)
+def _entry_roots(px, py, centres, radii, margin, cell, nx, ny, first, run_lo, run_hi, parent, out) -> None:
+    """Union-find roots of the free cells next to point p that p reaches in a straight line."""
+    pi = min(nx - 1, max(0, int(px / cell)))
+    pj = min(ny - 1, max(0, int(py / cell)))
+    m = 0
+    for ci in range(max(0, pi - 1), min(nx, pi + 2)):
+        for cj in range(max(0, pj - 1), min(ny, pj + 2)):
+            run = -1
+            for q in range(first[ci], first[ci + 1]):
+                if run_lo[q] <= cj <= run_hi[q]:
+                    run = q
+            if run < 0:
+                continue
+            gx = (ci + 0.5) * cell
+            gy = (cj + 0.5) * cell
+            clear = True
+            for k in range(radii.shape[0]):
+                if radii[k] > 0.0 and segment_min_distance(px - centres[k, 0], py - centres[k, 1],
+                                                           gx - px, gy - py) < radii[k] + margin:
+                    clear = False
+                    break
+            if clear:
+                out[m] = _find(parent, run)
+                m += 1
 
 
 LAYOUT_BLOCK = 1024
@@ -532,7 +540,14 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:
-    Path(path).write_text(yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
+    """Write the scenario as YAML; the file appears whole or not at all (temp file, then rename)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    try:
+        tmp.write_text(yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def map_is_solvable(m: FixedMap, margin_m: float = 10.0, cell_m: float = 10.0) -> bool:
@@ -570,9 +585,9 @@ class _Reader:
             if default is ...:
                 self.fail(full, "is missing")
             return default
-        v = parent[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            self.fail(full, f"must be a finite number, got {v!r}")
+        v = _as_number(parent[key])
+        if v is None or not math.isfinite(v):
+            self.fail(full, f"must be a finite number, got {parent[key]!r}")
         if positive and v <= 0:
             self.fail(full, f"must be > 0, got {v!r}")
         if lo is not None and v < lo:
@@ -581,11 +596,11 @@ class _Reader:
             self.fail(full, f"must be <= {hi:g}, got {v!r}")
         return float(v)
 
-    def integer(self, parent: dict, key: str, path: str, default: int, lo: int = 0) -> int:
+    def integer(self, parent: dict, key: str, path: str, default: int, lo: int = 0, hi: int = 10**9) -> int:
         full = _join(path, key)
         v = parent.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            self.fail(full, f"must be an integer >= {lo}, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            self.fail(full, f"must be an integer in [{lo}, {hi}], got {v!r}")
         return int(v)
 
     def interval(self, parent: dict, key: str, path: str, default: tuple[float, float],
@@ -594,16 +609,29 @@ class _Reader:
         if key not in parent:
             return default
         v = parent[key]
-        if (not isinstance(v, (list, tuple)) or len(v) != 2
-                or any(isinstance(e, bool) or not isinstance(e, (int, float)) or not math.isfinite(e)
-                       for e in v)):
+        pair = [_as_number(e) for e in v] if isinstance(v, (list, tuple)) and len(v) == 2 else None
+        if pair is None or any(e is None or not math.isfinite(e) for e in pair):
             self.fail(full, f"must be a pair of numbers [low, high], got {v!r}")
-        a, b = float(v[0]), float(v[1])
+        a, b = pair
         if a > b:
             self.fail(full, f"low must not exceed high, got {v!r}")
         if a < lo or b > hi:
             self.fail(full, f"must lie within [{lo:g}, {hi:g}], got {v!r}")
         return (a, b)
+
+
+def _as_number(v: Any) -> float | None:
+    """A YAML number as float; also a string that reads as one (YAML 1.1 loads 1e3 as a string)."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, (int, float)):
+        return float(v)
+    if isinstance(v, str):
+        try:
+            return float(v)
+        except ValueError:
+            return None
+    return None
 
 
 def _join(path: str, key: str) -> str:
@@ -635,6 +663,8 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
         items = data.get(key, []) or []
         if not isinstance(items, list):
             r.fail(key, f"must be a list, got {type(items).__name__}")
+        if len(items) > MAX_THREATS:
+            r.fail(key, f"has {len(items)} threats, more than {MAX_THREATS}")
         allowed = {"x_m", "y_m", "radius_m"} | ({"vx_mps", "vy_mps"} if moving else set())
         out = []
         for j, item in enumerate(items):
@@ -679,8 +709,8 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     if radius[0] <= 0:
         r.fail("radius_m", f"must be > 0, got {list(radius)!r}")
     spec = GeneratorSpec(
-        n_static=r.integer(data, "static_threats", "", base.n_static),
-        n_moving=r.integer(data, "moving_threats", "", base.n_moving),
+        n_static=r.integer(data, "static_threats", "", base.n_static, hi=MAX_THREATS),
+        n_moving=r.integer(data, "moving_threats", "", base.n_moving, hi=MAX_THREATS),
         radius_range_m=radius,
         threat_speed_mps=r.number(data, "threat_speed_mps", "", base.threat_speed_mps, lo=0),
         start_box_m=box("start_box", base.start_box_m),
@@ -689,9 +719,10 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
         target_clearance_m=r.number(data, "target_clearance_m", "", base.target_clearance_m, lo=0),
         heading_jitter_deg=r.number(data, "heading_jitter_deg", "", base.heading_jitter_deg, lo=0, hi=180),
         path_margin_m=r.number(data, "path_margin_m", "", base.path_margin_m, lo=0),
-        grid_cell_m=r.number(data, "grid_cell_m", "", base.grid_cell_m, positive=True),
-        max_threat_redraws=r.integer(data, "max_threat_redraws", "", base.max_threat_redraws, lo=1),
-        max_draws=r.integer(data, "max_draws", "", base.max_draws, lo=1),
+        grid_cell_m=r.number(data, "grid_cell_m", "", base.grid_cell_m, positive=True,
+                             lo=max(arena.length_m, arena.width_m) / MAX_GRID),
+        max_threat_redraws=r.integer(data, "max_threat_redraws", "", base.max_threat_redraws, lo=1, hi=100_000),
+        max_draws=r.integer(data, "max_draws", "", base.max_draws, lo=1, hi=1_000_000),
         arena=arena,
         name=name,
     )
