@@ -224,7 +224,7 @@ def test_observation_rays_match_shapely(oracle_cases):
     env = ManeuverVectorEnv(8, "paper-15", seed=3)
     cfg = env.config
     offsets = cfg.ray_offsets_rad
-    assert np.allclose(np.rad2deg(offsets), [0, 60, 120, -180, -120, -60])
+    assert np.allclose(np.rad2deg(offsets), [0, 60, 120, 180, -120, -60])
     rng = np.random.default_rng(5)
     env.reset()
     n_checked = 0

@@ -272,7 +272,12 @@ def test_single_env_reward_is_weighted_sum(seed, actions):
     for a in actions[:, 0]:
         _, r, term, trunc, info = env.step(a)
         terms = np.array([info["reward_terms"][k] for k in TERM_NAMES])
-        assert r == np.float32(r)  # the single env reports the float32 reward as a Python float
-        np.testing.assert_allclose(r, terms @ w, rtol=1e-5, atol=1e-4)
+        # The single env reports the batch's float32 reward as a Python float: exactly a float32 value.
+        assert type(r) is float and float(np.float32(r)) == r
+        # The terms are float32 roundings of the float64 terms the reward was summed from, and the
+        # reward is itself rounded to float32: both within a few float32 ulps of the weighted sum.
+        want = float(terms @ w)
+        tol = 4 * np.finfo(np.float32).eps * (float(np.abs(terms * w).sum()) + abs(want)) + 1e-30
+        assert abs(r - want) <= tol, (r, want, terms)
         if term or trunc:
             break

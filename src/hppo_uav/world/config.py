@@ -120,7 +120,7 @@ class WorldConfig:
         """
         n = self.n_rays
         if self.fov_deg >= 360.0:
-            deg = (np.arange(n) * 360.0 / n + 180.0) % 360.0 - 180.0
+            deg = 180.0 - (180.0 - np.arange(n) * 360.0 / n) % 360.0  # in (-180, 180]
         elif n == 1:
             deg = np.zeros(1)
         else:
