@@ -258,6 +258,11 @@ def _entry_roots(px, py, centres, radii, margin, cell, nx, ny, first, run_lo, ru
     """Union-find roots of the free cells next to point p that p reaches in a straight line."""
     pi = min(nx - 1, max(0, int(px / cell)))
     pj = min(ny - 1, max(0, int(py / cell)))
+    # The nine candidate segments lie within 2 cells of p: threats beyond that cannot block them.
+    near = False
+    for k in range(radii.shape[0]):
+        if radii[k] > 0.0 and math.hypot(px - centres[k, 0], py - centres[k, 1]) < radii[k] + margin + 2.0 * cell:
+            near = True
     m = 0
     for ci in range(max(0, pi - 1), min(nx, pi + 2)):
         for cj in range(max(0, pj - 1), min(ny, pj + 2)):
@@ -270,7 +275,7 @@ def _entry_roots(px, py, centres, radii, margin, cell, nx, ny, first, run_lo, ru
             gx = (ci + 0.5) * cell
             gy = (cj + 0.5) * cell
             clear = True
-            for k in range(radii.shape[0]):
+            for k in range(radii.shape[0] if near else 0):
                 if radii[k] > 0.0 and segment_min_distance(px - centres[k, 0], py - centres[k, 1],
                                                            gx - px, gy - py) < radii[k] + margin:
                     clear = False
