@@ -221,7 +221,7 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         ok = map_is_solvable(scenario)
         print(f"{args.file}: valid fixed map '{scenario.name}', {scenario.n_threats} threats; "
               f"{'a path exists' if ok else 'NO path from start to target'} at t = 0 "
-              f"(10 m grid, 10 m margin)")
+              f"({GeneratorSpec.grid_cell_m:g} m grid, {GeneratorSpec.path_margin_m:g} m margin)")
         return 0 if ok else 1
     stats = rejection_stats(scenario, 20, seed=0)
     print(f"{args.file}: valid generator '{scenario.name}', {scenario.n_static} static + "

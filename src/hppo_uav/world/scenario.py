@@ -287,6 +287,9 @@ def _entry_roots(px, py, centres, radii, margin, cell, nx, ny, first, run_lo, ru
 
 LAYOUT_BLOCK = 1024
 """Uniform numbers drawn from a sub-env's Generator for each new layout (more if it runs out)."""
+PARALLEL_MIN_LAYOUTS = 8
+"""Layouts drawn at once from which the draws run on all cores. Lower than the kernels' 64 envs:
+a layout costs tens of microseconds, a step of one env about one."""
 _OK, _FAILED, _RAN_OUT = 0, 1, 2
 
 
@@ -396,7 +399,7 @@ def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray
         rngs[i].random(out=u[j])
     counts = np.zeros((m, 3), dtype=np.int64)
     status = np.zeros(m, dtype=np.int8)
-    kernel = _draw_batch if m >= 8 else _draw_batch_serial
+    kernel = _draw_batch if m >= PARALLEL_MIN_LAYOUTS else _draw_batch_serial
     arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
     kernel(u, idx, g, *arrays, counts, status)
     for j in np.flatnonzero(status == _RAN_OUT):
@@ -555,7 +558,8 @@ def save_scenario(scenario: Scenario, path: str | Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def map_is_solvable(m: FixedMap, margin_m: float = 10.0, cell_m: float = 10.0) -> bool:
+def map_is_solvable(m: FixedMap, margin_m: float = GeneratorSpec.path_margin_m,
+                    cell_m: float = GeneratorSpec.grid_cell_m) -> bool:
     """The generator's path check applied to a fixed map's layout at t = 0."""
     threats = m.static_threats + m.moving_threats
     centres = np.array([[t.x_m, t.y_m] for t in threats], dtype=float).reshape(-1, 2)
