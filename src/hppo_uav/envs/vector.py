@@ -183,29 +183,29 @@ class ManeuverVectorEnv(VectorEnv):
             raise gym.error.ResetNeeded(
                 "sub-envs " + ", ".join(map(str, np.flatnonzero(self._needs_reset)))
                 + " ended; reset them with reset(options={'reset_mask': ...})")
-        pending = np.flatnonzero(self._needs_reset) if mode == AutoresetMode.NEXT_STEP else None
-        active = self._all if pending is None or pending.size == 0 else ~self._needs_reset
+        pending = np.flatnonzero(self._needs_reset) if mode == AutoresetMode.NEXT_STEP else np.zeros(0, np.int64)
+        active = ~self._needs_reset if pending.size else self._all
         p = self
         self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed, p.heading,
                             p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
                             p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
                             p._terminated, p._truncated, p._event, p._clearance)
-        if pending is not None and pending.size:
+        if pending.size:
             self._reset_envs(pending)
             for arr in (self._reward, self._terms, self._cost, self._event, self._clearance):
                 arr[pending] = 0
             self._terminated[pending] = False
             self._truncated[pending] = False
         done = self._terminated | self._truncated
-        stepped = active if pending is not None and pending.size else self._all
-        info = self._info(stepped)
+        values = self._info_values()
+        info = _with_masks(values, active)
         obs = self._out(self._obs)
         if mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in ended:
                 final_obs[i] = obs[i].copy()
-            info["final_info"], info["_final_info"] = self._info(done), done.copy()
+            info["final_info"], info["_final_info"] = _with_masks(values, done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             self._reset_envs(ended)
             obs = self._out(self._obs)
@@ -213,9 +213,6 @@ class ManeuverVectorEnv(VectorEnv):
         else:
             self._needs_reset[:] = done
         return obs, self._reward.copy(), self._terminated.copy(), self._truncated.copy(), info
-
-    def close_extras(self, **kwargs: Any) -> None:
-        pass
 
     # -- internals -----------------------------------------------------------------------------
 
@@ -263,21 +260,15 @@ class ManeuverVectorEnv(VectorEnv):
                 self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
                 self.threat_radius, self._engaged, self._avoided, self._obs)
 
-    def _info(self, mask: np.ndarray) -> dict[str, Any]:
-        """This step's info for every sub-env; ``_key`` masks (Gymnasium's vector convention) are
-        False for sub-envs that were only reset in this step (NEXT_STEP)."""
-        mask = mask.copy()
-        terms = {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)}
-        terms.update({f"_{name}": mask for name in TERM_NAMES})
-        info: dict[str, Any] = {
+    def _info_values(self) -> dict[str, Any]:
+        """This step's info values for every sub-env (copies of the output buffers)."""
+        return {
             "event": self._event.copy(),
-            "reward_terms": terms,
+            "reward_terms": {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)},
             "cost": self._cost.copy(),
             "clearance_m": self._clearance.copy(),
             "is_success": self._event == physics.EV_ARRIVAL,
         }
-        info.update({f"_{key}": mask for key in list(info)})
-        return info
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
         return arr.copy() if self.copy else arr
@@ -286,6 +277,17 @@ class ManeuverVectorEnv(VectorEnv):
     def threats_avoided(self) -> np.ndarray:
         """Threats counted as avoided so far in each sub-env's episode."""
         return self._avoided.sum(axis=1)
+
+
+def _with_masks(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+    """Gymnasium's vector info: each key with its ``_key`` mask (here False for sub-envs that were
+    only reset in this step), nested dicts alike. The value arrays are shared, not copied."""
+    mask = mask.copy()
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        out[key] = _with_masks(value, mask) if isinstance(value, dict) else value
+        out[f"_{key}"] = mask
+    return out
 
 
 def _map_arrays(m: FixedMap, cfg: WorldConfig, k: int) -> tuple:

@@ -263,6 +263,7 @@ def _entry_roots(px, py, centres, radii, margin, cell, nx, ny, first, run_lo, ru
     for k in range(radii.shape[0]):
         if radii[k] > 0.0 and math.hypot(px - centres[k, 0], py - centres[k, 1]) < radii[k] + margin + 2.0 * cell:
             near = True
+            break
     m = 0
     for ci in range(max(0, pi - 1), min(nx, pi + 2)):
         for cj in range(max(0, pj - 1), min(ny, pj + 2)):
