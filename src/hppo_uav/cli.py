@@ -1,6 +1,8 @@
 """The ``hppo-uav`` command line.
 
     hppo-uav demo                       the main job on shipped defaults (a flight, a table, pictures)
+    hppo-uav train --algo hppo|ppo --scenario paper-5 --steps N --seed S --out DIR [--resume]
+    hppo-uav evaluate RUN_OR_CHECKPOINT --scenario paper-5 --episodes N [--json]
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav scenario stats|sample|check ...
 
@@ -34,9 +36,34 @@ def _build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="fly the shipped default on a preset: a table, a PNG and a GIF")
     d.add_argument("--scenario", default="paper-5", help="preset name or scenario YAML (default paper-5)")
     d.add_argument("--episodes", type=int, default=100, help="test episodes (default 100)")
-    d.add_argument("--seed", type=int, default=0, help="seed of the first test episode (default 0)")
+    d.add_argument("--seed", type=int, default=0, help="first test seed, counted from the test-seed base (default 0)")
     d.add_argument("--out", default="out", help="folder for demo.png and demo.gif (default ./out)")
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    d.add_argument("--controller", choices=("shipped", *CONTROLLERS), default="shipped",
+                   help="shipped (the trained H-PPO policy of the preset, default), greedy or straight")
+
+    t = sub.add_parser("train", help="train H-PPO or flat PPO; metrics to CSV and TensorBoard, checkpoints")
+    t.add_argument("--algo", choices=("hppo", "ppo"), default="hppo", help="hppo (two levels) or ppo (flat)")
+    t.add_argument("--scenario", default="paper-5", help="preset name or scenario YAML (default paper-5)")
+    t.add_argument("--steps", type=int, default=None, help="environment steps (default: the paper's budget)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default=None, help="run folder (default runs/ALGO-SCENARIO-sSEED)")
+    t.add_argument("--config", default=None, help="YAML or JSON file of TrainConfig settings")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="one setting, e.g. low.learning_rate=1e-4 or world.max_speed_mps=20 (repeatable)")
+    t.add_argument("--resume", nargs="?", const=True, default=None, metavar="DIR",
+                   help="continue the run in DIR (or in --out) from its checkpoint")
+    t.add_argument("--force", action="store_true", help="start afresh in a run folder that holds a run")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    e = sub.add_parser("evaluate", help="test a trained policy: success rate, range, time, events, decision time")
+    e.add_argument("policy", help="run folder, or a policy / checkpoint file (.safetensors or .json)")
+    e.add_argument("--scenario", default=None, help="preset or YAML (default: the one it was trained on)")
+    e.add_argument("--episodes", type=int, default=1000, help="test episodes (default 1000)")
+    e.add_argument("--seed", type=int, default=0, help="first test seed, counted from the test-seed base (default 0)")
+    e.add_argument("--json", action="store_true", help="print the metrics as JSON")
+    e.add_argument("--png", default=None, help="also draw the first test flight to this PNG")
+    e.add_argument("--gif", default=None, help="also animate the first test flight to this GIF")
 
     r = sub.add_parser("render", help="draw one flight like the paper's Fig. 13 (and Fig. 14 with --gif)")
     r.add_argument("--scenario", required=True, help="preset name or scenario YAML")
@@ -91,13 +118,22 @@ def _writable_dir(path: Path, flag: str) -> Path:
     return path
 
 
-def _cmd_demo(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-    from rich.table import Table
+SHIPPED = Path(__file__).resolve().parent / "policies"
+"""Trained H-PPO policies for the presets, made by ``scripts/train_shipped.sh``."""
 
+
+def shipped_policy(scenario: str) -> Path:
+    base = SHIPPED / Path(scenario).stem
+    if not base.with_suffix(".json").is_file():
+        names = sorted(p.stem for p in SHIPPED.glob("*.json"))
+        raise UserError(f"no shipped policy for {scenario!r} (shipped: {', '.join(names) or 'none'}); "
+                        "use --controller greedy, or hppo-uav evaluate with your own run")
+    return base
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
     from hppo_uav.envs.single import ManeuverEnv
-    from hppo_uav.evaluation import evaluate
+    from hppo_uav.evaluation import TEST_SEED_BASE
     from hppo_uav.rollout import fly
     from hppo_uav.viz.render import save_gif, save_png
 
@@ -105,34 +141,29 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
-    env = ManeuverEnv(args.scenario)
-    ctl = _controller("greedy", env.config)
-    console = Console(stderr=True)
-    with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(f"test episodes on {env.scenario.name}", total=episodes)
-        result = evaluate(env, ctl, episodes, seed=args.seed, progress=lambda j: bar.update(task, completed=j))
-    flight = fly(env, ctl, seed=args.seed)
+    if args.controller == "shipped":
+        from hppo_uav.learners.policy import TrainedPolicy
+
+        ctl = TrainedPolicy.load(shipped_policy(args.scenario))
+        env = _policy_env(ctl, args.scenario)
+        who = f"Shipped {ctl.describe()}"
+    else:
+        env = ManeuverEnv(args.scenario)
+        ctl = _controller(args.controller, env.config)
+        who = f"Scripted {args.controller} controller"
+    seed = TEST_SEED_BASE + args.seed
+    result = _evaluate_with_bar(env, ctl, episodes, seed)
+    flight = fly(env, ctl, seed=seed)
     _writable_dir(out, "--out")
     png = save_png(flight, out / "demo.png")
     gif = save_gif(flight, out / "demo.gif")
     if args.json:
-        print(json.dumps({"scenario": env.scenario.name, "controller": "greedy", **result.as_dict(),
+        print(json.dumps({"scenario": env.scenario.name, "controller": args.controller, **result.as_dict(),
                           "png": str(png), "gif": str(gif)}, indent=2))
         return 0
-    table = Table(title=f"Scripted greedy-avoidance controller on {env.scenario.name} "
-                        f"({episodes} episodes, seeds {args.seed}..{args.seed + episodes - 1})")
-    table.add_column("metric")
-    table.add_column("value", justify="right")
-    lo, hi = result.success_ci95
-    table.add_row("success rate", f"{100 * result.success_rate:.1f} % (95% CI {100 * lo:.1f}-{100 * hi:.1f})")
-    table.add_row("mean range of successful flights", f"{result.mean_range_m:.0f} m")
-    table.add_row("mean flight time of successful flights", f"{result.mean_flight_time_s:.0f} s")
-    table.add_row("decision time per step (median)", f"{result.decision_us_per_step:.1f} µs")
-    for name, count in result.events.items():
-        table.add_row(f"episodes ending in {name}", str(count))
-    Console().print(table)
-    print(f"wrote {png} and {gif} (seed {args.seed}: {flight.event} after {flight.flight_time_s:.0f} s)")
+    _print_result(f"{who} on {env.scenario.name} ({episodes} test episodes, test seeds "
+                  f"{args.seed}..{args.seed + episodes - 1})", result)
+    print(f"wrote {png} and {gif} (test seed {args.seed}: {flight.event} after {flight.flight_time_s:.0f} s)")
     return 0
 
 
@@ -230,6 +261,188 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
+PAPER_BUDGETS = {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000}
+"""Table 2's training rounds times T = 600 steps."""
+
+
+def _parse_value(text: str):
+    import yaml
+
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+
+
+def _train_config(args: argparse.Namespace):
+    import yaml
+
+    from hppo_uav.learners.train import TrainConfig
+
+    data: dict = {}
+    if args.config is not None:
+        path = Path(args.config)
+        try:
+            loaded = yaml.safe_load(path.read_text())
+        except OSError as exc:
+            raise UserError(f"--config {path}: {exc.strerror}") from None
+        except yaml.YAMLError as exc:
+            raise UserError(f"--config {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        if not isinstance(loaded, dict):
+            raise UserError(f"--config {path}: expected a mapping of settings")
+        data = loaded
+    data.update(algo=args.algo, scenario=args.scenario, seed=args.seed)
+    data["total_steps"] = args.steps if args.steps is not None else PAPER_BUDGETS.get(args.scenario, 300_000)
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+        node = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise UserError(f"--set {key}: {part} is not a group of settings")
+        node[parts[-1]] = _parse_value(value)
+    cfg = TrainConfig.from_dict(data, "train config")
+    cfg.check()
+    return cfg
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from hppo_uav.learners.ppo import NonFiniteError
+    from hppo_uav.learners.train import Interrupted, TrainConfig, Trainer
+
+    if args.resume is not None and args.resume is not True:
+        out = Path(args.resume)
+        if not (out / "config.json").is_file():
+            raise UserError(f"--resume {out}: no config.json in this folder (not a run folder)")
+        try:
+            cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text()), f"{out}/config.json")
+        except json.JSONDecodeError as exc:
+            raise UserError(f"{out}/config.json: not valid JSON ({exc})") from None
+        resume = True
+    else:
+        cfg = _train_config(args)
+        out = Path(args.out or f"runs/{cfg.algo}-{Path(cfg.scenario).stem}-s{cfg.seed}")
+        resume = args.resume is True
+        if not resume and (out / "checkpoint.json").exists() and not args.force:
+            raise UserError(f"--out {out}: holds a run already; pass --resume to continue it or --force to "
+                            "start afresh")
+        if resume and not (out / "checkpoint.json").exists():
+            raise UserError(f"--resume: {out} holds no checkpoint.json")
+    _writable_dir(out, "--out")
+    trainer = Trainer(cfg, out, resume=resume)
+    console = Console(stderr=True)
+    columns = ["[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[sps]} steps/s  success {task.fields[success]}  return {task.fields[ret]}"),
+               TimeRemainingColumn()]
+    with Progress(*columns, console=console, disable=args.quiet) as bar:
+        task = bar.add_task(f"{cfg.algo} on {cfg.scenario}", total=cfg.iterations * cfg.batch_steps,
+                            completed=trainer.global_step, sps="-", success="-", ret="-")
+
+        def progress(step: int, row: dict) -> None:
+            succ = row.get("charts/success_rate", float("nan"))
+            bar.update(task, completed=step, sps=f"{row['charts/SPS']:,.0f}",
+                       success="-" if succ != succ else f"{100 * succ:.0f} %",
+                       ret=f"{row['charts/episodic_return']:.1f}")
+
+        try:
+            row = trainer.run(progress)
+        except Interrupted as exc:
+            print(f"hppo-uav: interrupted: {exc}", file=sys.stderr)
+            return 130
+        except NonFiniteError as exc:
+            print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
+            return 1
+    print(f"trained {cfg.algo} on {cfg.scenario} for {trainer.global_step:,} steps (seed {cfg.seed}); "
+          f"last iteration: success {100 * row.get('charts/success_rate', float('nan')):.0f} %, "
+          f"{row['charts/SPS']:,.0f} steps/s; wrote {out}/policy.safetensors")
+    return 0
+
+
+def _print_result(title: str, result) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    lo, hi = result.success_ci95
+    table.add_row("success rate", f"{100 * result.success_rate:.1f} % (95% CI {100 * lo:.1f}-{100 * hi:.1f})")
+    table.add_row("mean range of successful flights", f"{result.mean_range_m:.0f} m")
+    table.add_row("mean flight time of successful flights", f"{result.mean_flight_time_s:.0f} s")
+    table.add_row("decision time per step (median)", f"{result.decision_us_per_step:.1f} µs")
+    table.add_row("decision time per episode (mean)", f"{result.decision_ms_per_episode:.2f} ms")
+    for name, count in result.events.items():
+        table.add_row(f"episodes ending in {name}", str(count))
+    Console().print(table)
+
+
+def _evaluate_with_bar(env, ctl, episodes: int, seed: int):
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from hppo_uav.evaluation import evaluate
+
+    with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(f"test episodes on {env.scenario.name}", total=episodes)
+        return evaluate(env, ctl, episodes, seed=seed, progress=lambda j: bar.update(task, completed=j))
+
+
+def _policy_env(policy, scenario: str | None):
+    from hppo_uav.envs.single import ManeuverEnv
+
+    name = scenario or policy.scenario
+    if name is None:
+        raise UserError("the policy does not name its training scenario; pass --scenario")
+    env = ManeuverEnv(name, config=policy.world)
+    arena = env.scenario.arena
+    trained = policy.meta.get("arena_m")
+    if trained is not None and [arena.length_m, arena.width_m] != list(trained):
+        raise UserError(f"--scenario {name}: arena {arena.length_m:g} x {arena.width_m:g} m differs from the "
+                        f"policy's {trained[0]:g} x {trained[1]:g} m")
+    return env
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from hppo_uav.evaluation import TEST_SEED_BASE
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.rollout import fly
+
+    episodes = _positive(args.episodes, "--episodes")
+    for flag, value, ext in (("--png", args.png, ".png"), ("--gif", args.gif, ".gif")):
+        if value is not None and Path(value).suffix.lower() != ext:
+            raise UserError(f"{flag} {value}: must end in {ext}")
+    policy = TrainedPolicy.load(args.policy)
+    env = _policy_env(policy, args.scenario)
+    result = _evaluate_with_bar(env, policy, episodes, TEST_SEED_BASE + args.seed)
+    written = []
+    if args.png or args.gif:
+        from hppo_uav.viz.render import save_gif, save_png
+
+        flight = fly(env, policy, seed=TEST_SEED_BASE + args.seed)
+        if args.png:
+            _writable_dir(Path(args.png).parent, "--png")
+            written.append(str(save_png(flight, Path(args.png))))
+        if args.gif:
+            _writable_dir(Path(args.gif).parent, "--gif")
+            written.append(str(save_gif(flight, Path(args.gif))))
+    if args.json:
+        print(json.dumps({"policy": str(args.policy), "algo": policy.algo, "scenario": env.scenario.name,
+                          "test_seeds": [args.seed, args.seed + episodes - 1], **result.as_dict()}, indent=2))
+        return 0
+    _print_result(f"{policy.describe()}: {episodes} test episodes on {env.scenario.name} "
+                  f"(test seeds {args.seed}..{args.seed + episodes - 1})", result)
+    if written:
+        print("wrote " + ", ".join(written))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
@@ -241,7 +454,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
-    handlers = {"demo": _cmd_demo, "render": _cmd_render, "scenario": _cmd_scenario}
+    handlers = {"demo": _cmd_demo, "render": _cmd_render, "scenario": _cmd_scenario, "train": _cmd_train,
+                "evaluate": _cmd_evaluate}
     try:
         return handlers[args.command](args)
     except UserError as exc:

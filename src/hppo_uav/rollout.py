@@ -16,9 +16,13 @@ Controller = Callable[[np.ndarray], np.ndarray]
 
 def fly(env: ManeuverEnv, controller: Controller, seed: int | None = None,
         decision_times: list[float] | None = None) -> Flight:
-    """Reset env with seed, fly controller until the episode ends, return the recorded flight.
+    """Reset env with seed (and the controller, if it has ``reset()``), fly controller until the
+    episode ends, return the recorded flight.
     If ``decision_times`` is given, the wall time of each controller call is appended to it (s)."""
     obs, _ = env.reset(seed=seed)
+    reset = getattr(controller, "reset", None)
+    if reset is not None:  # stateful controllers (H-PPO's sub-goal) start each episode afresh
+        reset()
     while True:
         t0 = time.perf_counter()
         action = np.asarray(controller(obs[None, :]), dtype=np.float64)[0]

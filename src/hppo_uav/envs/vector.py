@@ -228,6 +228,36 @@ class ManeuverVectorEnv(VectorEnv):
                 raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
         self._rngs = [np.random.default_rng(s) for s in seeds]
 
+    _STATE_ARRAYS = ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel", "threat_radius",
+                     "_engaged", "_avoided", "_obs", "_needs_reset", "generator_stats")
+
+    def get_state(self) -> tuple[dict[str, np.ndarray], list[dict]]:
+        """Everything needed to continue exactly from here: the world arrays and the bit-generator
+        state of each sub-env's layout stream (for resumable training)."""
+        if self._rngs is None:
+            self._seed(self._default_seed)
+        assert self._rngs is not None
+        arrays = {name.lstrip("_"): getattr(self, name).copy() for name in self._STATE_ARRAYS}
+        return arrays, [rng.bit_generator.state for rng in self._rngs]
+
+    def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
+        """Restore what ``get_state`` returned (shapes must match this env's)."""
+        if len(rng_states) != self.num_envs:
+            raise ValueError(f"state holds {len(rng_states)} sub-envs, this env has {self.num_envs}")
+        for name in self._STATE_ARRAYS:
+            value = np.asarray(arrays[name.lstrip("_")])
+            target = getattr(self, name)
+            if value.shape != target.shape:
+                raise ValueError(f"state array {name.lstrip('_')} has shape {value.shape}, expected {target.shape}")
+            target[...] = value
+        rngs = []
+        for state in rng_states:
+            rng = np.random.default_rng()
+            rng.bit_generator.state = state
+            rngs.append(rng)
+        self._rngs = rngs
+        self._started = True
+
     def set_rng(self, i: int, rng: np.random.Generator) -> None:
         """Use ``rng`` for sub-env i's layouts (the single env hands over Gymnasium's np_random)."""
         if self._rngs is None:

@@ -1,0 +1,149 @@
+"""The learning targets of the learners issue: train a grid of runs, test each on the same 1,000
+held-out scenarios, and tabulate mean and 95% CI over seeds.
+
+    python -m hppo_uav.experiments.targets --budget paper --algos hppo ppo --seeds 0 1 2 --out runs/targets
+    python -m hppo_uav.experiments.targets --summarize runs/targets        # the markdown table again
+
+Resumable: each finished run leaves ``RUN/eval.json``; running the command again skips it, and a
+run killed half-way resumes from its checkpoint. ``--set KEY=VALUE`` changes a TrainConfig setting
+for every run of the grid (ablations), and ``--tag`` names the variant in the folder names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hppo_uav.errors import UserError
+from hppo_uav.stats import mean_ci95
+
+BUDGETS = {
+    "smoke": {"paper-5": 20_480, "paper-10": 20_480, "paper-15": 20_480},
+    "paper": {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000},
+    "long": {"paper-5": 10_000_000, "paper-10": 10_000_000, "paper-15": 10_000_000},
+}
+PAPER_SUCCESS = {"hppo": {"paper-5": 0.80, "paper-10": 0.67, "paper-15": 0.58},
+                 "ppo": {"paper-5": 0.58, "paper-10": 0.44, "paper-15": 0.40}}
+
+
+def run_dir(out: Path, algo: str, scenario: str, budget: str, seed: int, tag: str) -> Path:
+    return out / f"{algo}{'-' + tag if tag else ''}-{scenario}-{budget}-s{seed}"
+
+
+def run_one(job: dict[str, Any]) -> dict[str, Any]:
+    """Train (or resume) one run, then test it on ``episodes`` held-out scenarios; returns the result."""
+    import torch
+
+    from hppo_uav.cli import _train_config  # one parser of --set for the CLI and the grid
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.learners.train import Trainer
+
+    torch.set_num_threads(job["threads"])
+    folder = Path(job["dir"])
+    done = folder / "eval.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    ns = argparse.Namespace(config=None, algo=job["algo"], scenario=job["scenario"], seed=job["seed"],
+                            steps=job["steps"], set=job["set"] + [f"torch_threads={job['threads']}"])
+    cfg = _train_config(ns)
+    t0 = time.perf_counter()
+    if not (folder / "policy.json").exists():
+        resume = (folder / "checkpoint.json").exists()
+        Trainer(cfg, folder, resume=resume).run()
+    train_s = time.perf_counter() - t0
+    policy = TrainedPolicy.load(folder)
+    env = ManeuverEnv(job["scenario"], config=policy.world)
+    res = evaluate(env, policy, job["episodes"], seed=TEST_SEED_BASE)
+    out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
+           "seed": job["seed"], "steps": cfg.iterations * cfg.batch_steps, "train_s": train_s,
+           "set": job["set"], **res.as_dict()}
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1) + "\n")
+    tmp.replace(done)
+    return out
+
+
+def summarize(results: list[dict[str, Any]]) -> str:
+    groups: dict[tuple, list[dict]] = {}
+    for r in results:
+        groups.setdefault((r["budget"], r["scenario"], r["algo"], r.get("tag", "")), []).append(r)
+    lines = ["| budget | scenario | algorithm | seeds | steps | success % (mean, 95% CI over seeds) | paper % | "
+             "range m | flight time s | collision / out of bounds / timeout per 1000 | decision µs/step |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for (budget, scenario, algo, tag), rs in sorted(groups.items()):
+        m, lo, hi = mean_ci95([100 * r["success_rate"] for r in rs])
+        ci = f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
+        rng = mean_ci95([r["mean_range_m"] for r in rs])[0]
+        tim = mean_ci95([r["mean_flight_time_s"] for r in rs])[0]
+        per = {k: sum(r["events"][k] for r in rs) * 1000 / sum(r["episodes"] for r in rs)
+               for k in ("collision", "out_of_bounds", "timeout")}
+        paper = PAPER_SUCCESS.get(algo, {}).get(scenario)
+        name = algo + (f" ({tag})" if tag else "")
+        lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | {ci} | "
+                     f"{'' if paper is None else f'{100 * paper:.0f}'} | {rng:.0f} | {tim:.0f} | "
+                     f"{per['collision']:.0f} / {per['out_of_bounds']:.0f} / {per['timeout']:.0f} | "
+                     f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f} |")
+    return "\n".join(lines)
+
+
+def collect(out: Path) -> list[dict[str, Any]]:
+    return [json.loads(p.read_text()) for p in sorted(out.glob("*/eval.json"))]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hppo_uav.experiments.targets", description=__doc__.splitlines()[0])
+    p.add_argument("--budget", choices=list(BUDGETS), default="paper")
+    p.add_argument("--algos", nargs="+", default=["hppo", "ppo"])
+    p.add_argument("--scenarios", nargs="+", default=["paper-5", "paper-10", "paper-15"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--workers", type=int, default=2, help="runs at once (default 2, one torch thread each)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--tag", default="", help="variant name in folder names and tables")
+    p.add_argument("--variant", action="append", default=[], metavar="TAG:KEY=VALUE[,KEY=VALUE...]",
+                   help="one more variant of the grid, on top of --set (repeatable; an ablation table)")
+    p.add_argument("--out", default="runs/targets")
+    p.add_argument("--summarize", default=None, metavar="DIR", help="only print the table of DIR")
+    args = p.parse_args(argv)
+    try:
+        if args.summarize:
+            print(summarize(collect(Path(args.summarize))))
+            return 0
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        threads = 1 if args.workers > 1 else 2
+        variants = [(args.tag, list(args.set))]
+        for spec in args.variant:
+            tag, sep, sets = spec.partition(":")
+            if not sep or not tag:
+                raise UserError(f"--variant {spec!r}: expected TAG:KEY=VALUE[,KEY=VALUE...]")
+            variants.append((tag, list(args.set) + [x for x in sets.split(",") if x]))
+        jobs = [{"algo": a, "scenario": s, "seed": seed, "budget": args.budget, "steps": BUDGETS[args.budget][s],
+                 "episodes": args.episodes, "set": sets, "tag": tag, "threads": threads,
+                 "dir": str(run_dir(out, a, s, args.budget, seed, tag))}
+                for tag, sets in variants for s in args.scenarios for a in args.algos for seed in args.seeds]
+        t0 = time.perf_counter()
+        results = []
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            for j, r in enumerate(pool.imap_unordered(run_one, jobs), 1):
+                results.append(r)
+                print(f"[{j}/{len(jobs)}, {time.perf_counter() - t0:.0f} s] {r['algo']} {r['scenario']} seed "
+                      f"{r['seed']}: success {100 * r['success_rate']:.1f} %", flush=True)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"\n{platform.node()} ({mp.cpu_count()} cores), {len(results)} runs\n")
+    print(summarize(collect(out)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,152 @@
+"""A trained policy as a controller: loaded from a policy or checkpoint file, run in numpy.
+
+The deterministic action is the Gaussian's mean. Inference is a plain numpy forward pass (no torch
+dispatch), which keeps one decision for one UAV in the tens of microseconds; ``test_learners``
+checks it against the torch network it was trained as.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from hppo_uav.errors import UserError
+from hppo_uav.learners.checkpoint import load_pair, resolve_policy_path
+from hppo_uav.learners.subgoals import SubgoalConfig, SubgoalGeometry
+from hppo_uav.world.config import WorldConfig
+
+
+class NumpyActor:
+    """Observation normaliser plus actor MLP of one level, as float64 numpy arrays."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor], prefix: str, activation: str, norm_obs: bool) -> None:
+        def get(name: str) -> np.ndarray:
+            key = f"{prefix}model.{name}"
+            if key not in tensors:
+                raise UserError(f"policy file lacks tensor {key!r}: not a policy of this kind")
+            return tensors[key].float().numpy()
+
+        self.mean = get("obs_rms.mean")
+        self.std = np.sqrt(get("obs_rms.var") + np.float32(1e-8))
+        self.norm_obs = norm_obs
+        self.layers: list[tuple[np.ndarray, np.ndarray]] = []
+        j = 0
+        while f"{prefix}model.actor.{j}.weight" in tensors:
+            self.layers.append((np.ascontiguousarray(get(f"actor.{j}.weight").T), get(f"actor.{j}.bias")))
+            j += 2
+        if not self.layers:
+            raise UserError(f"policy file holds no actor under {prefix!r}")
+        self.relu = activation == "relu"
+        self.act_dim = int(get("log_std").shape[0])
+        self.obs_dim = int(self.mean.shape[0])
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, np.float32)
+        if self.norm_obs:
+            x = np.clip((x - self.mean) / self.std, -10.0, 10.0)
+        last = len(self.layers) - 1
+        for j, (w, b) in enumerate(self.layers):
+            x = x @ w + b
+            if j < last:
+                x = np.maximum(x, 0.0) if self.relu else np.tanh(x)
+        return x[:, :self.act_dim]
+
+
+class TrainedPolicy:
+    """Controller (obs batch -> actions in [-1, 1]) of a flat PPO or an H-PPO run.
+
+    H-PPO keeps each row's sub-goal and interval step between calls; ``reset()`` (called by
+    :func:`hppo_uav.rollout.fly` at each episode start) clears them.
+    """
+
+    def __init__(self, tensors: dict[str, torch.Tensor], meta: dict[str, Any], source: str = "policy") -> None:
+        try:
+            cfg = meta["config"]
+            self.algo = meta["algo"]
+            world = WorldConfig.from_dict(meta["world"])
+            arena = meta["arena_m"]
+        except KeyError as exc:
+            raise UserError(f"{source}: metadata lacks {exc.args[0]!r}; not a UAV policy of hppo-uav") from None
+        self.meta = meta
+        self.world = world
+        self.scenario = meta.get("scenario")
+        low = cfg["low"]
+        self.low = NumpyActor(tensors, "low.", low["activation"], low["norm_obs"])
+        self.hier = self.algo == "hppo"
+        self.goal: np.ndarray | None = None
+        self.k: np.ndarray | None = None
+        if self.hier:
+            high = cfg["high"]
+            self.high = NumpyActor(tensors, "high.", high["activation"], high["norm_obs"])
+            sg = SubgoalConfig(**cfg["subgoals"])
+            self.subgoals = sg
+            self.geometry = SubgoalGeometry(world, (arena[0], arena[1]), sg)
+            self._buf = np.zeros((1, self.low.obs_dim), np.float32)
+
+    @classmethod
+    def load(cls, source: str | Path) -> TrainedPolicy:
+        base = resolve_policy_path(source)
+        tensors, meta = load_pair(base)
+        return cls(tensors, meta, str(base))
+
+    def reset(self) -> None:
+        self.goal = None
+        self.k = None
+
+    def expected_observation_size(self) -> int:
+        return self.world.observation_size()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(obs, np.float64))
+        if not self.hier:
+            return np.clip(self.low(obs), -1.0, 1.0)
+        geo, sg = self.geometry, self.subgoals
+        n = len(obs)
+        if n == 1 and self.goal is not None and self.goal.shape[0] == 1:
+            return self._one(obs)
+        if self.goal is None or self.goal.shape[0] != n:
+            self.goal = np.zeros((n, 2))
+            self.k = np.full(n, sg.interval, np.int64)
+        assert self.k is not None
+        need = (self.k >= sg.interval) | (geo.distance(obs, self.goal) <= sg.reach_radius_m)
+        if need.any():
+            idx = np.flatnonzero(need)
+            self.goal[idx] = geo.subgoal(obs[idx], self.high(obs[idx]))
+            self.k[idx] = 0
+        action = self.low(geo.low_obs(obs, self.goal, self.k).astype(np.float64))
+        self.k += 1
+        return np.clip(action, -1.0, 1.0)
+
+    def _one(self, obs: np.ndarray) -> np.ndarray:
+        """One UAV: the same sub-goal logic as the batch path with scalar math (about 3x faster;
+        ``test_learners`` checks the two agree)."""
+        geo, sg = self.geometry, self.subgoals
+        assert self.goal is not None and self.k is not None
+        row = obs[0]
+        x, y = row[0] * geo.length_m, row[1] * geo.width_m
+        gx, gy = self.goal[0]
+        if self.k[0] >= sg.interval or math.hypot(gx - x, gy - y) <= sg.reach_radius_m:
+            self.goal[0] = geo.subgoal(obs, self.high(obs))[0]
+            self.k[0] = 0
+            gx, gy = self.goal[0]
+        b = row[3] * math.pi
+        c, s = math.cos(b), math.sin(b)
+        dx, dy = gx - x, gy - y
+        r = sg.max_range_m
+        buf = self._buf
+        buf[0, :-4] = row
+        buf[0, -4] = (c * dx + s * dy) / r
+        buf[0, -3] = (-s * dx + c * dy) / r
+        buf[0, -2] = math.hypot(dx, dy) / r
+        buf[0, -1] = 1.0 - self.k[0] / sg.interval
+        self.k[0] += 1
+        return np.clip(self.low(buf), -1.0, 1.0)
+
+    def describe(self) -> str:
+        steps = self.meta.get("global_step")
+        return (f"{self.algo} policy, {steps:,} training steps on {self.scenario}, seed {self.meta['config']['seed']}"
+                if isinstance(steps, int) else f"{self.algo} policy")

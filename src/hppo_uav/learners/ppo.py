@@ -1,0 +1,390 @@
+"""The one PPO core under both learners: a Gaussian actor-critic, a rollout buffer and the update.
+
+Clipped surrogate objective (Schulman et al. 2017) with GAE (Schulman et al. 2016), in the form of
+CleanRL's ``ppo_continuous_action.py``. The implementation details that change results (Huang et
+al., "The 37 implementation details of PPO", 2022) are explicit fields of :class:`PPOConfig`.
+
+The buffer is a grid of (slot, env) cells with a validity mask and a discount per cell, so the same
+code serves flat PPO (every env writes one cell per step, discount gamma) and the high level of
+H-PPO (an env writes a cell per sub-goal interval, discount gamma^k for an interval of k steps:
+the semi-MDP reading of Algorithm 1).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+@dataclass
+class PPOConfig:
+    """Settings of one PPO learner (one level of H-PPO, or flat PPO)."""
+
+    hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden layer widths of the actor and of the critic (separate networks). Paper: 3 x 256 low level."""
+    activation: str = "relu"
+    """Hidden activation: relu (paper) or tanh."""
+    learning_rate: float = 3e-4
+    """Adam step size at the start of training."""
+    anneal_lr: bool = True
+    """Decay the learning rate linearly to zero over the run."""
+    gamma: float = 0.995
+    """Discount per environment step (paper Table 2)."""
+    gae_lambda: float = 0.95
+    """GAE lambda (paper Table 2)."""
+    clip_coef: float = 0.2
+    """Surrogate clipping epsilon (paper Table 2)."""
+    clip_vloss: bool = True
+    """Clip the value update around the old value estimate by clip_coef (CleanRL's default)."""
+    update_epochs: int = 4
+    """Passes over the rollout per update."""
+    num_minibatches: int = 4
+    """Minibatches per pass (4 x 1024 samples at the default rollout of 32 envs x 128 steps)."""
+    norm_adv: bool = True
+    """Normalise advantages to zero mean and unit deviation in each minibatch."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Clip the global gradient norm to this value (<= 0: no clipping)."""
+    target_kl: float | None = None
+    """Stop the epochs early once the approximate KL exceeds this (None: never)."""
+    norm_obs: bool = True
+    """Normalise observations by a running mean and variance (clipped to +-10), kept with the weights."""
+    ortho_init: bool = True
+    """Orthogonal initialisation: gain sqrt(2) hidden, 0.01 policy output, 1 value output."""
+    state_independent_log_std: bool = True
+    """The log standard deviation is a learned vector, not an output of the actor network."""
+    init_log_std: float = 0.0
+    """Initial log standard deviation of the Gaussian policy."""
+    bootstrap_truncation: bool = True
+    """On a time-limit truncation add gamma * V(final observation) to the last reward instead of
+    treating the end as terminal (Pardo et al. 2018)."""
+
+    def check(self, where: str = "ppo") -> None:
+        from hppo_uav.errors import UserError
+
+        def fail(why: str):
+            raise UserError(f"{where}.{why}")
+
+        if self.activation not in ACTIVATIONS:
+            fail(f"activation must be one of {', '.join(ACTIVATIONS)}, got {self.activation!r}")
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            fail(f"hidden must be a list of positive widths, got {list(self.hidden)}")
+        for name in ("learning_rate", "clip_coef"):
+            if not getattr(self, name) > 0:
+                fail(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0 <= getattr(self, name) <= 1:
+                fail(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("update_epochs", "num_minibatches"):
+            if getattr(self, name) < 1:
+                fail(f"{name} must be >= 1, got {getattr(self, name)}")
+
+
+class RunningMeanStd(nn.Module):
+    """Running mean and variance of observations (parallel-variance update, as in Gymnasium's
+    NormalizeObservation). Buffers, so they travel with the weights in a checkpoint."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        x = x.to(torch.float64)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean = x.mean(0)
+        b_var = x.var(0, unbiased=False)
+        delta = b_mean - self.mean
+        total = self.count + n
+        self.mean += delta * n / total
+        m2 = self.var * self.count + b_var * n + delta.square() * self.count * n / total
+        self.var.copy_(m2 / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = (x - self.mean.float()) / torch.sqrt(self.var.float() + 1e-8)
+        return out.clamp(-10.0, 10.0)
+
+
+def _layer(n_in: int, n_out: int, gain: float, ortho: bool) -> nn.Linear:
+    layer = nn.Linear(n_in, n_out)
+    if ortho:
+        nn.init.orthogonal_(layer.weight, gain)
+        nn.init.zeros_(layer.bias)
+    return layer
+
+
+def mlp(n_in: int, hidden: tuple[int, ...], n_out: int, activation: str, out_gain: float, ortho: bool) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    width = n_in
+    for h in hidden:
+        layers += [_layer(width, int(h), math.sqrt(2), ortho), ACTIVATIONS[activation]()]
+        width = int(h)
+    layers.append(_layer(width, n_out, out_gain, ortho))
+    return nn.Sequential(*layers)
+
+
+class ActorCritic(nn.Module):
+    """Separate actor and critic MLPs on normalised observations; a diagonal Gaussian policy."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig) -> None:
+        super().__init__()
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.state_independent = cfg.state_independent_log_std
+        self.norm_obs = cfg.norm_obs
+        self.obs_rms = RunningMeanStd(obs_dim)
+        out = act_dim if self.state_independent else 2 * act_dim
+        self.actor = mlp(obs_dim, cfg.hidden, out, cfg.activation, 0.01, cfg.ortho_init)
+        self.critic = mlp(obs_dim, cfg.hidden, 1, cfg.activation, 1.0, cfg.ortho_init)
+        self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.init_log_std)))
+        if not self.state_independent:
+            with torch.no_grad():
+                self.actor[-1].bias[act_dim:] = cfg.init_log_std
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.obs_rms(obs) if self.norm_obs else obs
+
+    def mean_and_log_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.actor(x)
+        if self.state_independent:
+            return out, self.log_std.expand_as(out)
+        mean, log_std = out.split(self.act_dim, dim=-1)
+        return mean, log_std.clamp(-5.0, 2.0)
+
+    def dist(self, x: torch.Tensor) -> torch.distributions.Normal:
+        mean, log_std = self.mean_and_log_std(x)
+        return torch.distributions.Normal(mean, log_std.exp())
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x).squeeze(-1)
+
+
+@dataclass
+class Buffer:
+    """Rollout storage on a (slot, env) grid. Flat PPO fills slot t with step t of every env; the
+    H-PPO high level fills each env's slots in order, one per sub-goal interval."""
+
+    capacity: int
+    num_envs: int
+    obs_dim: int
+    act_dim: int
+    obs: np.ndarray = field(init=False)
+    actions: np.ndarray = field(init=False)
+    logprobs: np.ndarray = field(init=False)
+    values: np.ndarray = field(init=False)
+    rewards: np.ndarray = field(init=False)
+    discounts: np.ndarray = field(init=False)
+    ends: np.ndarray = field(init=False)
+    """True where the trajectory ends after the cell: no value flows back across it."""
+    ptr: np.ndarray = field(init=False)
+    """Next free slot of each env; a cell is open from add() until finish()."""
+
+    def __post_init__(self) -> None:
+        t, n = self.capacity, self.num_envs
+        self.obs = np.zeros((t, n, self.obs_dim), np.float32)
+        self.actions = np.zeros((t, n, self.act_dim), np.float32)
+        self.logprobs = np.zeros((t, n), np.float32)
+        self.values = np.zeros((t, n), np.float32)
+        self.rewards = np.zeros((t, n), np.float32)
+        self.discounts = np.zeros((t, n), np.float32)
+        self.ends = np.zeros((t, n), np.bool_)
+        self.ptr = np.zeros(n, np.int64)
+
+    def clear(self) -> None:
+        self.ptr[:] = 0
+
+    def add(self, envs: np.ndarray, obs: np.ndarray, actions: np.ndarray, logprobs: np.ndarray,
+            values: np.ndarray) -> None:
+        slots = self.ptr[envs]
+        if slots.size and slots.max() >= self.capacity:
+            raise RuntimeError("rollout buffer full")
+        self.obs[slots, envs] = obs
+        self.actions[slots, envs] = actions
+        self.logprobs[slots, envs] = logprobs
+        self.values[slots, envs] = values
+
+    def finish(self, envs: np.ndarray, rewards: np.ndarray, discounts: np.ndarray | float, ends: np.ndarray) -> None:
+        slots = self.ptr[envs]
+        self.rewards[slots, envs] = rewards
+        self.discounts[slots, envs] = discounts
+        self.ends[slots, envs] = ends
+        self.ptr[envs] += 1
+
+    def advantages(self, bootstrap_values: np.ndarray, gae_lambda: float) -> tuple[np.ndarray, np.ndarray]:
+        """GAE over each env's closed cells; ``bootstrap_values[n]`` values the state after env n's
+        last cell (ignored where that cell ends its trajectory). Returns (advantages, returns)."""
+        t_max = int(self.ptr.max()) if self.num_envs else 0
+        adv = np.zeros((self.capacity, self.num_envs), np.float32)
+        next_value = np.asarray(bootstrap_values, np.float32).copy()
+        next_adv = np.zeros(self.num_envs, np.float32)
+        for t in range(t_max - 1, -1, -1):
+            valid = t < self.ptr
+            keep = (~self.ends[t]).astype(np.float32)
+            disc = self.discounts[t]
+            delta = self.rewards[t] + disc * next_value * keep - self.values[t]
+            a = delta + disc * gae_lambda * keep * next_adv
+            adv[t] = np.where(valid, a, 0.0)
+            next_value = np.where(valid, self.values[t], next_value)
+            next_adv = np.where(valid, a, next_adv)
+        return adv, adv + self.values
+
+    def valid_mask(self) -> np.ndarray:
+        return np.arange(self.capacity)[:, None] < self.ptr[None, :]
+
+
+class NonFiniteError(RuntimeError):
+    """A loss or statistic became NaN or infinite; the message names it."""
+
+
+class PPO:
+    """One PPO learner: network, optimiser, buffer. ``act`` during collection, ``update`` after."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_envs: int, capacity: int,
+                 name: str = "") -> None:
+        cfg.check(name.strip() or "ppo")
+        self.cfg = cfg
+        self.name = name
+        self.model = ActorCritic(obs_dim, act_dim, cfg)
+        # The fused kernel is bit-for-bit deterministic on CPU and ~30 % faster than the default here.
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=True)
+        self.buffer = Buffer(capacity, num_envs, obs_dim, act_dim)
+
+    # -- collection ------------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, update_stats: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Sample actions for a batch of raw observations. Returns (normalised obs, actions,
+        log-probabilities, values); the normalised obs is what the buffer stores."""
+        x = torch.as_tensor(obs, dtype=torch.float32)
+        if update_stats and self.cfg.norm_obs:
+            self.model.obs_rms.update(x)
+        xn = self.model.normalize(x)
+        dist = self.model.dist(xn)
+        action = dist.sample()
+        logp = dist.log_prob(action).sum(-1)
+        value = self.model.value(xn)
+        return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
+
+    @torch.no_grad()
+    def value(self, obs: np.ndarray) -> np.ndarray:
+        if len(obs) == 0:
+            return np.zeros(0, np.float32)
+        xn = self.model.normalize(torch.as_tensor(obs, dtype=torch.float32))
+        return self.model.value(xn).numpy()
+
+    # -- learning --------------------------------------------------------------------------------
+    def set_lr_fraction(self, frac: float) -> None:
+        lr = self.cfg.learning_rate * (frac if self.cfg.anneal_lr else 1.0)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
+
+    def update(self, bootstrap_values: np.ndarray, generator: torch.Generator) -> dict[str, float]:
+        """PPO update on the closed cells of the buffer, then clear it. Returns CleanRL's metrics."""
+        cfg, buf = self.cfg, self.buffer
+        adv, ret = buf.advantages(bootstrap_values, cfg.gae_lambda)
+        mask = buf.valid_mask()
+        n = int(mask.sum())
+        if n == 0:
+            buf.clear()
+            return {}
+        b_obs = torch.as_tensor(buf.obs[mask])
+        b_act = torch.as_tensor(buf.actions[mask])
+        b_logp = torch.as_tensor(buf.logprobs[mask])
+        b_adv = torch.as_tensor(adv[mask])
+        b_ret = torch.as_tensor(ret[mask])
+        b_val = torch.as_tensor(buf.values[mask])
+        _check_finite(f"{self.name}rollout returns", b_ret)
+        mb_size = max(1, math.ceil(n / cfg.num_minibatches))
+        clipfracs, approx_kl, old_approx_kl = [], torch.tensor(0.0), torch.tensor(0.0)
+        pg_loss = v_loss = entropy = torch.tensor(0.0)
+        for _epoch in range(cfg.update_epochs):
+            perm = torch.randperm(n, generator=generator)
+            for start in range(0, n, mb_size):
+                mb = perm[start:start + mb_size]
+                dist = self.model.dist(b_obs[mb])
+                new_logp = dist.log_prob(b_act[mb]).sum(-1)
+                entropy = dist.entropy().sum(-1).mean()
+                new_value = self.model.value(b_obs[mb])
+                log_ratio = new_logp - b_logp[mb]
+                ratio = log_ratio.exp()
+                with torch.no_grad():
+                    old_approx_kl = (-log_ratio).mean()
+                    approx_kl = ((ratio - 1) - log_ratio).mean()
+                    clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
+                mb_adv = b_adv[mb]
+                if cfg.norm_adv and len(mb) > 1:
+                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                pg_loss = torch.max(-mb_adv * ratio,
+                                    -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+                if cfg.clip_vloss:
+                    v_clipped = b_val[mb] + (new_value - b_val[mb]).clamp(-cfg.clip_coef, cfg.clip_coef)
+                    v_loss = 0.5 * torch.max((new_value - b_ret[mb]).square(),
+                                             (v_clipped - b_ret[mb]).square()).mean()
+                else:
+                    v_loss = 0.5 * (new_value - b_ret[mb]).square().mean()
+                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+                for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
+                    _check_finite(f"{self.name}losses/{label}", value)
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.max_grad_norm > 0:
+                    norm = nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm, foreach=True)
+                    _check_finite(f"{self.name}gradient norm", norm)
+                self.optimizer.step()
+            if cfg.target_kl is not None and approx_kl.item() > cfg.target_kl:
+                break
+        buf.clear()
+        y_pred, y_true = b_val.numpy(), b_ret.numpy()
+        var_y = float(np.var(y_true))
+        explained = math.nan if var_y == 0 else 1.0 - float(np.var(y_true - y_pred)) / var_y
+        return {
+            "value_loss": v_loss.item(),
+            "policy_loss": pg_loss.item(),
+            "entropy": entropy.item(),
+            "old_approx_kl": old_approx_kl.item(),
+            "approx_kl": approx_kl.item(),
+            "clipfrac": float(np.mean(clipfracs)) if clipfracs else 0.0,
+            "explained_variance": explained,
+            "learning_rate": self.optimizer.param_groups[0]["lr"],
+            "samples": float(n),
+        }
+
+    # -- state for checkpoints ----------------------------------------------------------------------
+    def tensors(self, prefix: str) -> dict[str, torch.Tensor]:
+        """Weights, normaliser and Adam state as flat named tensors (for safetensors)."""
+        out = {f"{prefix}model.{k}": v.detach().clone().contiguous() for k, v in self.model.state_dict().items()}
+        state = self.optimizer.state_dict()
+        for idx, slot in state["state"].items():
+            for key, value in slot.items():
+                out[f"{prefix}adam.{idx}.{key}"] = torch.as_tensor(value).clone().contiguous()
+        return out
+
+    def load_tensors(self, tensors: dict[str, torch.Tensor], prefix: str) -> None:
+        model = {k[len(prefix) + 6:]: v for k, v in tensors.items() if k.startswith(prefix + "model.")}
+        self.model.load_state_dict(model, strict=True)
+        state = self.optimizer.state_dict()
+        slots: dict[int, dict[str, torch.Tensor]] = {}
+        for k, v in tensors.items():
+            if k.startswith(prefix + "adam."):
+                idx, key = k[len(prefix) + 5:].split(".", 1)
+                slots.setdefault(int(idx), {})[key] = v
+        state["state"] = slots
+        self.optimizer.load_state_dict(state)
+
+
+def _check_finite(name: str, value: torch.Tensor) -> None:
+    if not torch.isfinite(value).all():
+        bad = value[~torch.isfinite(value)].flatten()[0].item() if value.dim() else value.item()
+        raise NonFiniteError(f"{name} became {bad} (non-finite); training stopped")

@@ -1,0 +1,591 @@
+"""Training of flat PPO and H-PPO on the batched world (and flat PPO on any Gymnasium task).
+
+One loop, read top to bottom: collect ``num_steps`` steps from ``num_envs`` envs, update, log,
+checkpoint. Flat PPO is one :class:`~hppo_uav.learners.ppo.PPO`; H-PPO (paper Algorithm 1) is two:
+the high level picks a sub-goal for each env every M steps (or sooner, when the sub-goal is reached
+or the episode ends) and the low level flies to it every step. Both are updated every iteration.
+
+Run folder: ``config.json`` (the whole configuration), ``metrics.csv`` and ``tb/`` (TensorBoard,
+CleanRL's metric names), ``checkpoint.{safetensors,json}`` (everything needed to resume exactly),
+``policy.{safetensors,json}`` (the trained policy, written at the end).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import signal
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+
+from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.errors import UserError
+from hppo_uav.learners.checkpoint import load_pair, save_pair
+from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
+from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
+from hppo_uav.world.physics import EVENT_NAMES
+
+ALGOS = ("hppo", "ppo")
+
+
+def _high_default() -> PPOConfig:
+    # A quiet start: std 0.2 keeps the first sub-goals within about 25 degrees of the target bearing
+    # (at -0.5 the high level's noise alone scatters sub-goals by +-70 degrees; see the ablation).
+    return PPOConfig(hidden=(64, 64, 64), learning_rate=3e-4, num_minibatches=4, init_log_std=-1.6)
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on; saved as the run's ``config.json``."""
+
+    algo: str = "hppo"
+    """hppo (two levels, paper Algorithm 1) or ppo (flat, one 3 x 256 level)."""
+    scenario: str = "paper-5"
+    """Preset name or scenario YAML for the UAV world."""
+    env_id: str | None = None
+    """A Gymnasium id (e.g. Pendulum-v1) to train flat PPO on instead of the UAV world."""
+    world: dict[str, Any] = field(default_factory=dict)
+    """WorldConfig overrides, e.g. {"max_speed_mps": 20} (Fig. 15) or {"variant": "rich"}."""
+    total_steps: int = 300_000
+    """Environment steps to train for (all envs together)."""
+    seed: int = 0
+    """Seeds the networks, the sampling and the training layouts (spawned per env, never overlapping)."""
+    num_envs: int = 32
+    """Parallel environments in the batch."""
+    num_steps: int = 128
+    """Steps per env per iteration (the rollout length)."""
+    reward_scale: float = 0.1
+    """Rewards are multiplied by this before learning (the paper's rewards reach +-30 in one step)."""
+    norm_reward: bool = False
+    """Divide rewards by the running deviation of the discounted return (Gymnasium NormalizeReward)."""
+    low: PPOConfig = field(default_factory=PPOConfig)
+    """The low level of H-PPO, or flat PPO's only level (3 x 256, ReLU)."""
+    high: PPOConfig = field(default_factory=_high_default)
+    """The high level of H-PPO (3 x 64, ReLU; paper section 3.3)."""
+    subgoals: SubgoalConfig = field(default_factory=SubgoalConfig)
+    """Sub-goal geometry and rewards of H-PPO."""
+    low_pretrain_steps: int = 0
+    """H-PPO: for the first this many steps (part of total_steps) the high level sets uniformly random
+    sub-goals and is not updated, so the low level learns to fly to sub-goals before the high level
+    relies on it (pretraining the low level, as h-baselines and HAC recommend)."""
+    checkpoint_every: int = 10
+    """Write a checkpoint every this many iterations (and on SIGINT / SIGTERM, and at the end)."""
+    torch_threads: int = 0
+    """torch.set_num_threads (0: leave torch's default)."""
+
+    def check(self) -> None:
+        if self.algo not in ALGOS:
+            raise UserError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
+        if self.env_id is not None and self.algo != "ppo":
+            raise UserError("env_id (a Gymnasium task) trains flat PPO only: use algo ppo")
+        if self.low_pretrain_steps < 0:
+            raise UserError(f"low_pretrain_steps must be >= 0, got {self.low_pretrain_steps}")
+        for name in ("total_steps", "num_envs", "num_steps", "checkpoint_every"):
+            if int(getattr(self, name)) < 1:
+                raise UserError(f"{name} must be >= 1, got {getattr(self, name)}")
+        self.low.check("low")
+        self.high.check("high")
+        self.subgoals.check()
+
+    @property
+    def batch_steps(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def iterations(self) -> int:
+        return math.ceil(self.total_steps / self.batch_steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON values (tuples become lists), as saved in config.json."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], where: str = "config") -> TrainConfig:
+        return _build(cls, data, where)
+
+
+def _build(cls, data: Any, where: str):
+    if not isinstance(data, dict):
+        raise UserError(f"{where}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise UserError(f"{where}: unknown setting {unknown[0]!r} (known: {', '.join(fields)})")
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        default = getattr(cls(), name)
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, f"{where}.{name}")
+        else:
+            kwargs[name] = _coerce(value, default, f"{where}.{name}")
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        raise UserError(f"{where}: {exc}") from None
+
+
+def _coerce(value: Any, default: Any, where: str) -> Any:
+    """Check a setting against the type of its default (ints pass for floats, "1e-3" parses)."""
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        raise UserError(f"{where}: expected true or false, got {value!r}")
+    if isinstance(default, (int, float)) or (default is None and isinstance(value, (int, float, str))):
+        if isinstance(value, str) and default is not None:
+            try:
+                value = float(value)
+            except ValueError:
+                raise UserError(f"{where}: expected a number, got {value!r}") from None
+        if default is None and isinstance(value, str):
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise UserError(f"{where}: expected a number, got {value!r}")
+        if isinstance(default, int) and not isinstance(default, bool):
+            if float(value) != int(value):
+                raise UserError(f"{where}: expected a whole number, got {value!r}")
+            return int(value)
+        return float(value)
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise UserError(f"{where}: expected a list, got {value!r}")
+        return tuple(value)
+    if isinstance(default, str) and not isinstance(value, str):
+        raise UserError(f"{where}: expected text, got {value!r}")
+    if isinstance(default, dict) and not isinstance(value, dict):
+        raise UserError(f"{where}: expected a mapping, got {value!r}")
+    return value
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class RewardNormalizer:
+    """Gymnasium's NormalizeReward: scale by the running deviation of each env's discounted return."""
+
+    def __init__(self, num_envs: int, gamma: float) -> None:
+        self.gamma = gamma
+        self.ret = np.zeros(num_envs)
+        self.mean, self.var, self.count = 0.0, 1.0, 1e-4
+
+    def __call__(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        self.ret = self.ret * self.gamma + reward
+        b_mean, b_var, n = float(self.ret.mean()), float(self.ret.var()), len(self.ret)
+        delta, total = b_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var = (self.var * self.count + b_var * n + delta**2 * self.count * n / total) / total
+        self.count = total
+        self.ret[done] = 0.0
+        return reward / math.sqrt(self.var + 1e-8)
+
+
+class Interrupted(Exception):
+    """SIGINT or SIGTERM arrived; the trainer saved a checkpoint at the end of the iteration."""
+
+
+METRIC_KEYS = ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_kl", "clipfrac",
+               "explained_variance")
+
+
+class Trainer:
+    """Trains one configuration into one run folder; ``resume=True`` continues its checkpoint."""
+
+    def __init__(self, cfg: TrainConfig, out_dir: str | Path, resume: bool = False) -> None:
+        cfg.check()
+        self.cfg = cfg
+        self.out = Path(out_dir)
+        self.hier = cfg.algo == "hppo"
+        if cfg.torch_threads > 0:
+            torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.gen = torch.Generator().manual_seed(cfg.seed + 1)
+        self.pretrain_rng = np.random.default_rng(cfg.seed + 2)
+        env_seeds = [int(s) for s in np.random.SeedSequence(cfg.seed).generate_state(cfg.num_envs)]
+        self.env, self.world = self._make_env(env_seeds)
+        self.obs, _ = self.env.reset(seed=env_seeds)
+        obs_dim = int(np.prod(self.env.single_observation_space.shape))
+        act_space = self.env.single_action_space
+        self.act_low, self.act_high = act_space.low, act_space.high
+        act_dim = int(np.prod(act_space.shape))
+        n, t = cfg.num_envs, cfg.num_steps
+        if self.hier:
+            arena = self.env.scenario.arena
+            self.geometry = SubgoalGeometry(self.world, (arena.length_m, arena.width_m), cfg.subgoals)
+            self.low = PPO(obs_dim + SUBGOAL_FEATURES, act_dim, cfg.low, n, t, name="low ")
+            self.high: PPO | None = PPO(obs_dim, 2, cfg.high, n, t, name="high ")
+        else:
+            self.low = PPO(obs_dim, act_dim, cfg.low, n, t)
+            self.high = None
+        self.reward_norm = RewardNormalizer(n, cfg.low.gamma) if cfg.norm_reward else None
+        self.ep_return = np.zeros(n)
+        self.ep_length = np.zeros(n, np.int64)
+        self.iteration = 0
+        self.global_step = 0
+        self.stop_requested = False
+        if resume:
+            self._load_checkpoint()
+
+    # -- set-up ----------------------------------------------------------------------------------
+    def _make_env(self, seeds: list[int]):
+        cfg = self.cfg
+        if cfg.env_id is not None:
+            try:
+                env = gym.make_vec(cfg.env_id, num_envs=cfg.num_envs, vectorization_mode="sync",
+                                   vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})
+            except gym.error.Error as exc:
+                raise UserError(f"env_id {cfg.env_id!r}: {exc}") from None
+            return env, None
+        env = ManeuverVectorEnv(cfg.num_envs, cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP,
+                                **cfg.world)
+        return env, env.config
+
+    # -- the loop ----------------------------------------------------------------------------------
+    def run(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> dict[str, float]:
+        """Train to ``total_steps``; returns the last iteration's metrics. Raises Interrupted after
+        saving a checkpoint if SIGINT/SIGTERM arrives, NonFiniteError (no checkpoint) on divergence."""
+        cfg = self.cfg
+        self.out.mkdir(parents=True, exist_ok=True)
+        (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+        logger = MetricLogger(self.out, purge_step=self.global_step if self.iteration else None,
+                              keep_iterations=self.iteration)
+        old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+        row: dict[str, float] = {}
+        try:
+            while self.iteration < cfg.iterations:
+                t0 = time.perf_counter()
+                frac = 1.0 - self.iteration / cfg.iterations
+                self.low.set_lr_fraction(frac)
+                if self.high is not None:
+                    self.high.set_lr_fraction(frac)
+                stats = self._collect_hier() if self.hier else self._collect_flat()
+                row = self._update(stats)
+                self.iteration += 1
+                row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
+                row["iteration"] = self.iteration
+                row["global_step"] = self.global_step
+                logger.write(row, self.global_step)
+                if progress is not None:
+                    progress(self.global_step, row)
+                if self.stop_requested:
+                    self.save_checkpoint()
+                    raise Interrupted(f"stopped at step {self.global_step:,}; checkpoint saved: "
+                                      f"continue with --resume {self.out}")
+                if self.iteration % cfg.checkpoint_every == 0 or self.iteration == cfg.iterations:
+                    self.save_checkpoint()
+            self.save_policy(self.out / "policy")
+        finally:
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+            logger.close()
+        return row
+
+    def _on_signal(self, signum, frame) -> None:
+        if self.stop_requested:  # a second signal: stop now, keep the last checkpoint
+            raise KeyboardInterrupt
+        self.stop_requested = True
+
+    def _step_env(self, action: np.ndarray):
+        obs, reward, term, trunc, info = self.env.step(np.clip(action, self.act_low, self.act_high))
+        done = term | trunc
+        final = obs
+        if done.any():
+            final = obs.copy()
+            for i in np.flatnonzero(done):
+                final[i] = info["final_obs"][i]
+        if not np.isfinite(reward).all():
+            raise NonFiniteError("environment reward became non-finite; training stopped")
+        return obs, final, reward.astype(np.float64), term, trunc, done, info
+
+    def _learn_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        r = reward * self.cfg.reward_scale
+        return self.reward_norm(r, done) if self.reward_norm is not None else r
+
+    def _episodes(self, stats: dict, reward: np.ndarray, done: np.ndarray, info: dict) -> None:
+        self.ep_return += reward
+        self.ep_length += 1
+        if not done.any():
+            return
+        idx = np.flatnonzero(done)
+        stats["returns"].extend(self.ep_return[idx].tolist())
+        stats["lengths"].extend(self.ep_length[idx].tolist())
+        if "final_info" in info and "event" in info["final_info"]:
+            for e in info["final_info"]["event"][idx]:
+                stats["events"][EVENT_NAMES[int(e)]] += 1
+        self.ep_return[idx] = 0.0
+        self.ep_length[idx] = 0
+
+    @staticmethod
+    def _new_stats() -> dict:
+        return {"returns": [], "lengths": [], "events": {name: 0 for name in EVENT_NAMES[1:]},
+                "subgoals": 0, "reached": 0, "unreachable": 0}
+
+    def _collect_flat(self) -> dict:
+        cfg, ppo = self.cfg, self.low
+        everyone = np.arange(cfg.num_envs)
+        stats = self._new_stats()
+        for _ in range(cfg.num_steps):
+            xn, action, logp, value = ppo.act(self.obs)
+            ppo.buffer.add(everyone, xn, action, logp, value)
+            obs, final, reward, _term, trunc, done, info = self._step_env(action)
+            r = self._learn_reward(reward, done)
+            if cfg.low.bootstrap_truncation and trunc.any():
+                r[trunc] += cfg.low.gamma * ppo.value(final[trunc])
+            ppo.buffer.finish(everyone, r, cfg.low.gamma, done)
+            self._episodes(stats, reward, done, info)
+            self.obs = obs
+            self.global_step += cfg.num_envs
+        stats["bootstrap_low"] = ppo.value(self.obs)
+        return stats
+
+    def _collect_hier(self) -> dict:
+        """Algorithm 1: the high level sets sub-goals, the low level flies to them; both buffers fill."""
+        cfg, geo, low, high = self.cfg, self.geometry, self.low, self.high
+        assert high is not None
+        sg = cfg.subgoals
+        n = cfg.num_envs
+        everyone = np.arange(n)
+        stats = self._new_stats()
+        need = np.ones(n, np.bool_)
+        goal = np.zeros((n, 2))
+        k = np.zeros(n, np.int64)
+        r_high = np.zeros(n)
+        g_high = cfg.high.gamma
+        pretrain = self.global_step < cfg.low_pretrain_steps
+        stats["pretrain"] = pretrain
+        for t in range(cfg.num_steps):
+            if need.any():
+                idx = np.flatnonzero(need)
+                xn, a_h, logp_h, v_h = high.act(self.obs[idx], update_stats=not pretrain)
+                if pretrain:
+                    a_h = self.pretrain_rng.uniform(-1.0, 1.0, size=a_h.shape).astype(np.float32)
+                high.buffer.add(idx, xn, a_h, logp_h, v_h)
+                goal[idx] = geo.subgoal(self.obs[idx], a_h)
+                k[idx] = 0
+                r_high[idx] = self._unreachable(idx, goal[idx]) * sg.unreachable_penalty
+                stats["unreachable"] += int((r_high[idx] != 0).sum())
+                stats["subgoals"] += idx.size
+                need[:] = False
+            low_obs = geo.low_obs(self.obs, goal, k)
+            xn, action, logp, value = low.act(low_obs)
+            low.buffer.add(everyone, xn, action, logp, value)
+            obs, final, reward, term, trunc, done, info = self._step_env(action)
+            k += 1
+            reached = (geo.distance(final, goal) <= sg.reach_radius_m) & ~done
+            terms = np.stack([info["reward_terms"][name] for name in ("app", "safe", "mot", "p", "s")], axis=1)
+            r_low = self._learn_reward(geo.low_reward(self.obs, final, goal, terms, reached), done)
+            interval_end = reached | done | (k >= sg.interval) | (t == cfg.num_steps - 1)
+            if sg.low_horizon == "interval":
+                # Each sub-goal interval is an episode: reaching ends it (terminal), running out of
+                # time truncates it (bootstrapped), as does the world's time limit.
+                cut_low = interval_end
+                boot = interval_end & ~reached & ~term
+            else:  # one return over the whole flight, across sub-goals
+                cut_low = done
+                boot = trunc.copy()
+            if not cfg.low.bootstrap_truncation:
+                boot[:] = False
+            if boot.any():
+                r_low[boot] += cfg.low.gamma * low.value(geo.low_obs(final[boot], goal[boot], k[boot]))
+            low.buffer.finish(everyone, r_low, cfg.low.gamma, cut_low)
+            r_high += reward * (g_high ** (k - 1))
+            if interval_end.any():
+                idx = np.flatnonzero(interval_end)
+                bonus = np.where(reached[idx], sg.completed_reward, sg.missed_reward) * sg.subgoal_reward_weight
+                r_h = self._learn_reward_high(r_high[idx] + bonus)
+                disc = g_high ** k[idx]
+                tr = trunc[idx] & cfg.high.bootstrap_truncation
+                if tr.any():
+                    r_h[tr] += disc[tr] * high.value(final[idx[tr]])
+                high.buffer.finish(idx, r_h, disc, done[idx])
+                stats["reached"] += int(reached[idx].sum())
+                need[idx] = True
+            self._episodes(stats, reward, done, info)
+            self.obs = obs
+            self.global_step += n
+        if sg.low_horizon == "interval":
+            stats["bootstrap_low"] = np.zeros(n, np.float32)  # every low-level interval is closed
+        else:  # the state after the rollout, valued with the sub-goal it was flying to
+            stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, goal, k))
+        stats["bootstrap_high"] = high.value(self.obs)
+        return stats
+
+    def _learn_reward_high(self, r: np.ndarray) -> np.ndarray:
+        return r * self.cfg.reward_scale
+
+    def _unreachable(self, idx: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """1.0 where a sub-goal lies inside a threat grown by the safety margin (simulator truth)."""
+        env = self.env
+        d = np.hypot(env.threat_pos[idx, :, 0] - goal[:, None, 0], env.threat_pos[idx, :, 1] - goal[:, None, 1])
+        inside = (d < env.threat_radius[idx] + self.world.safety_margin_m) & (env.threat_radius[idx] > 0)
+        return inside.any(axis=1).astype(np.float64)
+
+    def _update(self, stats: dict) -> dict[str, float]:
+        row: dict[str, float] = {}
+        metrics = self.low.update(stats["bootstrap_low"], self.gen)
+        for key in METRIC_KEYS:
+            row[f"losses/{key}"] = metrics.get(key, math.nan)
+        row["charts/learning_rate"] = metrics.get("learning_rate", math.nan)
+        if self.high is not None and stats.get("pretrain"):
+            self.high.buffer.clear()
+            metrics_h: dict[str, float] = {}
+        elif self.high is not None:
+            metrics_h = self.high.update(stats["bootstrap_high"], self.gen)
+        if self.high is not None:
+            for key in METRIC_KEYS:
+                row[f"losses_high/{key}"] = metrics_h.get(key, math.nan)
+            row["charts/subgoals"] = stats["subgoals"]
+            row["charts/subgoal_reach_rate"] = stats["reached"] / max(stats["subgoals"], 1)
+            row["charts/subgoal_unreachable_rate"] = stats["unreachable"] / max(stats["subgoals"], 1)
+        episodes = len(stats["returns"])
+        row["charts/episodes"] = episodes
+        row["charts/episodic_return"] = float(np.mean(stats["returns"])) if episodes else math.nan
+        row["charts/episodic_length"] = float(np.mean(stats["lengths"])) if episodes else math.nan
+        if self.world is not None:
+            row["charts/success_rate"] = stats["events"]["arrival"] / episodes if episodes else math.nan
+            for name, count in stats["events"].items():
+                row[f"events/{name}"] = count
+        return row
+
+    # -- checkpoints ---------------------------------------------------------------------------------
+    def _meta(self, kind: str) -> dict[str, Any]:
+        meta: dict[str, Any] = {
+            "kind": kind, "algo": self.cfg.algo, "config": self.cfg.to_dict(), "iteration": self.iteration,
+            "global_step": self.global_step, "commit": git_commit(),
+        }
+        if self.world is not None:
+            arena = self.env.scenario.arena
+            meta["world"] = dataclasses.asdict(self.world)
+            meta["arena_m"] = [arena.length_m, arena.width_m]
+            meta["scenario"] = self.env.scenario.name
+        return meta
+
+    def _model_tensors(self) -> dict[str, torch.Tensor]:
+        """The actors, log-stds and observation normalisers (no critics: a policy file only acts)."""
+        out = {}
+        for prefix, learner in (("low", self.low), ("high", self.high)):
+            if learner is not None:
+                out.update({f"{prefix}.model.{k}": v.detach().clone() for k, v in learner.model.state_dict().items()
+                            if not k.startswith("critic.")})
+        return out
+
+    def save_policy(self, base: str | Path) -> None:
+        """The trained policy alone (weights and normalisers), for evaluation and deployment."""
+        save_pair(base, self._model_tensors(), self._meta("policy"))
+
+    def save_checkpoint(self) -> None:
+        tensors = self.low.tensors("low.")
+        if self.high is not None:
+            tensors.update(self.high.tensors("high."))
+        tensors["rng.torch"] = torch.get_rng_state()
+        tensors["rng.minibatch"] = self.gen.get_state()
+        tensors["episodes.return"] = torch.as_tensor(self.ep_return)
+        tensors["episodes.length"] = torch.as_tensor(self.ep_length)
+        meta = self._meta("checkpoint")
+        meta["pretrain_rng"] = self.pretrain_rng.bit_generator.state
+        if hasattr(self.env, "get_state"):
+            arrays, rng_states = self.env.get_state()
+            for name, value in arrays.items():
+                tensors[f"env.{name}"] = torch.as_tensor(value)
+            meta["env_rng"] = rng_states
+            tensors["env.current_obs"] = torch.as_tensor(self.obs)
+        if self.reward_norm is not None:
+            rn = self.reward_norm
+            tensors["reward_norm.ret"] = torch.as_tensor(rn.ret)
+            meta["reward_norm"] = [rn.mean, rn.var, rn.count]
+        for name, value in tensors.items():
+            if value.is_floating_point() and not torch.isfinite(value).all():
+                raise NonFiniteError(f"{name} became non-finite; training stopped, last good checkpoint kept")
+        save_pair(self.out / "checkpoint", tensors, meta)
+
+    def _load_checkpoint(self) -> None:
+        tensors, meta = load_pair(self.out / "checkpoint")
+        if meta.get("kind") != "checkpoint":
+            raise UserError(f"{self.out}/checkpoint.json is a {meta.get('kind')!r} file, not a training checkpoint")
+        saved = meta.get("config")
+        if saved != self.cfg.to_dict():
+            diff = sorted(k for k in set(saved or {}) | set(self.cfg.to_dict())
+                          if (saved or {}).get(k) != self.cfg.to_dict().get(k))
+            raise UserError(f"{self.out}: the checkpoint was made with a different configuration "
+                            f"(differs in: {', '.join(diff)})")
+        try:
+            self.low.load_tensors(tensors, "low.")
+            if self.high is not None:
+                self.high.load_tensors(tensors, "high.")
+            torch.set_rng_state(tensors["rng.torch"])
+            self.gen.set_state(tensors["rng.minibatch"])
+            self.pretrain_rng.bit_generator.state = meta["pretrain_rng"]
+            self.ep_return[:] = tensors["episodes.return"].numpy()
+            self.ep_length[:] = tensors["episodes.length"].numpy()
+            if hasattr(self.env, "set_state"):
+                arrays = {k[4:]: v.numpy() for k, v in tensors.items()
+                          if k.startswith("env.") and k != "env.current_obs"}
+                self.env.set_state(arrays, meta["env_rng"])
+                self.obs = tensors["env.current_obs"].numpy().copy()
+            if self.reward_norm is not None:
+                self.reward_norm.ret[:] = tensors["reward_norm.ret"].numpy()
+                self.reward_norm.mean, self.reward_norm.var, self.reward_norm.count = meta["reward_norm"]
+        except (KeyError, RuntimeError, ValueError) as exc:
+            raise UserError(f"{self.out}/checkpoint.safetensors does not fit this run: {exc}".splitlines()[0]) from None
+        self.iteration = int(meta["iteration"])
+        self.global_step = int(meta["global_step"])
+
+
+class MetricLogger:
+    """CSV plus TensorBoard, one row per iteration, under CleanRL's names. On resume the CSV is cut
+    back to the checkpoint's iteration and TensorBoard purges the later steps."""
+
+    def __init__(self, out: Path, purge_step: int | None = None, keep_iterations: int = 0) -> None:
+        self.path = out / "metrics.csv"
+        self.rows: list[dict[str, Any]] = []
+        if keep_iterations and self.path.exists():
+            with open(self.path, newline="") as f:
+                self.rows = [r for r in csv.DictReader(f) if int(float(r["iteration"])) <= keep_iterations]
+        elif self.path.exists():
+            self.path.unlink()
+        self.fields: list[str] | None = list(self.rows[0]) if self.rows else None
+        if self.rows:
+            self._rewrite()
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(out / "tb"), purge_step=purge_step)
+        except ImportError:  # tensorboard is optional; the CSV carries the same numbers
+            self.tb = None
+
+    def _rewrite(self) -> None:
+        with open(self.path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=self.fields)
+            w.writeheader()
+            w.writerows(self.rows)
+
+    def write(self, row: dict[str, float], step: int) -> None:
+        if self.fields is None:
+            self.fields = list(row)
+            self._rewrite()
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore").writerow(row)
+        if self.tb is not None:
+            for key, value in row.items():
+                if key not in ("iteration", "global_step") and isinstance(value, (int, float)) and math.isfinite(value):
+                    self.tb.add_scalar(key, value, step)
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
