@@ -114,6 +114,11 @@ def test_state_dependent_log_std_and_tanh_run():
     np.testing.assert_allclose(log_std.numpy(), -1.0, atol=0.05)
 
 
+def test_numbers_written_as_text_are_read_as_numbers():
+    cfg = TrainConfig.from_dict({"low": {"target_kl": "1e-2", "learning_rate": "3e-4"}})
+    assert cfg.low.target_kl == 0.01 and cfg.low.learning_rate == 3e-4
+
+
 def test_bad_ppo_settings_are_named():
     with pytest.raises(UserError, match="activation"):
         PPOConfig(activation="gelu").check()

@@ -51,7 +51,11 @@ def test_train_refuses_to_overwrite_and_bad_settings(tmp_path, capsys):
     for bad, fragment in ((["--set", "low.gamma=2"], "low.gamma must lie in [0, 1]"),
                           (["--set", "nonsense=1"], "unknown setting 'nonsense'"),
                           (["--set", "low.learning_rate=fast"], "expected a number"),
-                          (["--set", "world.max_speed_mps=-1"], "max_speed_mps")):
+                          (["--set", "world.max_speed_mps=-1"], "max_speed_mps"),
+                          (["--seed", "-1"], "seed must be >= 0"),
+                          (["--set", "low.hidden=[a]"], "hidden must be a list of positive widths"),
+                          (["--set", "total_steps=.inf"], "expected a finite number"),
+                          (["--set", "env_id=CartPole-v1", "--algo", "ppo"], "continuous (Box) action space")):
         assert main(["train", "--steps", "256", "--out", str(tmp_path / "x"), *bad]) == 2
         err = capsys.readouterr().err
         assert fragment in err and err.count("\n") == 1, err
@@ -81,6 +85,8 @@ def test_resume_of_a_finished_run_changes_nothing(tmp_path, capsys):
     assert (a / "policy.safetensors").read_bytes() == before
     assert main(["train", "--resume", str(tmp_path / "none")]) == 2
     assert "no config.json" in capsys.readouterr().err
+    assert main(["train", "--resume", str(a), "--set", "seed=5"]) == 2
+    assert "takes every setting from DIR/config.json" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

@@ -318,6 +318,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
     if args.resume is not None and args.resume is not True:
         out = Path(args.resume)
+        given = [flag for flag, value in (("--set", args.set), ("--steps", args.steps), ("--config", args.config),
+                                          ("--out", args.out)) if value]
+        if given:
+            raise UserError(f"--resume DIR takes every setting from DIR/config.json; drop {', '.join(given)}")
         if not (out / "config.json").is_file():
             raise UserError(f"--resume {out}: no config.json in this folder (not a run folder)")
         try:
@@ -358,6 +362,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except NonFiniteError as exc:
             print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
             return 1
+    if not row:
+        print(f"{out}: already trained for {trainer.global_step:,} steps; wrote {out}/policy.safetensors")
+        return 0
     print(f"trained {cfg.algo} on {cfg.scenario} for {trainer.global_step:,} steps (seed {cfg.seed}); "
           f"last iteration: success {100 * row.get('charts/success_rate', float('nan')):.0f} %, "
           f"{row['charts/SPS']:,.0f} steps/s; wrote {out}/policy.safetensors")

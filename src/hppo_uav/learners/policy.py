@@ -69,23 +69,23 @@ class TrainedPolicy:
             self.algo = meta["algo"]
             world = WorldConfig.from_dict(meta["world"])
             arena = meta["arena_m"]
-        except KeyError as exc:
-            raise UserError(f"{source}: metadata lacks {exc.args[0]!r}; not a UAV policy of hppo-uav") from None
-        self.meta = meta
-        self.world = world
-        self.scenario = meta.get("scenario")
-        low = cfg["low"]
-        self.low = NumpyActor(tensors, "low.", low["activation"], low["norm_obs"])
-        self.hier = self.algo == "hppo"
-        self.goal: np.ndarray | None = None
-        self.k: np.ndarray | None = None
-        if self.hier:
-            high = cfg["high"]
-            self.high = NumpyActor(tensors, "high.", high["activation"], high["norm_obs"])
-            sg = SubgoalConfig(**cfg["subgoals"])
-            self.subgoals = sg
-            self.geometry = SubgoalGeometry(world, (arena[0], arena[1]), sg)
-            self._buf = np.zeros((1, self.low.obs_dim), np.float32)
+            low, high, subgoals = cfg["low"], cfg.get("high"), cfg.get("subgoals")
+            self.meta = meta
+            self.world = world
+            self.scenario = meta.get("scenario")
+            self.low = NumpyActor(tensors, "low.", low["activation"], low["norm_obs"])
+            self.hier = self.algo == "hppo"
+            self.goal: np.ndarray | None = None
+            self.k: np.ndarray | None = None
+            if self.hier:
+                self.high = NumpyActor(tensors, "high.", high["activation"], high["norm_obs"])
+                sg = SubgoalConfig(**subgoals)
+                self.subgoals = sg
+                self.geometry = SubgoalGeometry(world, (arena[0], arena[1]), sg)
+                self._buf = np.zeros((1, self.low.obs_dim), np.float32)
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise UserError(f"{source}: metadata does not describe a policy of this hppo-uav version "
+                            f"({exc.__class__.__name__}: {exc})") from None
 
     @classmethod
     def load(cls, source: str | Path) -> TrainedPolicy:

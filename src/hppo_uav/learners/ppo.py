@@ -76,7 +76,7 @@ class PPOConfig:
 
         if self.activation not in ACTIVATIONS:
             fail(f"activation must be one of {', '.join(ACTIVATIONS)}, got {self.activation!r}")
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+        if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
             fail(f"hidden must be a list of positive widths, got {list(self.hidden)}")
         for name in ("learning_rate", "clip_coef"):
             if not getattr(self, name) > 0:
@@ -84,6 +84,12 @@ class PPOConfig:
         for name in ("gamma", "gae_lambda"):
             if not 0 <= getattr(self, name) <= 1:
                 fail(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        for name in ("ent_coef", "vf_coef", "max_grad_norm"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                fail(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.target_kl is not None and not (isinstance(self.target_kl, (int, float)) and self.target_kl > 0):
+            fail(f"target_kl must be a number > 0 or null, got {self.target_kl!r}")
         for name in ("update_epochs", "num_minibatches"):
             if getattr(self, name) < 1:
                 fail(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -203,7 +209,14 @@ class Buffer:
         self.ends = np.zeros((t, n), np.bool_)
         self.ptr = np.zeros(n, np.int64)
 
-    def clear(self) -> None:
+    def clear(self, keep_open: np.ndarray | None = None) -> None:
+        """Empty the buffer; envs in ``keep_open`` keep their open cell (added, not finished), moved
+        to slot 0 so the next rollout finishes it."""
+        if keep_open is not None and keep_open.any():
+            envs = np.flatnonzero(keep_open)
+            slots = self.ptr[envs]
+            for arr in (self.obs, self.actions, self.logprobs, self.values):
+                arr[0, envs] = arr[slots, envs]
         self.ptr[:] = 0
 
     def add(self, envs: np.ndarray, obs: np.ndarray, actions: np.ndarray, logprobs: np.ndarray,
@@ -290,14 +303,16 @@ class PPO:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
 
-    def update(self, bootstrap_values: np.ndarray, generator: torch.Generator) -> dict[str, float]:
-        """PPO update on the closed cells of the buffer, then clear it. Returns CleanRL's metrics."""
+    def update(self, bootstrap_values: np.ndarray, generator: torch.Generator,
+               keep_open: np.ndarray | None = None) -> dict[str, float]:
+        """PPO update on the closed cells of the buffer, then clear it (keeping the open cells of
+        ``keep_open``). Returns CleanRL's metrics."""
         cfg, buf = self.cfg, self.buffer
         adv, ret = buf.advantages(bootstrap_values, cfg.gae_lambda)
         mask = buf.valid_mask()
         n = int(mask.sum())
         if n == 0:
-            buf.clear()
+            buf.clear(keep_open)
             return {}
         b_obs = torch.as_tensor(buf.obs[mask])
         b_act = torch.as_tensor(buf.actions[mask])
@@ -345,7 +360,7 @@ class PPO:
                 self.optimizer.step()
             if cfg.target_kl is not None and approx_kl.item() > cfg.target_kl:
                 break
-        buf.clear()
+        buf.clear(keep_open)
         y_pred, y_true = b_val.numpy(), b_ret.numpy()
         var_y = float(np.var(y_true))
         explained = math.nan if var_y == 0 else 1.0 - float(np.var(y_true - y_pred)) / var_y

@@ -89,6 +89,10 @@ class TrainConfig:
             raise UserError(f"algo must be one of {', '.join(ALGOS)}, got {self.algo!r}")
         if self.env_id is not None and self.algo != "ppo":
             raise UserError("env_id (a Gymnasium task) trains flat PPO only: use algo ppo")
+        if self.seed < 0:
+            raise UserError(f"seed must be >= 0, got {self.seed}")
+        if not self.reward_scale > 0:
+            raise UserError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.low_pretrain_steps < 0:
             raise UserError(f"low_pretrain_steps must be >= 0, got {self.low_pretrain_steps}")
         for name in ("total_steps", "num_envs", "num_steps", "checkpoint_every"):
@@ -148,9 +152,14 @@ def _coerce(value: Any, default: Any, where: str) -> Any:
             except ValueError:
                 raise UserError(f"{where}: expected a number, got {value!r}") from None
         if default is None and isinstance(value, str):
-            return value
+            try:
+                return float(value)  # e.g. target_kl: 1e-2 (YAML reads it as text)
+            except ValueError:
+                return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise UserError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise UserError(f"{where}: expected a finite number, got {value!r}")
         if isinstance(default, int) and not isinstance(default, bool):
             if float(value) != int(value):
                 raise UserError(f"{where}: expected a whole number, got {value!r}")
@@ -228,16 +237,26 @@ class Trainer:
             arena = self.env.scenario.arena
             self.geometry = SubgoalGeometry(self.world, (arena.length_m, arena.width_m), cfg.subgoals)
             self.low = PPO(obs_dim + SUBGOAL_FEATURES, act_dim, cfg.low, n, t, name="low ")
-            self.high: PPO | None = PPO(obs_dim, 2, cfg.high, n, t, name="high ")
+            # One more slot than steps: an interval left open by the last rollout sits in front.
+            self.high: PPO | None = PPO(obs_dim, 2, cfg.high, n, t + 1, name="high ")
         else:
             self.low = PPO(obs_dim, act_dim, cfg.low, n, t)
             self.high = None
+        self.goal = np.zeros((n, 2))
+        """Each env's current sub-goal (m) and steps into its interval (H-PPO)."""
+        self.k = np.zeros(n, np.int64)
+        self.r_high = np.zeros(n)
+        """World reward gathered so far in each env's open interval (discounted within it)."""
+        self.h_open = np.zeros(n, np.bool_)
+        """Envs whose high level has an interval open (a buffer cell added, not yet finished)."""
         self.reward_norm = RewardNormalizer(n, cfg.low.gamma) if cfg.norm_reward else None
         self.ep_return = np.zeros(n)
         self.ep_length = np.zeros(n, np.int64)
         self.iteration = 0
         self.global_step = 0
         self.stop_requested = False
+        self.saving = False
+        """True while a checkpoint is written: a signal then only asks to stop, never interrupts."""
         if resume:
             self._load_checkpoint()
 
@@ -250,6 +269,11 @@ class Trainer:
                                    vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP})
             except gym.error.Error as exc:
                 raise UserError(f"env_id {cfg.env_id!r}: {exc}") from None
+            for what, space in (("observation", env.single_observation_space), ("action", env.single_action_space)):
+                if not isinstance(space, gym.spaces.Box):
+                    env.close()
+                    raise UserError(f"env_id {cfg.env_id!r}: PPO here needs a continuous (Box) {what} space, "
+                                    f"got {type(space).__name__}")
             return env, None
         env = ManeuverVectorEnv(cfg.num_envs, cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP,
                                 **cfg.world)
@@ -296,7 +320,7 @@ class Trainer:
         return row
 
     def _on_signal(self, signum, frame) -> None:
-        if self.stop_requested:  # a second signal: stop now, keep the last checkpoint
+        if self.stop_requested and not self.saving:  # a second signal: stop now, keep the last checkpoint
             raise KeyboardInterrupt
         self.stop_requested = True
 
@@ -353,43 +377,50 @@ class Trainer:
         stats["bootstrap_low"] = ppo.value(self.obs)
         return stats
 
+    def _choose_subgoals(self, idx: np.ndarray, stats: dict, pretrain: bool) -> None:
+        """The high level opens a new interval for envs ``idx`` at their current observation."""
+        high, sg = self.high, self.cfg.subgoals
+        assert high is not None
+        xn, a_h, logp_h, v_h = high.act(self.obs[idx], update_stats=not pretrain)
+        if pretrain:
+            a_h = self.pretrain_rng.uniform(-1.0, 1.0, size=a_h.shape).astype(np.float32)
+        high.buffer.add(idx, xn, a_h, logp_h, v_h)
+        self.h_open[idx] = True
+        self.goal[idx] = self.geometry.subgoal(self.obs[idx], a_h)
+        self.k[idx] = 0
+        self.r_high[idx] = self._unreachable(idx, self.goal[idx]) * sg.unreachable_penalty
+        stats["unreachable"] += int((self.r_high[idx] != 0).sum())
+        stats["subgoals"] += idx.size
+
     def _collect_hier(self) -> dict:
-        """Algorithm 1: the high level sets sub-goals, the low level flies to them; both buffers fill."""
+        """Algorithm 1: the high level sets sub-goals, the low level flies to them; both buffers fill.
+
+        A sub-goal interval ends when the sub-goal is reached, after M steps, or when the episode
+        ends, never at a rollout boundary: an interval still open when the rollout ends stays open
+        (its cell moves to the front of the next rollout's buffer), so sub-goals are set at the same
+        moments as the deployed policy sets them."""
         cfg, geo, low, high = self.cfg, self.geometry, self.low, self.high
         assert high is not None
         sg = cfg.subgoals
         n = cfg.num_envs
         everyone = np.arange(n)
         stats = self._new_stats()
-        need = np.ones(n, np.bool_)
-        goal = np.zeros((n, 2))
-        k = np.zeros(n, np.int64)
-        r_high = np.zeros(n)
         g_high = cfg.high.gamma
         pretrain = self.global_step < cfg.low_pretrain_steps
         stats["pretrain"] = pretrain
-        for t in range(cfg.num_steps):
-            if need.any():
-                idx = np.flatnonzero(need)
-                xn, a_h, logp_h, v_h = high.act(self.obs[idx], update_stats=not pretrain)
-                if pretrain:
-                    a_h = self.pretrain_rng.uniform(-1.0, 1.0, size=a_h.shape).astype(np.float32)
-                high.buffer.add(idx, xn, a_h, logp_h, v_h)
-                goal[idx] = geo.subgoal(self.obs[idx], a_h)
-                k[idx] = 0
-                r_high[idx] = self._unreachable(idx, goal[idx]) * sg.unreachable_penalty
-                stats["unreachable"] += int((r_high[idx] != 0).sum())
-                stats["subgoals"] += idx.size
-                need[:] = False
+        if not self.h_open.all():
+            self._choose_subgoals(np.flatnonzero(~self.h_open), stats, pretrain)
+        for _ in range(cfg.num_steps):
+            goal, k = self.goal, self.k
             low_obs = geo.low_obs(self.obs, goal, k)
             xn, action, logp, value = low.act(low_obs)
             low.buffer.add(everyone, xn, action, logp, value)
             obs, final, reward, term, trunc, done, info = self._step_env(action)
             k += 1
-            reached = (geo.distance(final, goal) <= sg.reach_radius_m) & ~done
+            reached = geo.distance(final, goal) <= sg.reach_radius_m
             terms = np.stack([info["reward_terms"][name] for name in ("app", "safe", "mot", "p", "s")], axis=1)
             r_low = self._learn_reward(geo.low_reward(self.obs, final, goal, terms, reached), done)
-            interval_end = reached | done | (k >= sg.interval) | (t == cfg.num_steps - 1)
+            interval_end = reached | done | (k >= sg.interval)
             if sg.low_horizon == "interval":
                 # Each sub-goal interval is an episode: reaching ends it (terminal), running out of
                 # time truncates it (bootstrapped), as does the world's time limit.
@@ -403,26 +434,27 @@ class Trainer:
             if boot.any():
                 r_low[boot] += cfg.low.gamma * low.value(geo.low_obs(final[boot], goal[boot], k[boot]))
             low.buffer.finish(everyone, r_low, cfg.low.gamma, cut_low)
-            r_high += reward * (g_high ** (k - 1))
+            self.r_high += reward * (g_high ** (k - 1))
+            self._episodes(stats, reward, done, info)
+            self.obs = obs
+            self.global_step += n
             if interval_end.any():
                 idx = np.flatnonzero(interval_end)
                 bonus = np.where(reached[idx], sg.completed_reward, sg.missed_reward) * sg.subgoal_reward_weight
-                r_h = self._learn_reward_high(r_high[idx] + bonus)
+                r_h = self._learn_reward_high(self.r_high[idx] + bonus)
                 disc = g_high ** k[idx]
                 tr = trunc[idx] & cfg.high.bootstrap_truncation
                 if tr.any():
                     r_h[tr] += disc[tr] * high.value(final[idx[tr]])
-                high.buffer.finish(idx, r_h, disc, done[idx])
+                closing = self.h_open[idx]
+                high.buffer.finish(idx[closing], r_h[closing], disc[closing], done[idx[closing]])
                 stats["reached"] += int(reached[idx].sum())
-                need[idx] = True
-            self._episodes(stats, reward, done, info)
-            self.obs = obs
-            self.global_step += n
-        if sg.low_horizon == "interval":
-            stats["bootstrap_low"] = np.zeros(n, np.float32)  # every low-level interval is closed
-        else:  # the state after the rollout, valued with the sub-goal it was flying to
-            stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, goal, k))
-        stats["bootstrap_high"] = high.value(self.obs)
+                self._choose_subgoals(idx, stats, pretrain)
+        # Bootstraps: the state after the rollout with the sub-goal it is flying to (low level), and
+        # the value of the interval each env has open (high level).
+        stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, self.goal, self.k))
+        hb = high.buffer
+        stats["bootstrap_high"] = hb.values[np.minimum(hb.ptr, hb.capacity - 1), everyone].copy()
         return stats
 
     def _learn_reward_high(self, r: np.ndarray) -> np.ndarray:
@@ -442,10 +474,11 @@ class Trainer:
             row[f"losses/{key}"] = metrics.get(key, math.nan)
         row["charts/learning_rate"] = metrics.get("learning_rate", math.nan)
         if self.high is not None and stats.get("pretrain"):
-            self.high.buffer.clear()
+            self.high.buffer.clear()  # random sub-goals teach the high level nothing
+            self.h_open[:] = False
             metrics_h: dict[str, float] = {}
         elif self.high is not None:
-            metrics_h = self.high.update(stats["bootstrap_high"], self.gen)
+            metrics_h = self.high.update(stats["bootstrap_high"], self.gen, keep_open=self.h_open)
         if self.high is not None:
             for key in METRIC_KEYS:
                 row[f"losses_high/{key}"] = metrics_h.get(key, math.nan)
@@ -472,7 +505,8 @@ class Trainer:
             arena = self.env.scenario.arena
             meta["world"] = dataclasses.asdict(self.world)
             meta["arena_m"] = [arena.length_m, arena.width_m]
-            meta["scenario"] = self.env.scenario.name
+            meta["scenario"] = self.cfg.scenario  # the preset name or file it was trained on
+            meta["scenario_name"] = self.env.scenario.name
         return meta
 
     def _model_tensors(self) -> dict[str, torch.Tensor]:
@@ -494,6 +528,14 @@ class Trainer:
             tensors.update(self.high.tensors("high."))
         tensors["rng.torch"] = torch.get_rng_state()
         tensors["rng.minibatch"] = self.gen.get_state()
+        if self.high is not None:
+            hb = self.high.buffer
+            tensors["hier.goal"] = torch.as_tensor(self.goal)
+            tensors["hier.k"] = torch.as_tensor(self.k)
+            tensors["hier.r_high"] = torch.as_tensor(self.r_high)
+            tensors["hier.open"] = torch.as_tensor(self.h_open)
+            for name in ("obs", "actions", "logprobs", "values"):  # the open cells, at slot 0
+                tensors[f"hier.cell.{name}"] = torch.as_tensor(getattr(hb, name)[0].copy())
         tensors["episodes.return"] = torch.as_tensor(self.ep_return)
         tensors["episodes.length"] = torch.as_tensor(self.ep_length)
         meta = self._meta("checkpoint")
@@ -511,16 +553,24 @@ class Trainer:
         for name, value in tensors.items():
             if value.is_floating_point() and not torch.isfinite(value).all():
                 raise NonFiniteError(f"{name} became non-finite; training stopped, last good checkpoint kept")
-        save_pair(self.out / "checkpoint", tensors, meta)
+        self.saving = True
+        try:
+            save_pair(self.out / "checkpoint", tensors, meta)
+        finally:
+            self.saving = False
 
     def _load_checkpoint(self) -> None:
         tensors, meta = load_pair(self.out / "checkpoint")
         if meta.get("kind") != "checkpoint":
             raise UserError(f"{self.out}/checkpoint.json is a {meta.get('kind')!r} file, not a training checkpoint")
-        saved = meta.get("config")
-        if saved != self.cfg.to_dict():
-            diff = sorted(k for k in set(saved or {}) | set(self.cfg.to_dict())
-                          if (saved or {}).get(k) != self.cfg.to_dict().get(k))
+        if self.cfg.env_id is not None:
+            raise UserError("resume works for the UAV world only (a Gymnasium task's state cannot be saved)")
+        # Settings that only shape how the run is executed may differ on resume.
+        free = ("torch_threads", "checkpoint_every")
+        saved = {k: v for k, v in (meta.get("config") or {}).items() if k not in free}
+        mine = {k: v for k, v in self.cfg.to_dict().items() if k not in free}
+        if saved != mine:
+            diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
             raise UserError(f"{self.out}: the checkpoint was made with a different configuration "
                             f"(differs in: {', '.join(diff)})")
         try:
@@ -530,6 +580,13 @@ class Trainer:
             torch.set_rng_state(tensors["rng.torch"])
             self.gen.set_state(tensors["rng.minibatch"])
             self.pretrain_rng.bit_generator.state = meta["pretrain_rng"]
+            if self.high is not None:
+                self.goal[:] = tensors["hier.goal"].numpy()
+                self.k[:] = tensors["hier.k"].numpy()
+                self.r_high[:] = tensors["hier.r_high"].numpy()
+                self.h_open[:] = tensors["hier.open"].numpy()
+                for name in ("obs", "actions", "logprobs", "values"):
+                    getattr(self.high.buffer, name)[0] = tensors[f"hier.cell.{name}"].numpy()
             self.ep_return[:] = tensors["episodes.return"].numpy()
             self.ep_length[:] = tensors["episodes.length"].numpy()
             if hasattr(self.env, "set_state"):
@@ -556,8 +613,12 @@ class MetricLogger:
         if keep_iterations and self.path.exists():
             with open(self.path, newline="") as f:
                 self.rows = [r for r in csv.DictReader(f) if int(float(r["iteration"])) <= keep_iterations]
-        elif self.path.exists():
-            self.path.unlink()
+        else:  # a fresh run: no curves of an earlier run in this folder
+            if self.path.exists():
+                self.path.unlink()
+            import shutil
+
+            shutil.rmtree(out / "tb", ignore_errors=True)
         self.fields: list[str] | None = list(self.rows[0]) if self.rows else None
         if self.rows:
             self._rewrite()
