@@ -15,13 +15,33 @@ from hppo_uav.cli import main
 
 
 def test_demo_writes_table_png_and_gif(tmp_path, capsys):
+    """The main job flies the shipped H-PPO policy of paper-5."""
     assert main(["demo", "--episodes", "4", "--out", str(tmp_path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
+    assert result["controller"] == "shipped"
     assert result["episodes"] == 4
     assert sum(result["events"].values()) == 4
     assert 0.0 <= result["success_rate"] <= 1.0
     assert Image.open(tmp_path / "demo.png").format == "PNG"
     assert Image.open(tmp_path / "demo.gif").n_frames > 1
+
+
+@pytest.mark.parametrize("preset", ["paper-5", "paper-10", "paper-15"])
+def test_shipped_policies_load_and_fly(preset):
+    from hppo_uav.cli import _policy_env, shipped_policy
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.rollout import fly
+
+    policy = TrainedPolicy.load(shipped_policy(preset))
+    assert policy.algo == "hppo" and policy.scenario == preset
+    flight = fly(_policy_env(policy, None), policy, seed=2**32)
+    assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
+
+
+def test_demo_without_a_shipped_policy_is_a_clear_error(tmp_path, capsys):
+    crossing = Path(__file__).resolve().parents[1] / "scenarios" / "crossing.yaml"
+    assert main(["demo", "--scenario", str(crossing), "--out", str(tmp_path)]) == 2
+    assert "no shipped policy" in capsys.readouterr().err
 
 
 def test_render_png_and_gif_next_to_it(tmp_path, capsys):

@@ -78,7 +78,13 @@ def summarize(results: list[dict[str, Any]]) -> str:
     lines = ["| budget | scenario | algorithm | seeds | steps | success % (mean, 95% CI over seeds) | paper % | "
              "range m | flight time s | collision / out of bounds / timeout per 1000 | decision µs/step |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for (budget, scenario, algo, tag), rs in sorted(groups.items()):
+    order = {name: j for j, name in enumerate(("paper-5", "paper-10", "paper-15"))}
+
+    def key(item):
+        budget, scenario, algo, tag = item[0]
+        return (list(BUDGETS).index(budget) if budget in BUDGETS else 9, order.get(scenario, 9), scenario, tag, algo)
+
+    for (budget, scenario, algo, tag), rs in sorted(groups.items(), key=key):
         m, lo, hi = mean_ci95([100 * r["success_rate"] for r in rs])
         ci = f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
         rng = mean_ci95([r["mean_range_m"] for r in rs])[0]
@@ -112,10 +118,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="one more variant of the grid, on top of --set (repeatable; an ablation table)")
     p.add_argument("--out", default="runs/targets")
     p.add_argument("--summarize", default=None, metavar="DIR", help="only print the table of DIR")
+    p.add_argument("--tags", nargs="+", default=None, help="with --summarize: only these variants ('' = untagged)")
     args = p.parse_args(argv)
     try:
         if args.summarize:
-            print(summarize(collect(Path(args.summarize))))
+            rows = collect(Path(args.summarize))
+            if args.tags is not None:
+                rows = [r for r in rows if r.get("tag", "") in args.tags]
+            print(summarize(rows))
             return 0
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
