@@ -30,7 +30,7 @@ def zoo_config(seed: int, steps: int) -> TrainConfig:
                     gae_lambda=0.95, clip_coef=0.2, clip_vloss=False, update_epochs=10, num_minibatches=64,
                     ent_coef=0.0, max_grad_norm=0.5)
     return TrainConfig(algo="ppo", env_id="Pendulum-v1", total_steps=steps, seed=seed, num_envs=4, num_steps=1024,
-                       reward_scale=1.0, norm_reward=True, low=ppo, checkpoint_every=10**9)
+                       reward_scale=1.0, norm_reward=True, low=ppo, checkpoint_every=10**9, torch_threads=1)
 
 
 def test_return(trainer: Trainer, episodes: int = 20, seed: int = 10_000) -> float:

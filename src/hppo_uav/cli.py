@@ -153,7 +153,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         who = f"Scripted {args.controller} controller"
     seed = TEST_SEED_BASE + args.seed
     result = _evaluate_with_bar(env, ctl, episodes, seed)
-    flight = fly(env, ctl, seed=seed)
+    # The picture: the first test flight that arrives (the first one, if none does).
+    shown = 0
+    for j in range(episodes):
+        flight = fly(env, ctl, seed=seed + j)
+        if flight.event == "arrival":
+            shown = j
+            break
+    else:
+        flight = fly(env, ctl, seed=seed)
     _writable_dir(out, "--out")
     png = save_png(flight, out / "demo.png")
     gif = save_gif(flight, out / "demo.gif")
@@ -163,7 +171,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         return 0
     _print_result(f"{who} on {env.scenario.name} ({episodes} test episodes, test seeds "
                   f"{args.seed}..{args.seed + episodes - 1})", result)
-    print(f"wrote {png} and {gif} (test seed {args.seed}: {flight.event} after {flight.flight_time_s:.0f} s)")
+    which = "the first of the test flights to arrive" if flight.event == "arrival" else "no test flight arrived"
+    print(f"wrote {png} and {gif}: test seed {args.seed + shown}, {which} "
+          f"({flight.event} after {flight.flight_time_s:.0f} s, {flight.path_length_m:.0f} m)")
     return 0
 
 
