@@ -18,10 +18,13 @@ if [ "${1:-}" != "--report" ]; then
     --variant "noisy-high-level:high.init_log_std=-0.5" \
     --variant "low-pretrain-100k:low_pretrain_steps=100000" \
     --variant "unbounded-subgoals:subgoals.max_angle_deg=180,subgoals.max_range_m=1200,subgoals.cap_at_target=false,subgoals.edge_margin_m=0"
+  # 10M steps: H-PPO with the rich observation, seed 0 on each preset (about 40 minutes, three at once).
+  $T --budget long --algos hppo --seeds 0 --tag rich --set world.observation=rich --set world.n_rays=16 \
+    --workers 3 --out runs/long
 fi
 # Keep each run's record (configuration, curves, test result) with the repository.
 mkdir -p results/issue3
-for d in $OUT/*/; do
+for d in $OUT/*/ runs/long/*/; do
   name=$(basename "$d")
   [ -f "$d/eval.json" ] || continue
   mkdir -p "results/issue3/$name"
@@ -52,5 +55,15 @@ done
   echo
   $T --summarize $OUT --tags '' paper-subgoal-reward subgoal-reward-0.1 interval-horizon no-reach-bonus \
     no-unreachable-penalty noisy-high-level low-pretrain-100k unbounded-subgoals | grep -E '^\|( budget|---| paper \| paper-5 \| hppo)'
+  if ls runs/long/*/eval.json > /dev/null 2>&1; then
+    echo
+    echo "## At 10M steps (H-PPO, rich observation, one seed per preset)"
+    echo
+    echo '```'
+    echo "python -m hppo_uav.experiments.targets --summarize runs/long"
+    echo '```'
+    echo
+    $T --summarize runs/long
+  fi
 } > docs/results-issue3.md
 echo "wrote docs/results-issue3.md"
