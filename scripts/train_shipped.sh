@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Make the shipped H-PPO policies (src/hppo_uav/policies/PRESET.{safetensors,json}) that the main job
 # flies: H-PPO with the rich observation (16 rays and threat velocities), seed 0, one torch thread,
-# for the paper's budget of each preset (300k / 480k / 720k steps) unless STEPS is given.
-#   bash scripts/train_shipped.sh            # about 1 + 1.5 + 2 minutes on a 2-core machine
-#   STEPS=3000000 bash scripts/train_shipped.sh
+# 10M steps each (the shipped files; the same configuration as runs/long of scripts/issue3_results.sh).
+#   bash scripts/train_shipped.sh                # about 26 minutes per preset on a 2-core machine
+#   STEPS=paper bash scripts/train_shipped.sh    # the paper's budgets instead: 300k / 480k / 720k steps
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A BUDGET=([paper-5]=300000 [paper-10]=480000 [paper-15]=720000)
 for preset in paper-5 paper-10 paper-15; do
-  steps="${STEPS:-${BUDGET[$preset]}}"
+  steps="${STEPS:-10000000}"
+  [ "$steps" = paper ] && steps="${BUDGET[$preset]}"
   run="runs/shipped/$preset-$steps"
   if [ ! -f "$run/policy.json" ]; then
     resume=()
