@@ -34,7 +34,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.learners.checkpoint import load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
-from hppo_uav.world.physics import EVENT_NAMES
+from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 
 ALGOS = ("hppo", "ppo")
 
@@ -418,7 +418,7 @@ class Trainer:
             obs, final, reward, term, trunc, done, info = self._step_env(action)
             k += 1
             reached = geo.distance(final, goal) <= sg.reach_radius_m
-            terms = np.stack([info["reward_terms"][name] for name in ("app", "safe", "mot", "p", "s")], axis=1)
+            terms = np.stack([info["reward_terms"][name] for name in TERM_NAMES], axis=1)
             r_low = self._learn_reward(geo.low_reward(self.obs, final, goal, terms, reached), done)
             interval_end = reached | done | (k >= sg.interval)
             if sg.low_horizon == "interval":
@@ -441,7 +441,7 @@ class Trainer:
             if interval_end.any():
                 idx = np.flatnonzero(interval_end)
                 bonus = np.where(reached[idx], sg.completed_reward, sg.missed_reward) * sg.subgoal_reward_weight
-                r_h = self._learn_reward_high(self.r_high[idx] + bonus)
+                r_h = (self.r_high[idx] + bonus) * cfg.reward_scale
                 disc = g_high ** k[idx]
                 tr = trunc[idx] & cfg.high.bootstrap_truncation
                 if tr.any():
@@ -456,9 +456,6 @@ class Trainer:
         hb = high.buffer
         stats["bootstrap_high"] = hb.values[np.minimum(hb.ptr, hb.capacity - 1), everyone].copy()
         return stats
-
-    def _learn_reward_high(self, r: np.ndarray) -> np.ndarray:
-        return r * self.cfg.reward_scale
 
     def _unreachable(self, idx: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """1.0 where a sub-goal lies inside a threat grown by the safety margin (simulator truth)."""
