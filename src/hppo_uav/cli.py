@@ -1,8 +1,9 @@
 """The ``hppo-uav`` command line.
 
     hppo-uav demo                       the main job on shipped defaults (a flight, a table, pictures)
-    hppo-uav train --algo hppo|ppo --scenario paper-5 --steps N --seed S --out DIR [--resume]
-    hppo-uav evaluate RUN_OR_CHECKPOINT --scenario paper-5 --episodes N [--json]
+    hppo-uav train --algo hppo|ppo|sac|ddpg|sb3-ppo --scenario paper-5 --steps N --seed S --out DIR [--resume]
+    hppo-uav evaluate RUN_OR_CHECKPOINT --scenario paper-5 --episodes N [--json] [--reference PLANNER.json]
+    hppo-uav evaluate --algo planner|reactive --scenario paper-5 --episodes N [--json]
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav scenario stats|sample|check ...
 
@@ -14,12 +15,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
 
 from hppo_uav.errors import UserError
 
 CONTROLLERS = ("greedy", "straight")
+TRAIN_ALGOS = ("hppo", "ppo", "sac", "ddpg", "sb3-ppo")
+SB3_ALGOS = TRAIN_ALGOS[2:]
+EVAL_ALGOS = ("planner", "reactive")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,8 +47,9 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument("--controller", choices=("shipped", *CONTROLLERS), default="shipped",
                    help="shipped (the trained H-PPO policy of the preset, default), greedy or straight")
 
-    t = sub.add_parser("train", help="train H-PPO or flat PPO; metrics to CSV and TensorBoard, checkpoints")
-    t.add_argument("--algo", choices=("hppo", "ppo"), default="hppo", help="hppo (two levels) or ppo (flat)")
+    t = sub.add_parser("train", help="train H-PPO, PPO or an SB3 baseline; metrics to CSV and TensorBoard")
+    t.add_argument("--algo", choices=TRAIN_ALGOS, default="hppo",
+                   help="hppo (two levels), ppo (flat), or the Stable-Baselines3 baselines sac, ddpg, sb3-ppo")
     t.add_argument("--scenario", default="paper-5", help="preset name or scenario YAML (default paper-5)")
     t.add_argument("--steps", type=int, default=None, help="environment steps (default: the paper's budget)")
     t.add_argument("--seed", type=int, default=0)
@@ -56,8 +62,15 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument("--force", action="store_true", help="start afresh in a run folder that holds a run")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    e = sub.add_parser("evaluate", help="test a trained policy: success rate, range, time, events, decision time")
-    e.add_argument("policy", help="run folder, or a policy / checkpoint file (.safetensors or .json)")
+    e = sub.add_parser("evaluate", help="test a policy, the planner or the reactive controller: success, range, "
+                       "time, events, decision time, optimality gap")
+    e.add_argument("policy", nargs="?", default=None,
+                   help="run folder, or a policy / checkpoint file (.safetensors or .json); or give --algo")
+    e.add_argument("--algo", choices=EVAL_ALGOS, default=None,
+                   help="instead of a policy: planner (full knowledge, A*) or reactive (potential field, "
+                        "the agent's sensors)")
+    e.add_argument("--reference", default=None, metavar="JSON",
+                   help="a planner's evaluate --json on the same test seeds: adds the optimality gap")
     e.add_argument("--scenario", default=None, help="preset or YAML (default: the one it was trained on)")
     e.add_argument("--episodes", type=int, default=1000, help="test episodes (default 1000)")
     e.add_argument("--seed", type=int, default=0, help="first test seed, counted from the test-seed base (default 0)")
@@ -285,9 +298,9 @@ def _parse_value(text: str):
 
 
 def _train_config(args: argparse.Namespace):
+    """The run's configuration from --config, --algo, --scenario, --seed, --steps and --set: a
+    TrainConfig (hppo, ppo) or an SB3Config (sac, ddpg, sb3-ppo)."""
     import yaml
-
-    from hppo_uav.learners.train import TrainConfig
 
     data: dict = {}
     if args.config is not None:
@@ -314,14 +327,19 @@ def _train_config(args: argparse.Namespace):
             if not isinstance(node, dict):
                 raise UserError(f"--set {key}: {part} is not a group of settings")
         node[parts[-1]] = _parse_value(value)
-    cfg = TrainConfig.from_dict(data, "train config")
+    if args.algo in SB3_ALGOS:
+        from hppo_uav.learners.baselines import SB3Config
+
+        cfg = SB3Config.from_dict(data, "train config")
+    else:
+        from hppo_uav.learners.train import TrainConfig
+
+        cfg = TrainConfig.from_dict(data, "train config")
     cfg.check()
     return cfg
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from hppo_uav.learners.ppo import NonFiniteError
     from hppo_uav.learners.train import Interrupted, TrainConfig, Trainer
@@ -343,27 +361,21 @@ def _cmd_train(args: argparse.Namespace) -> int:
         cfg = _train_config(args)
         out = Path(args.out or f"runs/{cfg.algo}-{Path(cfg.scenario).stem}-s{cfg.seed}")
         resume = args.resume is True
+        if resume and cfg.algo in SB3_ALGOS:
+            raise UserError(f"--resume: {cfg.algo} runs (Stable-Baselines3) do not resume; start afresh with --force")
+        if cfg.algo in SB3_ALGOS and (out / "policy.json").exists() and not args.force:
+            raise UserError(f"--out {out}: holds a trained run already; pass --force to train it afresh")
         if not resume and (out / "checkpoint.json").exists() and not args.force:
             raise UserError(f"--out {out}: holds a run already; pass --resume to continue it or --force to "
                             "start afresh")
         if resume and not (out / "checkpoint.json").exists():
             raise UserError(f"--resume: {out} holds no checkpoint.json")
     _writable_dir(out, "--out")
+    if cfg.algo in SB3_ALGOS:
+        return _train_sb3(cfg, out, args.quiet)
     trainer = Trainer(cfg, out, resume=resume)
-    console = Console(stderr=True)
-    columns = ["[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[sps]} steps/s  success {task.fields[success]}  return {task.fields[ret]}"),
-               TimeRemainingColumn()]
-    with Progress(*columns, console=console, disable=args.quiet) as bar:
-        task = bar.add_task(f"{cfg.algo} on {cfg.scenario}", total=cfg.iterations * cfg.batch_steps,
-                            completed=trainer.global_step, sps="-", success="-", ret="-")
-
-        def progress(step: int, row: dict) -> None:
-            succ = row.get("charts/success_rate", float("nan"))
-            bar.update(task, completed=step, sps=f"{row['charts/SPS']:,.0f}",
-                       success="-" if succ != succ else f"{100 * succ:.0f} %",
-                       ret=f"{row['charts/episodic_return']:.1f}")
-
+    total = cfg.iterations * cfg.batch_steps
+    with _training_bar(f"{cfg.algo} on {cfg.scenario}", total, trainer.global_step, args.quiet) as progress:
         try:
             row = trainer.run(progress)
         except Interrupted as exc:
@@ -381,7 +393,64 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_result(title: str, result) -> None:
+@contextmanager
+def _training_bar(title: str, total: int, completed: int, quiet: bool):
+    """A progress bar of env steps with steps/s, success and return; yields ``progress(step, row)``."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    columns = ["[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[sps]} steps/s  success {task.fields[success]}  return {task.fields[ret]}"),
+               TimeRemainingColumn()]
+    with Progress(*columns, console=Console(stderr=True), disable=quiet) as bar:
+        task = bar.add_task(title, total=total, completed=completed, sps="-", success="-", ret="-")
+
+        def progress(step: int, row: dict) -> None:
+            succ = row.get("charts/success_rate", float("nan"))
+            bar.update(task, completed=step, sps=f"{row['charts/SPS']:,.0f}",
+                       success="-" if succ != succ else f"{100 * succ:.0f} %",
+                       ret=f"{row['charts/episodic_return']:.1f}")
+
+        yield progress
+
+
+def _train_sb3(cfg, out: Path, quiet: bool) -> int:
+    from hppo_uav.learners.baselines import train_sb3
+    from hppo_uav.learners.ppo import NonFiniteError
+
+    with _training_bar(f"{cfg.algo} on {cfg.scenario}", cfg.total_steps, 0, quiet) as progress:
+        try:
+            row = train_sb3(cfg, out, progress)
+        except KeyboardInterrupt:
+            print(f"hppo-uav: interrupted: {cfg.algo} runs do not resume; train again with --force", file=sys.stderr)
+            return 130
+        except NonFiniteError as exc:
+            print(f"hppo-uav: error: {exc}", file=sys.stderr)
+            return 1
+    print(f"trained {cfg.algo} on {cfg.scenario} for {row.get('global_step', cfg.total_steps):,} steps "
+          f"(seed {cfg.seed}); last window: success {100 * row.get('charts/success_rate', float('nan')):.0f} %; "
+          f"wrote {out}/policy.safetensors")
+    return 0
+
+
+def _load_reference(path: str, seed: int) -> dict:
+    """The per-episode records of a planner's ``evaluate --json`` on the same test seeds."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise UserError(f"--reference {path}: {exc.strerror}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise UserError(f"--reference {path}: not valid JSON (expected the output of evaluate --json)") from None
+    per = data.get("per_episode") if isinstance(data, dict) else None
+    if not isinstance(per, dict) or not {"event", "length_m"} <= set(per):
+        raise UserError(f"--reference {path}: holds no per-episode records (expected the output of evaluate --json)")
+    if data.get("test_seeds", [None])[0] != seed:
+        raise UserError(f"--reference {path}: starts at test seed {data.get('test_seeds', [None])[0]}, "
+                        f"this evaluation at {seed}: the episodes would not match")
+    return per
+
+
+def _print_result(title: str, result, extra: dict | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -396,6 +465,17 @@ def _print_result(title: str, result) -> None:
     table.add_row("decision time per episode (mean)", f"{result.decision_ms_per_episode:.2f} ms")
     for name, count in result.events.items():
         table.add_row(f"episodes ending in {name}", str(count))
+    extra = extra or {}
+    if "planner" in extra:
+        p = extra["planner"]
+        table.add_row("plans found (of them by the fallback search)", f"{p['plans_found']} ({p['found_by_fallback']})")
+        table.add_row("planning time per scenario (median / max)",
+                      f"{p['compute_ms_median']:.0f} / {p['compute_ms_max']:.0f} ms")
+    if "optimality_gap" in extra:
+        g = extra["optimality_gap"]
+        lo, hi = g["excess_length_pct_ci95"]
+        table.add_row("path length over the planner's (both arrived)",
+                      f"+{g['excess_length_pct']:.1f} % (95% CI {lo:.1f}-{hi:.1f}), n = {g['episodes_both_arrived']}")
     Console().print(table)
 
 
@@ -435,14 +515,46 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for flag, value, ext in (("--png", args.png, ".png"), ("--gif", args.gif, ".gif")):
         if value is not None and Path(value).suffix.lower() != ext:
             raise UserError(f"{flag} {value}: must end in {ext}")
-    policy = TrainedPolicy.load(args.policy)
-    env = _policy_env(policy, args.scenario)
-    result = _evaluate_with_bar(env, policy, episodes, TEST_SEED_BASE + args.seed)
+    if (args.policy is None) == (args.algo is None):
+        raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
+    reference = _load_reference(args.reference, args.seed) if args.reference else None
+    if args.algo is not None:
+        from hppo_uav.envs.single import ManeuverEnv
+
+        env = ManeuverEnv(args.scenario or "paper-5")
+        if args.algo == "planner":
+            from hppo_uav.controllers.planner import PlannerController
+
+            ctl = PlannerController(env)
+        else:
+            ctl = _controller("greedy", env.config)
+        algo, title = args.algo, ("planner (full knowledge)" if args.algo == "planner"
+                                  else "reactive controller (potential field)")
+    else:
+        ctl = TrainedPolicy.load(args.policy)
+        env = _policy_env(ctl, args.scenario)
+        algo, title = ctl.algo, ctl.describe()
+    result = _evaluate_with_bar(env, ctl, episodes, TEST_SEED_BASE + args.seed)
+    extra: dict = {}
+    plans = getattr(ctl, "plans", None)
+    if plans:
+        import numpy as np
+
+        extra["planner"] = {"plans_found": sum(p.found for p in plans),
+                            "found_by_fallback": sum(p.found and p.weight != ctl.planner.settings.heuristic_weight
+                                                     for p in plans),
+                            "compute_ms_median": float(np.median([p.compute_s for p in plans]) * 1e3),
+                            "compute_ms_mean": float(np.mean([p.compute_s for p in plans]) * 1e3),
+                            "compute_ms_max": float(np.max([p.compute_s for p in plans]) * 1e3)}
+    if reference is not None:
+        from hppo_uav.evaluation import optimality_gap
+
+        extra["optimality_gap"] = optimality_gap(result.per_episode, reference)
     written = []
     if args.png or args.gif:
         from hppo_uav.viz.render import save_gif, save_png
 
-        flight = fly(env, policy, seed=TEST_SEED_BASE + args.seed)
+        flight = fly(env, ctl, seed=TEST_SEED_BASE + args.seed)
         if args.png:
             _writable_dir(Path(args.png).parent, "--png")
             written.append(str(save_png(flight, Path(args.png))))
@@ -450,11 +562,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             _writable_dir(Path(args.gif).parent, "--gif")
             written.append(str(save_gif(flight, Path(args.gif))))
     if args.json:
-        print(json.dumps({"policy": str(args.policy), "algo": policy.algo, "scenario": env.scenario.name,
-                          "test_seeds": [args.seed, args.seed + episodes - 1], **result.as_dict()}, indent=2))
+        print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
+                          "scenario": env.scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],
+                          **result.as_dict(), **extra}, indent=2))
         return 0
-    _print_result(f"{policy.describe()}: {episodes} test episodes on {env.scenario.name} "
-                  f"(test seeds {args.seed}..{args.seed + episodes - 1})", result)
+    _print_result(f"{title}: {episodes} test episodes on {env.scenario.name} "
+                  f"(test seeds {args.seed}..{args.seed + episodes - 1})", result, extra)
     if written:
         print("wrote " + ", ".join(written))
     return 0

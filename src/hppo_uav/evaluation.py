@@ -31,6 +31,9 @@ class EvalResult:
     mean_range_all_m: float = math.nan
     """Mean path length over all flights, arrived or not."""
     events: dict[str, int] = field(default_factory=dict)
+    per_episode: dict[str, list] = field(default_factory=dict)
+    """Episode by episode (in test-seed order): "event", "length_m", "time_s"; what the optimality
+    gap against a planner's run on the same seeds is computed from."""
 
     def as_dict(self) -> dict:
         return {
@@ -43,6 +46,7 @@ class EvalResult:
             "decision_ms_per_episode": self.decision_ms_per_episode,
             "mean_range_all_m": self.mean_range_all_m,
             "events": self.events,
+            "per_episode": self.per_episode,
         }
 
 
@@ -56,12 +60,16 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
     """Fly ``episodes`` episodes, episode j reset with seed + j; ``progress(j)`` after each."""
     events: Counter[str] = Counter({name: 0 for name in EVENT_NAMES[1:]})
     ranges, times, decision, per_episode, all_ranges = [], [], [], [], []
+    detail: dict[str, list] = {"event": [], "length_m": [], "time_s": []}
     for j in range(episodes):
         before = len(decision)
         flight = fly(env, controller, seed=seed + j, decision_times=decision)
         per_episode.append(sum(decision[before:]))
         all_ranges.append(flight.path_length_m)
         events[flight.event] += 1
+        detail["event"].append(flight.event)
+        detail["length_m"].append(round(flight.path_length_m, 3))
+        detail["time_s"].append(flight.flight_time_s)
         if flight.event == "arrival":
             ranges.append(flight.path_length_m)
             times.append(flight.flight_time_s)
@@ -78,4 +86,24 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
         decision_ms_per_episode=float(np.mean(per_episode) * 1e3) if per_episode else math.nan,
         mean_range_all_m=float(np.mean(all_ranges)) if all_ranges else math.nan,
         events=dict(events),
+        per_episode=detail,
     )
+
+
+def optimality_gap(episodes: dict[str, list], reference: dict[str, list]) -> dict[str, float]:
+    """Path length relative to a reference (the planner's) on the episodes both arrived in, given
+    the ``per_episode`` records of two evaluations on the same test seeds (the shorter one sets the
+    count). Returns the number of such episodes, the mean excess length in percent with its 95%
+    Student-t interval over episodes, and the median ratio."""
+    from hppo_uav.stats import mean_ci95
+
+    n = min(len(episodes["event"]), len(reference["event"]))
+    ratios = [episodes["length_m"][j] / reference["length_m"][j] for j in range(n)
+              if episodes["event"][j] == "arrival" and reference["event"][j] == "arrival"
+              and reference["length_m"][j] > 0]
+    if not ratios:
+        return {"episodes_both_arrived": 0, "excess_length_pct": math.nan,
+                "excess_length_pct_ci95": [math.nan, math.nan], "median_length_ratio": math.nan}
+    m, lo, hi = mean_ci95([100.0 * (r - 1.0) for r in ratios])
+    return {"episodes_both_arrived": len(ratios), "excess_length_pct": m, "excess_length_pct_ci95": [lo, hi],
+            "median_length_ratio": float(np.median(ratios))}

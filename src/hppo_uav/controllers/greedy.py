@@ -1,8 +1,11 @@
-"""A scripted controller for demos and smoke runs: steer at the target, pushed off by the rays.
+"""The reactive baseline: an artificial potential field that steers at the target, pushed off by
+the rays and the arena walls.
 
-It reads only the agent's observation (the paper's 14 numbers or the rich variant), so it is what
-a policy could do with the same sensors and no learning. It is the placeholder main job until the
-learned policies ship; the reactive-controller baseline of the paper comparison is separate work.
+It reads only the agent's observation (the paper's 14 numbers or the rich variant), so it is what a
+practitioner would try first with the same sensors and no learning (``hppo-uav evaluate --algo
+reactive``, ``--controller greedy`` in demo and render). Its gains were chosen on training layouts
+(seeds 0-299 of paper-5, never the test seeds): repulsion 1.5 arrived in 84 % of them, against
+74 / 63 % at 2.5 / 4.0 and 50 % with a wall margin of 0.12 (see docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ class GreedyAvoidController:
     """Potential-field steering: attraction to the target bearing, repulsion from short rays and
     from the arena walls; slow down when something is close ahead."""
 
-    def __init__(self, config: WorldConfig, repulsion: float = 2.5, wall_margin: float = 0.06) -> None:
+    def __init__(self, config: WorldConfig, repulsion: float = 1.5, wall_margin: float = 0.06) -> None:
         self.config = config
         self.repulsion = repulsion
         self.wall_margin = wall_margin

@@ -22,21 +22,30 @@ from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 class SB3VecEnv(VecEnv):
     """Wraps a ``ManeuverVectorEnv`` in SAME_STEP autoreset mode for any SB3 algorithm."""
 
-    def __init__(self, venv: ManeuverVectorEnv) -> None:
+    def __init__(self, venv: ManeuverVectorEnv, reward_scale: float = 1.0) -> None:
         if venv.autoreset_mode != AutoresetMode.SAME_STEP:
             raise ValueError("SB3VecEnv needs a ManeuverVectorEnv with autoreset_mode=SAME_STEP")
         self.venv = venv
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
+        self.reward_scale = float(reward_scale)
+        """Rewards handed to SB3 are multiplied by this; ``info["episode"]`` keeps the world's return."""
         self._actions: np.ndarray | None = None
-        self._seed_next: int | None = None
+        self._seed_next: int | list[int] | None = None
+        self._ep_return = np.zeros(venv.num_envs)
+        self._ep_length = np.zeros(venv.num_envs, np.int64)
 
     def reset(self) -> np.ndarray:
         seed, self._seed_next = self._seed_next, None
         obs, _ = self.venv.reset(seed=seed)
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
         return obs
 
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+    def seed(self, seed: int | list[int] | None = None) -> Sequence[int | None]:
+        """The next ``reset()`` seeds sub-env i with seed + i (or with seed[i], given a list)."""
         self._seed_next = seed
+        if isinstance(seed, list):
+            return list(seed)
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -46,6 +55,8 @@ class SB3VecEnv(VecEnv):
         assert self._actions is not None, "step_async first"
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         done = terminated | truncated
+        self._ep_return += reward
+        self._ep_length += 1
         # Every sub-env's info carries this step's event, reward terms and cost, as the Gymnasium
         # envs do; a finished one also what SB3 needs to bootstrap and log.
         events = info["event"].tolist()
@@ -61,6 +72,12 @@ class SB3VecEnv(VecEnv):
             d["terminal_observation"] = info["final_obs"][i]
             d["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             d["is_success"] = bool(info["is_success"][i])
+            # What SB3's Monitor adds: the episode's (unscaled) return and length, for ep_info_buffer.
+            d["episode"] = {"r": float(self._ep_return[i]), "l": int(self._ep_length[i])}
+        self._ep_return[done] = 0.0
+        self._ep_length[done] = 0
+        if self.reward_scale != 1.0:
+            reward = reward * np.float32(self.reward_scale)
         return obs, reward, done, infos
 
     def close(self) -> None:

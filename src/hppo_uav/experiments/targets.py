@@ -29,7 +29,9 @@ BUDGETS = {
     "long": {"paper-5": 10_000_000, "paper-10": 10_000_000, "paper-15": 10_000_000},
 }
 PAPER_SUCCESS = {"hppo": {"paper-5": 0.80, "paper-10": 0.67, "paper-15": 0.58},
-                 "ppo": {"paper-5": 0.58, "paper-10": 0.44, "paper-15": 0.40}}
+                 "ppo": {"paper-5": 0.58, "paper-10": 0.44, "paper-15": 0.40},
+                 "sac": {"paper-5": 0.51, "paper-10": 0.39, "paper-15": 0.34},
+                 "ddpg": {"paper-5": 0.42, "paper-10": 0.34, "paper-15": 0.24}}
 
 
 def run_dir(out: Path, algo: str, scenario: str, budget: str, seed: int, tag: str) -> Path:
@@ -43,6 +45,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     from hppo_uav.cli import _train_config  # one parser of --set for the CLI and the grid
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.learners.baselines import SB3_ALGOS, train_sb3
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.learners.train import Trainer
 
@@ -50,21 +53,64 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     folder = Path(job["dir"])
     done = folder / "eval.json"
     if done.exists():
-        return json.loads(done.read_text())
+        old = json.loads(done.read_text())
+        if "per_episode" in old:
+            return old
+    if job["algo"] in EVAL_ALGOS:
+        return _evaluate_controller(job, done)
     ns = argparse.Namespace(config=None, algo=job["algo"], scenario=job["scenario"], seed=job["seed"],
                             steps=job["steps"], set=job["set"] + [f"torch_threads={job['threads']}"])
     cfg = _train_config(ns)
     t0 = time.perf_counter()
     if not (folder / "policy.json").exists():
-        resume = (folder / "checkpoint.json").exists()
-        Trainer(cfg, folder, resume=resume).run()
+        if cfg.algo in SB3_ALGOS:  # no resume: a killed SB3 run trains again
+            train_sb3(cfg, folder)
+        else:
+            Trainer(cfg, folder, resume=(folder / "checkpoint.json").exists()).run()
     train_s = time.perf_counter() - t0
+    if done.exists():  # a record from before per-episode data: test again (deterministic), keep its train time
+        train_s = json.loads(done.read_text())["train_s"]
     policy = TrainedPolicy.load(folder)
     env = ManeuverEnv(job["scenario"], config=policy.world)
     res = evaluate(env, policy, job["episodes"], seed=TEST_SEED_BASE)
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
-           "seed": job["seed"], "steps": cfg.iterations * cfg.batch_steps, "train_s": train_s,
+           "seed": job["seed"], "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
+           "train_s": train_s,
            "set": job["set"], **res.as_dict()}
+    tmp = done.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out, indent=1) + "\n")
+    tmp.replace(done)
+    return out
+
+
+EVAL_ALGOS = ("planner", "reactive")
+"""Controllers that need no training: tested once per scenario (seed 0)."""
+
+
+def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
+    import numpy as np
+
+    from hppo_uav.controllers.greedy import GreedyAvoidController
+    from hppo_uav.controllers.planner import PlannerController
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+
+    env = ManeuverEnv(job["scenario"])
+    ctl = PlannerController(env) if job["algo"] == "planner" else GreedyAvoidController(env.config)
+    t0 = time.perf_counter()
+    res = evaluate(env, ctl, job["episodes"], seed=TEST_SEED_BASE)
+    out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
+           "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "set": [], **res.as_dict()}
+    if job["algo"] == "planner":
+        plans = ctl.plans
+        out["planner"] = {"plans_found": sum(p.found for p in plans),
+                          "found_by_fallback": sum(p.found and p.weight != ctl.planner.settings.heuristic_weight
+                                                   for p in plans),
+                          "compute_s": [round(p.compute_s, 4) for p in plans],
+                          "expansions": [p.expansions for p in plans],
+                          "compute_ms_median": float(np.median([p.compute_s for p in plans]) * 1e3),
+                          "compute_ms_mean": float(np.mean([p.compute_s for p in plans]) * 1e3)}
+    done.parent.mkdir(parents=True, exist_ok=True)
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n")
     tmp.replace(done)
@@ -76,8 +122,10 @@ def summarize(results: list[dict[str, Any]]) -> str:
     for r in results:
         groups.setdefault((r["budget"], r["scenario"], r["algo"], r.get("tag", "")), []).append(r)
     lines = ["| budget | scenario | algorithm | seeds | steps | success % (mean, 95% CI over seeds) | paper % | "
-             "range m | flight time s | collision / out of bounds / timeout per 1000 | decision µs/step |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "range m | flight time s | collision / out of bounds / timeout per 1000 | decision µs/step | "
+             "path over the planner's % (both arrived) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    planners = {r["scenario"]: r for r in results if r["algo"] == "planner" and "per_episode" in r}
     order = {name: j for j, name in enumerate(("paper-5", "paper-10", "paper-15"))}
 
     def key(item):
@@ -86,6 +134,8 @@ def summarize(results: list[dict[str, Any]]) -> str:
 
     for (budget, scenario, algo, tag), rs in sorted(groups.items(), key=key):
         m, lo, hi = mean_ci95([100 * r["success_rate"] for r in rs])
+        if len(rs) == 1 and algo in EVAL_ALGOS:  # deterministic, no seeds: Wilson interval over episodes
+            lo, hi = (100 * x for x in rs[0]["success_ci95"])
         ci = f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
         rng = mean_ci95([r["mean_range_m"] for r in rs])[0]
         tim = mean_ci95([r["mean_flight_time_s"] for r in rs])[0]
@@ -96,8 +146,25 @@ def summarize(results: list[dict[str, Any]]) -> str:
         lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | {ci} | "
                      f"{'' if paper is None else f'{100 * paper:.0f}'} | {rng:.0f} | {tim:.0f} | "
                      f"{per['collision']:.0f} / {per['out_of_bounds']:.0f} / {per['timeout']:.0f} | "
-                     f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f} |")
+                     f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f} | "
+                     f"{_gap(rs, planners.get(scenario))} |")
     return "\n".join(lines)
+
+
+def _gap(rs: list[dict[str, Any]], planner: dict[str, Any] | None) -> str:
+    """Mean excess path length over the planner's, per seed on the episodes both arrived in, then
+    mean and 95% CI over seeds (one controller: the CI over episodes)."""
+    from hppo_uav.evaluation import optimality_gap
+
+    if planner is None or rs[0]["algo"] == "planner" or not all("per_episode" in r for r in rs):
+        return ""
+    gaps = [optimality_gap(r["per_episode"], planner["per_episode"]) for r in rs]
+    if len(gaps) == 1:
+        g = gaps[0]
+        lo, hi = g["excess_length_pct_ci95"]
+        return f"{g['excess_length_pct']:.1f} ({lo:.1f}-{hi:.1f})"
+    m, lo, hi = mean_ci95([g["excess_length_pct"] for g in gaps])
+    return f"{m:.1f} ({lo:.1f}-{hi:.1f})"
 
 
 def collect(out: Path) -> list[dict[str, Any]]:
@@ -117,12 +184,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", action="append", default=[], metavar="TAG:KEY=VALUE[,KEY=VALUE...]",
                    help="one more variant of the grid, on top of --set (repeatable; an ablation table)")
     p.add_argument("--out", default="runs/targets")
-    p.add_argument("--summarize", default=None, metavar="DIR", help="only print the table of DIR")
+    p.add_argument("--summarize", nargs="+", default=None, metavar="DIR",
+                   help="only print the table of the runs in these folders")
     p.add_argument("--tags", nargs="+", default=None, help="with --summarize: only these variants ('' = untagged)")
     args = p.parse_args(argv)
     try:
         if args.summarize:
-            rows = collect(Path(args.summarize))
+            rows = [r for d in args.summarize for r in collect(Path(d))]
             if args.tags is not None:
                 rows = [r for r in rows if r.get("tag", "") in args.tags]
             print(summarize(rows))
@@ -139,7 +207,12 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [{"algo": a, "scenario": s, "seed": seed, "budget": args.budget, "steps": BUDGETS[args.budget][s],
                  "episodes": args.episodes, "set": sets, "tag": tag, "threads": threads,
                  "dir": str(run_dir(out, a, s, args.budget, seed, tag))}
-                for tag, sets in variants for s in args.scenarios for a in args.algos for seed in args.seeds]
+                for tag, sets in variants for s in args.scenarios for a in args.algos if a not in EVAL_ALGOS
+                for seed in args.seeds]
+        # Controllers without training: once per scenario, first (the planner is the slowest job).
+        jobs[:0] = [{"algo": a, "scenario": s, "seed": 0, "budget": args.budget, "steps": 0, "episodes": args.episodes,
+                     "set": [], "tag": "", "threads": threads, "dir": str(out / f"{a}-{s}")}
+                    for a in args.algos if a in EVAL_ALGOS for s in args.scenarios]
         t0 = time.perf_counter()
         results = []
         with mp.get_context("spawn").Pool(args.workers) as pool:

@@ -41,7 +41,8 @@ class NumpyActor:
         if not self.layers:
             raise UserError(f"policy file holds no actor under {prefix!r}")
         self.relu = activation == "relu"
-        self.act_dim = int(get("log_std").shape[0])
+        log_std = f"{prefix}model.log_std"  # Gaussian actors; a deterministic one's last layer is the action
+        self.act_dim = int(tensors[log_std].shape[0] if log_std in tensors else self.layers[-1][1].shape[0])
         self.obs_dim = int(self.mean.shape[0])
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
@@ -69,11 +70,14 @@ class TrainedPolicy:
             self.algo = meta["algo"]
             world = WorldConfig.from_dict(meta["world"])
             arena = meta["arena_m"]
-            low, high, subgoals = cfg["low"], cfg.get("high"), cfg.get("subgoals")
+            # SB3 baselines (hppo_uav.learners.baselines) describe their exported actor in meta["actor"].
+            low = meta.get("actor") or cfg["low"]
+            high, subgoals = cfg.get("high"), cfg.get("subgoals")
             self.meta = meta
             self.world = world
             self.scenario = meta.get("scenario")
             self.low = NumpyActor(tensors, "low.", low["activation"], low["norm_obs"])
+            self.tanh = low.get("squash") == "tanh"
             self.hier = self.algo == "hppo"
             self.goal: np.ndarray | None = None
             self.k: np.ndarray | None = None
@@ -103,7 +107,8 @@ class TrainedPolicy:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(obs, np.float64))
         if not self.hier:
-            return np.clip(self.low(obs), -1.0, 1.0)
+            action = self.low(obs)
+            return np.clip(np.tanh(action) if self.tanh else action, -1.0, 1.0)
         geo, sg = self.geometry, self.subgoals
         n = len(obs)
         if n == 1 and self.goal is not None and self.goal.shape[0] == 1:
