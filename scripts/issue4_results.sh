@@ -37,7 +37,7 @@ done
   echo "time: of the successful flights. Last column: how much longer each method's path is than the planner's, on the"
   echo "scenarios both arrived in (mean over seeds of the per-seed mean, with its 95% CI). H-PPO and PPO are the runs of"
   echo "the learners issue (\`runs/issue3\`, \`results/issue3/\`). The per-run records are in \`results/issue4/\`."
-  echo "For the planner, the decision-time column is the median of its replay steps; its planning time is below."
+  echo "For the planner, the decision-time column is its mean planning time per scenario (details below)."
   echo
   echo '```'
   echo "python -m hppo_uav.experiments.targets --summarize $OUT runs/issue3 --tags ''"

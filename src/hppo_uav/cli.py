@@ -6,6 +6,7 @@
     hppo-uav evaluate --algo planner|reactive --scenario paper-5 --episodes N [--json]
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav scenario stats|sample|check ...
+    hppo-uav reproduce --budget smoke|paper|long --out DIR [--backend local|ray [--address HOST:PORT]]
 
 Bad input prints one line, ``hppo-uav: error: ...``, and exits with code 2; nothing is written.
 """
@@ -102,6 +103,19 @@ def _build_parser() -> argparse.ArgumentParser:
     sa.add_argument("--force", action="store_true", help="overwrite an existing file")
     ch = ssub.add_parser("check", help="validate a scenario file and check that a path exists")
     ch.add_argument("file", help="scenario YAML")
+
+    rp = sub.add_parser("reproduce", help="the paper's Tables 3-5 and Figs. 8-15: train, test, tabulate, draw "
+                        "(resumable; docs/reproduce.md)")
+    rp.add_argument("--budget", required=True, choices=("smoke", "paper", "long"),
+                    help="smoke (about a minute, checks the pipeline), paper (the paper's steps, hours), long (10M)")
+    rp.add_argument("--out", default=None, help="folder for the results and runs/ (default results/BUDGET)")
+    rp.add_argument("--backend", choices=("local", "ray"), default="local",
+                    help="local: a pool of processes (default); ray: Ray tasks, locally or on --address")
+    rp.add_argument("--address", default=None, metavar="HOST:PORT", help="with --backend ray: an existing cluster")
+    rp.add_argument("--workers", type=int, default=None, help="runs at once (default: the machine's cores)")
+    rp.add_argument("--report", action="store_true", help="only rewrite the report from the finished runs")
+    rp.add_argument("--dry-run", action="store_true", help="print the grid, what is done and a cost estimate")
+    rp.add_argument("--quiet", action="store_true", help="no progress display")
     return p
 
 
@@ -433,8 +447,9 @@ def _train_sb3(cfg, out: Path, quiet: bool) -> int:
     return 0
 
 
-def _load_reference(path: str, seed: int) -> dict:
-    """The per-episode records of a planner's ``evaluate --json`` on the same test seeds."""
+def _load_reference(path: str, seed: int) -> tuple[dict, list[bool] | None]:
+    """The per-episode records of a planner's ``evaluate --json`` on the same test seeds, and which
+    of its plans came from the near-optimal search (the gap is measured on those)."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -447,7 +462,9 @@ def _load_reference(path: str, seed: int) -> dict:
     if data.get("test_seeds", [None])[0] != seed:
         raise UserError(f"--reference {path}: starts at test seed {data.get('test_seeds', [None])[0]}, "
                         f"this evaluation at {seed}: the episodes would not match")
-    return per
+    from hppo_uav.evaluation import near_optimal_plans
+
+    return per, near_optimal_plans(data)
 
 
 def _print_result(title: str, result, extra: dict | None = None) -> None:
@@ -536,20 +553,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         algo, title = ctl.algo, ctl.describe()
     result = _evaluate_with_bar(env, ctl, episodes, TEST_SEED_BASE + args.seed)
     extra: dict = {}
-    plans = getattr(ctl, "plans", None)
-    if plans:
-        import numpy as np
-
-        extra["planner"] = {"plans_found": sum(p.found for p in plans),
-                            "found_by_fallback": sum(p.found and p.weight != ctl.planner.settings.heuristic_weight
-                                                     for p in plans),
-                            "compute_ms_median": float(np.median([p.compute_s for p in plans]) * 1e3),
-                            "compute_ms_mean": float(np.mean([p.compute_s for p in plans]) * 1e3),
-                            "compute_ms_max": float(np.max([p.compute_s for p in plans]) * 1e3)}
+    if args.algo == "planner":
+        extra["planner"] = ctl.summary()
     if reference is not None:
         from hppo_uav.evaluation import optimality_gap
 
-        extra["optimality_gap"] = optimality_gap(result.per_episode, reference)
+        extra["optimality_gap"] = optimality_gap(result.per_episode, *reference)
     written = []
     if args.png or args.gif:
         from hppo_uav.viz.render import save_gif, save_png
@@ -573,6 +582,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from hppo_uav.experiments.reproduce import reproduce
+
+    return reproduce(args.budget, args.out, args.backend, args.address, args.workers, quiet=args.quiet,
+                     report_only=args.report, dry_run=args.dry_run)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
@@ -585,7 +601,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     handlers = {"demo": _cmd_demo, "render": _cmd_render, "scenario": _cmd_scenario, "train": _cmd_train,
-                "evaluate": _cmd_evaluate}
+                "evaluate": _cmd_evaluate, "reproduce": _cmd_reproduce}
     try:
         return handlers[args.command](args)
     except UserError as exc:

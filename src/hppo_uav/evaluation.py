@@ -90,17 +90,35 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
     )
 
 
-def optimality_gap(episodes: dict[str, list], reference: dict[str, list]) -> dict[str, float]:
+def near_optimal_plans(record: dict) -> list[bool] | None:
+    """Which episodes of a planner's evaluation record were planned by its first, near-optimal
+    search (weight 1.2) rather than the greedy fallback, whose paths only prove solvability;
+    None for a record that is not a planner's."""
+    planner = record.get("planner")
+    if not isinstance(planner, dict):
+        return None
+    if "first_search" in planner:
+        return [bool(x) for x in planner["first_search"]]
+    if "expansions" in planner:  # records written before "first_search": the fallback starts at the budget
+        from hppo_uav.controllers.planner import PlannerConfig
+
+        return [e < PlannerConfig().max_expansions for e in planner["expansions"]]
+    return None
+
+
+def optimality_gap(episodes: dict[str, list], reference: dict[str, list],
+                   include: list[bool] | None = None) -> dict[str, float]:
     """Path length relative to a reference (the planner's) on the episodes both arrived in, given
     the ``per_episode`` records of two evaluations on the same test seeds (the shorter one sets the
-    count). Returns the number of such episodes, the mean excess length in percent with its 95%
-    Student-t interval over episodes, and the median ratio."""
+    count); ``include`` restricts it further (e.g. to :func:`near_optimal_plans`). Returns the
+    number of such episodes, the mean excess length in percent with its 95% Student-t interval over
+    episodes, and the median ratio."""
     from hppo_uav.stats import mean_ci95
 
     n = min(len(episodes["event"]), len(reference["event"]))
     ratios = [episodes["length_m"][j] / reference["length_m"][j] for j in range(n)
               if episodes["event"][j] == "arrival" and reference["event"][j] == "arrival"
-              and reference["length_m"][j] > 0]
+              and reference["length_m"][j] > 0 and (include is None or include[j])]
     if not ratios:
         return {"episodes_both_arrived": 0, "excess_length_pct": math.nan,
                 "excess_length_pct_ci95": [math.nan, math.nan], "median_length_ratio": math.nan}

@@ -385,6 +385,19 @@ class PlannerController:
         self._plan = None
         self._j = 0
 
+    def summary(self) -> dict:
+        """What the plans so far found and cost: counts, and per scenario whether the first
+        (near-optimal) search found it, its planning time and expansions."""
+        plans, first = self.plans, self.planner.settings.heuristic_weight
+        times = [p.compute_s for p in plans] or [math.nan]
+        return {"plans_found": sum(p.found for p in plans),
+                "found_by_fallback": sum(p.found and p.weight != first for p in plans),
+                "first_search": [p.found and p.weight == first for p in plans],
+                "compute_s": [round(p.compute_s, 4) for p in plans],
+                "expansions": [p.expansions for p in plans],
+                "compute_ms_median": float(np.median(times) * 1e3), "compute_ms_mean": float(np.mean(times) * 1e3),
+                "compute_ms_max": float(np.max(times) * 1e3)}
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if self._plan is None:
             self._plan = self.planner.plan_env(self.env)

@@ -88,7 +88,6 @@ EVAL_ALGOS = ("planner", "reactive")
 
 
 def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
-    import numpy as np
 
     from hppo_uav.controllers.greedy import GreedyAvoidController
     from hppo_uav.controllers.planner import PlannerController
@@ -102,14 +101,7 @@ def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
            "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "set": [], **res.as_dict()}
     if job["algo"] == "planner":
-        plans = ctl.plans
-        out["planner"] = {"plans_found": sum(p.found for p in plans),
-                          "found_by_fallback": sum(p.found and p.weight != ctl.planner.settings.heuristic_weight
-                                                   for p in plans),
-                          "compute_s": [round(p.compute_s, 4) for p in plans],
-                          "expansions": [p.expansions for p in plans],
-                          "compute_ms_median": float(np.median([p.compute_s for p in plans]) * 1e3),
-                          "compute_ms_mean": float(np.mean([p.compute_s for p in plans]) * 1e3)}
+        out["planner"] = ctl.summary()
     done.parent.mkdir(parents=True, exist_ok=True)
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n")
@@ -146,19 +138,27 @@ def summarize(results: list[dict[str, Any]]) -> str:
         lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | {ci} | "
                      f"{'' if paper is None else f'{100 * paper:.0f}'} | {rng:.0f} | {tim:.0f} | "
                      f"{per['collision']:.0f} / {per['out_of_bounds']:.0f} / {per['timeout']:.0f} | "
-                     f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f} | "
+                     f"{_decision(rs)} | "
                      f"{_gap(rs, planners.get(scenario))} |")
     return "\n".join(lines)
+
+
+def _decision(rs: list[dict[str, Any]]) -> str:
+    """Median decision time per step; for the planner, whose steps replay its plan, the mean
+    planning time per scenario."""
+    if rs[0]["algo"] == "planner":
+        return f"{mean_ci95([r['decision_ms_per_episode'] for r in rs])[0]:.0f} ms per scenario"
+    return f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f}"
 
 
 def _gap(rs: list[dict[str, Any]], planner: dict[str, Any] | None) -> str:
     """Mean excess path length over the planner's, per seed on the episodes both arrived in, then
     mean and 95% CI over seeds (one controller: the CI over episodes)."""
-    from hppo_uav.evaluation import optimality_gap
+    from hppo_uav.evaluation import near_optimal_plans, optimality_gap
 
     if planner is None or rs[0]["algo"] == "planner" or not all("per_episode" in r for r in rs):
         return ""
-    gaps = [optimality_gap(r["per_episode"], planner["per_episode"]) for r in rs]
+    gaps = [optimality_gap(r["per_episode"], planner["per_episode"], near_optimal_plans(planner)) for r in rs]
     if len(gaps) == 1:
         g = gaps[0]
         lo, hi = g["excess_length_pct_ci95"]
