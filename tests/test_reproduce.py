@@ -201,6 +201,7 @@ def test_local_and_ray_backends_give_identical_results(tmp_path):
     (["--backend", "ray", "--address", "no port here"], "expected HOST:PORT"),
     (["--backend", "ray", "--address", "1.2.3.4:1"], "cannot reach the Ray cluster at 1.2.3.4:1"),
     (["--report"], "nothing to report"),
+    (["--only", "hppo", "a2c"], "--only 'a2c': must be among"),
 ])
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capfd, extra, fragment):
     if "1.2.3.4:1" in extra and "ray" in extra:

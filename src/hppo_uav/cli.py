@@ -116,6 +116,8 @@ def _build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--report", action="store_true", help="only rewrite the report from the finished runs")
     rp.add_argument("--dry-run", action="store_true", help="print the grid, what is done and a cost estimate")
     rp.add_argument("--quiet", action="store_true", help="no progress display")
+    rp.add_argument("--only", nargs="+", default=None, metavar="ALGO",
+                    help="run only these methods' runs (e.g. hppo ppo); the report covers every finished run")
     return p
 
 
@@ -586,7 +588,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from hppo_uav.experiments.reproduce import reproduce
 
     return reproduce(args.budget, args.out, args.backend, args.address, args.workers, quiet=args.quiet,
-                     report_only=args.report, dry_run=args.dry_run)
+                     report_only=args.report, dry_run=args.dry_run, only=args.only)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1123,7 +1123,7 @@ def plan(budget: str, out: str | Path, workers: int) -> str:
 
 def reproduce(budget: str, out: str | None = None, backend: str = "local", address: str | None = None,
               workers: int | None = None, quiet: bool = False, report_only: bool = False, dry_run: bool = False,
-              echo: Callable[[str], None] = print) -> int:
+              echo: Callable[[str], None] = print, only: list[str] | None = None) -> int:
     """The ``hppo-uav reproduce`` command: run the budget's grid into ``out`` (resumable), then write
     the report. Returns the exit code: 0, or 1 when a run failed (the report is written all the same)."""
     if budget not in GRID_BUDGETS:
@@ -1137,6 +1137,10 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
         raise UserError(f"--workers must be >= 1, got {n_workers}")
     if address is not None and backend != "ray":
         raise UserError("--address needs --backend ray")
+    known = (*EVAL_ALGOS, *TABLE_ALGOS)
+    for name in only or ():
+        if name not in known:
+            raise UserError(f"--only {name!r}: must be among {', '.join(known)}")
     command = command_line(budget, out_text, backend, address, workers)
     if dry_run:
         echo(plan(budget, out_dir, n_workers))
@@ -1150,7 +1154,7 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
                 out_dir.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 raise UserError(f"--out {out_dir}: cannot create folder ({exc.strerror})") from None
-            jobs = grid(budget, out_dir.resolve())
+            jobs = [j for j in grid(budget, out_dir.resolve()) if not only or j["algo"] in only]
             outcomes = run_jobs(jobs, engine, quiet=quiet, workers=n_workers)
         finally:
             engine.close()
