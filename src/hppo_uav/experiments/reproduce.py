@@ -38,8 +38,8 @@ from pathlib import Path
 from typing import Any
 
 from hppo_uav.errors import UserError
-from hppo_uav.experiments.targets import BUDGETS, EVAL_ALGOS, PAPER_SUCCESS, run_dir, run_one
-from hppo_uav.stats import mean_ci95, wilson_interval
+from hppo_uav.experiments.targets import BUDGETS, EVAL_ALGOS, PAPER_SUCCESS, cell_stats, run_dir, run_one
+from hppo_uav.stats import mean_ci95
 
 SCENARIOS = ("paper-5", "paper-10", "paper-15")
 TABLE_ALGOS = ("hppo", "ppo", "sac", "ddpg")
@@ -503,42 +503,11 @@ def band(folders: list[str], points: int = 100) -> dict[str, list[float]]:
 
 
 def cell(results: list[dict[str, Any]], planner: dict[str, Any] | None, folders: list[str]) -> dict[str, Any]:
-    """One method on one preset over its seeds: success (mean and 95% CI over seeds; one run: the
-    Wilson interval over its test episodes), range, time, decision time, events, the optimality gap
-    against the planner on the same test episodes (as targets.summarize: per seed, then over seeds),
-    and the final training return."""
-    from hppo_uav.evaluation import near_optimal_plans, optimality_gap
-
+    """One method on one preset over its seeds: :func:`targets.cell_stats` (success, range, time,
+    decision time, events, the optimality gap) and the final training return (mean, 95% CI)."""
     if not results:
         return {"seeds": 0}
-    success = [100 * r["success_rate"] for r in results]
-    m, lo, hi = mean_ci95(success)
-    ci_over = "seeds"
-    if len(results) == 1:
-        r = results[0]
-        lo, hi = (100 * x for x in wilson_interval(r["events"]["arrival"], r["episodes"]))
-        ci_over = "episodes"
-    episodes = sum(r["episodes"] for r in results)
-    c: dict[str, Any] = {
-        "seeds": len(results), "steps": results[0]["steps"], "test_episodes": results[0]["episodes"],
-        "success_pct": m, "success_lo": lo, "success_hi": hi, "ci_over": ci_over,
-        "range_m": mean_ci95([r["mean_range_m"] for r in results])[0],
-        "flight_time_s": mean_ci95([r["mean_flight_time_s"] for r in results])[0],
-        "decision_ms_per_episode": mean_ci95([r["decision_ms_per_episode"] for r in results])[0],
-        "decision_us_per_step": mean_ci95([r["decision_us_per_step"] for r in results])[0],
-        **{f"{k}_per_1000": sum(r["events"].get(k, 0) for r in results) * 1000 / episodes
-           for k in ("collision", "out_of_bounds", "timeout")},
-        "train_s": sum(r.get("train_s", 0.0) for r in results),
-    }
-    gap_m = gap_lo = gap_hi = math.nan
-    if planner is not None and results[0]["algo"] != "planner":
-        include = near_optimal_plans(planner)
-        gaps = [optimality_gap(r["per_episode"], planner["per_episode"], include) for r in results]
-        if len(gaps) == 1:
-            gap_m, (gap_lo, gap_hi) = gaps[0]["excess_length_pct"], gaps[0]["excess_length_pct_ci95"]
-        else:
-            gap_m, gap_lo, gap_hi = mean_ci95([g["excess_length_pct"] for g in gaps])
-    c.update(gap_pct=gap_m, gap_lo=gap_lo, gap_hi=gap_hi)
+    c = cell_stats(results, planner)
     fm, flo, fhi = mean_ci95([final_return(f) for f in folders])
     c.update(final_return=fm, final_return_lo=flo, final_return_hi=fhi)
     return c

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import multiprocessing as mp
 import platform
 import sys
@@ -109,6 +110,52 @@ def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
     return out
 
 
+def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The statistics of one method on one preset over its runs (eval.json records): success as the
+    mean and 95% CI over seeds (a single run: the Wilson interval over its test episodes), range,
+    flight time, decision times, events per 1000 episodes, training time, and the optimality gap
+    against the planner's record of the same test episodes: per run, then the mean and CI over runs
+    (a single run: the CI over its episodes)."""
+    from hppo_uav.evaluation import near_optimal_plans, optimality_gap
+    from hppo_uav.stats import wilson_interval
+
+    m, lo, hi = mean_ci95([100 * r["success_rate"] for r in results])
+    ci_over = "seeds"
+    if len(results) == 1:
+        r = results[0]
+        lo, hi = (100 * x for x in wilson_interval(r["events"]["arrival"], r["episodes"]))
+        ci_over = "episodes"
+    episodes = sum(r["episodes"] for r in results)
+    c: dict[str, Any] = {
+        "seeds": len(results), "steps": results[0]["steps"], "test_episodes": results[0]["episodes"],
+        "success_pct": m, "success_lo": lo, "success_hi": hi, "ci_over": ci_over,
+        "range_m": mean_ci95([r["mean_range_m"] for r in results])[0],
+        "flight_time_s": mean_ci95([r["mean_flight_time_s"] for r in results])[0],
+        "decision_ms_per_episode": mean_ci95([r["decision_ms_per_episode"] for r in results])[0],
+        "decision_us_per_step": mean_ci95([r["decision_us_per_step"] for r in results])[0],
+        **{f"{k}_per_1000": sum(r["events"].get(k, 0) for r in results) * 1000 / episodes
+           for k in ("collision", "out_of_bounds", "timeout")},
+        "train_s": sum(r.get("train_s", 0.0) for r in results),
+    }
+    gap_m = gap_lo = gap_hi = math.nan
+    if (planner is not None and results[0]["algo"] != "planner" and "per_episode" in planner
+            and all("per_episode" in r for r in results)):
+        include = near_optimal_plans(planner)
+        gaps = [optimality_gap(r["per_episode"], planner["per_episode"], include) for r in results]
+        if len(gaps) == 1:
+            gap_m, (gap_lo, gap_hi) = gaps[0]["excess_length_pct"], gaps[0]["excess_length_pct_ci95"]
+        else:
+            gap_m, gap_lo, gap_hi = mean_ci95([g["excess_length_pct"] for g in gaps])
+    c.update(gap_pct=gap_m, gap_lo=gap_lo, gap_hi=gap_hi)
+    return c
+
+
+def _ci(m: float, lo: float, hi: float) -> str:
+    if m != m:
+        return ""
+    return f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
+
+
 def summarize(results: list[dict[str, Any]]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in results:
@@ -125,46 +172,18 @@ def summarize(results: list[dict[str, Any]]) -> str:
         return (list(BUDGETS).index(budget) if budget in BUDGETS else 9, order.get(scenario, 9), scenario, tag, algo)
 
     for (budget, scenario, algo, tag), rs in sorted(groups.items(), key=key):
-        m, lo, hi = mean_ci95([100 * r["success_rate"] for r in rs])
-        if len(rs) == 1 and algo in EVAL_ALGOS:  # deterministic, no seeds: Wilson interval over episodes
-            lo, hi = (100 * x for x in rs[0]["success_ci95"])
-        ci = f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
-        rng = mean_ci95([r["mean_range_m"] for r in rs])[0]
-        tim = mean_ci95([r["mean_flight_time_s"] for r in rs])[0]
-        per = {k: sum(r["events"][k] for r in rs) * 1000 / sum(r["episodes"] for r in rs)
-               for k in ("collision", "out_of_bounds", "timeout")}
+        c = cell_stats(rs, planners.get(scenario))
         paper = PAPER_SUCCESS.get(algo, {}).get(scenario)
         name = algo + (f" ({tag})" if tag else "")
-        lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | {ci} | "
-                     f"{'' if paper is None else f'{100 * paper:.0f}'} | {rng:.0f} | {tim:.0f} | "
-                     f"{per['collision']:.0f} / {per['out_of_bounds']:.0f} / {per['timeout']:.0f} | "
-                     f"{_decision(rs)} | "
-                     f"{_gap(rs, planners.get(scenario))} |")
+        decision = (f"{c['decision_ms_per_episode']:.0f} ms per scenario" if algo == "planner"  # its steps replay
+                    else f"{c['decision_us_per_step']:.0f}")
+        lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | "
+                     f"{_ci(c['success_pct'], c['success_lo'], c['success_hi'])} | "
+                     f"{'' if paper is None else f'{100 * paper:.0f}'} | "
+                     f"{c['range_m']:.0f} | {c['flight_time_s']:.0f} | "
+                     f"{c['collision_per_1000']:.0f} / {c['out_of_bounds_per_1000']:.0f} / "
+                     f"{c['timeout_per_1000']:.0f} | {decision} | {_ci(c['gap_pct'], c['gap_lo'], c['gap_hi'])} |")
     return "\n".join(lines)
-
-
-def _decision(rs: list[dict[str, Any]]) -> str:
-    """Median decision time per step; for the planner, whose steps replay its plan, the mean
-    planning time per scenario."""
-    if rs[0]["algo"] == "planner":
-        return f"{mean_ci95([r['decision_ms_per_episode'] for r in rs])[0]:.0f} ms per scenario"
-    return f"{mean_ci95([r['decision_us_per_step'] for r in rs])[0]:.0f}"
-
-
-def _gap(rs: list[dict[str, Any]], planner: dict[str, Any] | None) -> str:
-    """Mean excess path length over the planner's, per seed on the episodes both arrived in, then
-    mean and 95% CI over seeds (one controller: the CI over episodes)."""
-    from hppo_uav.evaluation import near_optimal_plans, optimality_gap
-
-    if planner is None or rs[0]["algo"] == "planner" or not all("per_episode" in r for r in rs):
-        return ""
-    gaps = [optimality_gap(r["per_episode"], planner["per_episode"], near_optimal_plans(planner)) for r in rs]
-    if len(gaps) == 1:
-        g = gaps[0]
-        lo, hi = g["excess_length_pct_ci95"]
-        return f"{g['excess_length_pct']:.1f} ({lo:.1f}-{hi:.1f})"
-    m, lo, hi = mean_ci95([g["excess_length_pct"] for g in gaps])
-    return f"{m:.1f} ({lo:.1f}-{hi:.1f})"
 
 
 def collect(out: Path) -> list[dict[str, Any]]:
