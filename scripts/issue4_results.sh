@@ -61,6 +61,25 @@ print(f"| {sys.argv[2]} | {r['plans_found']} of {len(c)} ({r['found_by_fallback'
 PY
   done
   echo
+  echo "## Training time per run"
+  echo
+  echo "Wall time of each run's training (train_s in its eval.json), mean and range over seeds, in minutes. While"
+  echo "these ran, two to five training or planning processes shared the machine's two cores, so a run alone is faster."
+  echo
+  echo "| method | paper-5 | paper-10 | paper-15 |"
+  echo "|---|---|---|---|"
+  python - $OUT <<'PY'
+import json, sys
+from pathlib import Path
+out = Path(sys.argv[1])
+for algo in ("sac", "ddpg", "sb3-ppo"):
+    cells = []
+    for s in ("paper-5", "paper-10", "paper-15"):
+        ts = [json.loads(p.read_text())["train_s"] / 60 for p in sorted(out.glob(f"{algo}-{s}-paper-s*/eval.json"))]
+        cells.append(f"{sum(ts) / len(ts):.0f} ({min(ts):.0f}-{max(ts):.0f}), {len(ts)} runs" if ts else "not run yet")
+    print(f"| {algo} | " + " | ".join(cells) + " |")
+PY
+  echo
   echo "## Tuning runs and the PPO cross-check (paper-5, 300k steps)"
   echo
   echo '```'
