@@ -538,15 +538,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
     reference = _load_reference(args.reference, args.seed) if args.reference else None
     if args.algo is not None:
+        from hppo_uav.controllers import baseline_controller
         from hppo_uav.envs.single import ManeuverEnv
 
         env = ManeuverEnv(args.scenario or "paper-5")
-        if args.algo == "planner":
-            from hppo_uav.controllers.planner import PlannerController
-
-            ctl = PlannerController(env)
-        else:
-            ctl = _controller("greedy", env.config)
+        ctl = baseline_controller(args.algo, env)
         algo, title = args.algo, ("planner (full knowledge)" if args.algo == "planner"
                                   else "reactive controller (potential field)")
     else:

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hppo_uav.controllers import BASELINES
 from hppo_uav.errors import UserError
 from hppo_uav.stats import mean_ci95
 
@@ -78,36 +79,37 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
            "seed": job["seed"], "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
            "train_s": train_s,
            "set": job["set"], **res.as_dict()}
-    tmp = done.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1) + "\n")
-    tmp.replace(done)
+    _write_record(done, out)
     return out
 
 
-EVAL_ALGOS = ("planner", "reactive")
+EVAL_ALGOS = BASELINES
 """Controllers that need no training: tested once per scenario (seed 0)."""
 
 
 def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
-
-    from hppo_uav.controllers.greedy import GreedyAvoidController
-    from hppo_uav.controllers.planner import PlannerController
+    from hppo_uav.controllers import baseline_controller
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
 
     env = ManeuverEnv(job["scenario"])
-    ctl = PlannerController(env) if job["algo"] == "planner" else GreedyAvoidController(env.config)
+    ctl = baseline_controller(job["algo"], env)
     t0 = time.perf_counter()
     res = evaluate(env, ctl, job["episodes"], seed=TEST_SEED_BASE)
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
            "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "set": [], **res.as_dict()}
     if job["algo"] == "planner":
         out["planner"] = ctl.summary()
+    _write_record(done, out)
+    return out
+
+
+def _write_record(done: Path, out: dict[str, Any]) -> None:
+    """Write a run's eval.json atomically (a temporary file, then rename)."""
     done.parent.mkdir(parents=True, exist_ok=True)
     tmp = done.with_suffix(".tmp")
     tmp.write_text(json.dumps(out, indent=1) + "\n")
     tmp.replace(done)
-    return out
 
 
 def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = None) -> dict[str, Any]:

@@ -31,6 +31,7 @@ import torch
 
 from hppo_uav.errors import UserError
 from hppo_uav.learners.checkpoint import save_pair
+from hppo_uav.learners.ppo import NonFiniteError
 from hppo_uav.learners.train import MetricLogger, _coerce, git_commit
 from hppo_uav.world.physics import EVENT_NAMES
 
@@ -276,8 +277,6 @@ def train_sb3(cfg: SB3Config, out: str | Path,
         model.learn(total_timesteps=cfg.total_steps, callback=_Metrics())
         for name, value in model.policy.state_dict().items():
             if not torch.isfinite(value).all():
-                from hppo_uav.learners.ppo import NonFiniteError
-
                 raise NonFiniteError(f"{cfg.algo}: non-finite weights in {name}")
         export_policy(out / "policy", cfg, model, env, venv, model.num_timesteps)
     finally:
