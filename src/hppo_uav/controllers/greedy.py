@@ -3,9 +3,8 @@ the rays and the arena walls.
 
 It reads only the agent's observation (the paper's 14 numbers or the rich variant), so it is what a
 practitioner would try first with the same sensors and no learning (``hppo-uav evaluate --algo
-reactive``, ``--controller greedy`` in demo and render). Its gains were chosen on training layouts
-(seeds 0-299 of paper-5, never the test seeds): repulsion 1.5 arrived in 84 % of them, against
-74 / 63 % at 2.5 / 4.0 and 50 % with a wall margin of 0.12 (see docs/baselines.md).
+reactive``, ``--controller greedy`` in demo and render). Its gains were chosen among four settings
+on training layouts (seeds 0-299 of paper-5, never the test seeds); see docs/baselines.md.
 """
 
 from __future__ import annotations
