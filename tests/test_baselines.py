@@ -180,3 +180,4 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
     rows = [line for line in table.splitlines() if "| paper-5 |" in line]
     assert [r.split("|")[3].strip() for r in rows] == ["planner", "sac"]
     assert rows[0].split("|")[-2].strip() == "" and rows[0].count("|") == rows[1].count("|")
+    assert all(r.split("|")[6].strip().endswith(")*") for r in rows), "one run: its interval is over episodes, marked"

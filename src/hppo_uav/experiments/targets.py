@@ -42,7 +42,6 @@ def run_dir(out: Path, algo: str, scenario: str, budget: str, seed: int, tag: st
 
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run, then test it on ``episodes`` held-out scenarios; returns the result."""
-    import torch
 
     from hppo_uav.cli import _train_config  # one parser of --set for the CLI and the grid
     from hppo_uav.envs.single import ManeuverEnv
@@ -50,8 +49,9 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     from hppo_uav.learners.baselines import SB3_ALGOS, train_sb3
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.learners.train import Trainer
+    from hppo_uav.threads import limit_threads
 
-    torch.set_num_threads(job["threads"])
+    limit_threads(job["threads"])
     folder = Path(job["dir"])
     done = folder / "eval.json"
     if done.exists():
@@ -162,7 +162,8 @@ def summarize(results: list[dict[str, Any]]) -> str:
     groups: dict[tuple, list[dict]] = {}
     for r in results:
         groups.setdefault((r["budget"], r["scenario"], r["algo"], r.get("tag", "")), []).append(r)
-    lines = ["| budget | scenario | algorithm | seeds | steps | success % (mean, 95% CI over seeds) | paper % | "
+    lines = ["| budget | scenario | algorithm | seeds | steps | success % (mean, 95% CI over seeds; * one run: over "
+             "its episodes) | paper % | "
              "range m | flight time s | collision / out of bounds / timeout per 1000 | decision µs/step | "
              "path over the planner's % (both arrived) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -180,7 +181,7 @@ def summarize(results: list[dict[str, Any]]) -> str:
         decision = (f"{c['decision_ms_per_episode']:.0f} ms per scenario" if algo == "planner"  # its steps replay
                     else f"{c['decision_us_per_step']:.0f}")
         lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | "
-                     f"{_ci(c['success_pct'], c['success_lo'], c['success_hi'])} | "
+                     f"{_ci(c['success_pct'], c['success_lo'], c['success_hi'])}{'*' * (len(rs) == 1)} | "
                      f"{'' if paper is None else f'{100 * paper:.0f}'} | "
                      f"{c['range_m']:.0f} | {c['flight_time_s']:.0f} | "
                      f"{c['collision_per_1000']:.0f} / {c['out_of_bounds_per_1000']:.0f} / "

@@ -33,6 +33,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.learners.checkpoint import save_pair
 from hppo_uav.learners.ppo import NonFiniteError
 from hppo_uav.learners.train import MetricLogger, _coerce, git_commit
+from hppo_uav.threads import limit_threads
 from hppo_uav.world.physics import EVENT_NAMES
 
 SB3_ALGOS = ("sac", "ddpg", "sb3-ppo")
@@ -219,7 +220,7 @@ def train_sb3(cfg: SB3Config, out: str | Path,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if cfg.torch_threads > 0:
-        torch.set_num_threads(cfg.torch_threads)
+        limit_threads(cfg.torch_threads)
     (out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
     for stale in ("policy.json", "policy.safetensors"):
         (out / stale).unlink(missing_ok=True)

@@ -34,6 +34,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.learners.checkpoint import load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
+from hppo_uav.threads import limit_threads
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 
 ALGOS = ("hppo", "ppo")
@@ -82,7 +83,7 @@ class TrainConfig:
     checkpoint_every: int = 10
     """Write a checkpoint every this many iterations (and on SIGINT / SIGTERM, and at the end)."""
     torch_threads: int = 0
-    """torch.set_num_threads (0: leave torch's default)."""
+    """Threads of torch and of the world's numba kernels (hppo_uav.threads.limit_threads; 0: their defaults)."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -221,7 +222,7 @@ class Trainer:
         self.out = Path(out_dir)
         self.hier = cfg.algo == "hppo"
         if cfg.torch_threads > 0:
-            torch.set_num_threads(cfg.torch_threads)
+            limit_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.gen = torch.Generator().manual_seed(cfg.seed + 1)
         self.pretrain_rng = np.random.default_rng(cfg.seed + 2)
