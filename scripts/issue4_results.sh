@@ -63,8 +63,10 @@ PY
   echo
   echo "## Training time per run"
   echo
-  echo "Wall time of each run's training (train_s in its eval.json), mean and range over seeds, in minutes. While"
-  echo "these ran, two to five training or planning processes shared the machine's two cores, so a run alone is faster."
+  echo "Wall time of each run's training (train_s in its eval.json), in minutes, seed by seed. While these ran, two to"
+  echo "five training or planning processes shared the machine's two cores. Before commit 0cbaddd each run also kept a"
+  echo "spinning numba thread busy, which made SAC and DDPG about five times slower with two runs at once"
+  echo "(docs/performance.md). Made after the fix: SAC paper-15 seed 2, DDPG paper-15 seeds 0-2 (with one other run)."
   echo
   echo "| method | paper-5 | paper-10 | paper-15 |"
   echo "|---|---|---|---|"
@@ -76,7 +78,7 @@ for algo in ("sac", "ddpg", "sb3-ppo"):
     cells = []
     for s in ("paper-5", "paper-10", "paper-15"):
         ts = [json.loads(p.read_text())["train_s"] / 60 for p in sorted(out.glob(f"{algo}-{s}-paper-s*/eval.json"))]
-        cells.append(f"{sum(ts) / len(ts):.0f} ({min(ts):.0f}-{max(ts):.0f}), {len(ts)} runs" if ts else "not run yet")
+        cells.append(" / ".join(f"{t:.1f}" for t in ts) if ts else "not run yet")
     print(f"| {algo} | " + " | ".join(cells) + " |")
 PY
   echo

@@ -170,7 +170,7 @@ def unique_runs(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 # Rough cost of a run on one core (s), for the ETA and --dry-run: training steps per second and
 # test time per episode, from the issue-3 and issue-4 runs on a 2-core machine.
-STEPS_PER_S = {"hppo": 6300.0, "ppo": 7000.0, "sac": 600.0, "ddpg": 700.0, "sb3-ppo": 3000.0}
+STEPS_PER_S = {"hppo": 6300.0, "ppo": 7000.0, "sac": 1200.0, "ddpg": 1800.0, "sb3-ppo": 3000.0}
 TEST_S_PER_EPISODE = {"planner": 1.0, "reactive": 0.02}
 START_S = 6.0
 
@@ -897,6 +897,9 @@ def _differences(c: Collected, cells, lr_rows, speed_rows) -> list[str]:
                  "as printed and not compared.")
     lines.append("- Computation time: the paper's 1.6-7.5 s per test is not defined; ours is the controller's wall "
                  "time per episode (ms), a different quantity.")
+    lines.append("")
+    lines.append("Why they differ, as far as the runs can tell: `docs/reproduce.md` of the project, section \"Why our "
+                 "figures differ from the paper's\", which cites the paper budget's report.")
     return lines
 
 
