@@ -174,6 +174,8 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
     assert len(planner["per_episode"]["event"]) == 1
     sac = targets.run_one(job("sac", "sac-paper-5-smoke-s0", 200, ["learning_starts=50", "num_envs=4"]))
     assert sac["steps"] == 200 and (tmp_path / "sac-paper-5-smoke-s0" / "policy.json").is_file()
+    meta = json.loads((tmp_path / "sac-paper-5-smoke-s0" / "policy.json").read_text())
+    assert sac["commit"] == meta["commit"] and planner["commit"], "each record names the code that made it"
     again = targets.run_one(job("sac", "sac-paper-5-smoke-s0", 200, ["learning_starts=50", "num_envs=4"]))
     assert json.dumps(again) == json.dumps(sac), "a finished run is read back, not redone"
     table = targets.summarize(targets.collect(tmp_path))

@@ -77,7 +77,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     res = evaluate(env, policy, job["episodes"], seed=TEST_SEED_BASE)
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
            "seed": job["seed"], "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
-           "train_s": train_s,
+           "train_s": train_s, "commit": policy.meta.get("commit", "unknown"),  # the code that trained it
            "set": job["set"], **res.as_dict()}
     _write_record(done, out)
     return out
@@ -91,13 +91,15 @@ def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
     from hppo_uav.controllers import baseline_controller
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.learners.train import git_commit
 
     env = ManeuverEnv(job["scenario"])
     ctl = baseline_controller(job["algo"], env)
     t0 = time.perf_counter()
     res = evaluate(env, ctl, job["episodes"], seed=TEST_SEED_BASE)
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
-           "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "set": [], **res.as_dict()}
+           "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "commit": git_commit(),
+           "set": [], **res.as_dict()}
     if job["algo"] == "planner":
         out["planner"] = ctl.summary()
     _write_record(done, out)
