@@ -20,12 +20,12 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
 
+from hppo_uav.controllers import BASELINES as EVAL_ALGOS
 from hppo_uav.errors import UserError
+from hppo_uav.learners import ALGOS, SB3_ALGOS
 
 CONTROLLERS = ("greedy", "straight")
-TRAIN_ALGOS = ("hppo", "ppo", "sac", "ddpg", "sb3-ppo")
-SB3_ALGOS = TRAIN_ALGOS[2:]
-EVAL_ALGOS = ("planner", "reactive")
+TRAIN_ALGOS = (*ALGOS, *SB3_ALGOS)
 
 
 class _Parser(argparse.ArgumentParser):

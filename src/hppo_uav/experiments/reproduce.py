@@ -38,7 +38,16 @@ from pathlib import Path
 from typing import Any
 
 from hppo_uav.errors import UserError
-from hppo_uav.experiments.targets import BUDGETS, EVAL_ALGOS, PAPER_SUCCESS, cell_stats, run_dir, run_one
+from hppo_uav.experiments.targets import (
+    BUDGETS,
+    EVAL_ALGOS,
+    PAPER_SUCCESS,
+    cell_stats,
+    fmt_ci,
+    run_dir,
+    run_one,
+    write_atomic,
+)
 from hppo_uav.stats import mean_ci95
 
 SCENARIOS = ("paper-5", "paper-10", "paper-15")
@@ -201,13 +210,6 @@ def finished(job: dict[str, Any]) -> bool:
     return (folder / "failed.json").exists()
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
-
-
 def _work(job: dict[str, Any]) -> dict[str, Any]:
     """Run one job in a worker (either backend): the result, or why it failed. A diverged training
     (NonFiniteError: deterministic, a rerun diverges again) is recorded in failed.json and counts as
@@ -221,7 +223,7 @@ def _work(job: dict[str, Any]) -> dict[str, Any]:
     except NonFiniteError as exc:
         outcome["error"] = f"diverged: {exc}"
         record = {k: job[k] for k in ("algo", "scenario", "seed", "budget", "steps", "set", "tag")}
-        _write_atomic(Path(job["dir"]) / "failed.json",
+        write_atomic(Path(job["dir"]) / "failed.json",
                       (json.dumps({**record, "error": str(exc), "kind": "diverged"}, indent=1) + "\n").encode())
     except Exception as exc:  # one run's failure must not stop the grid
         outcome["error"] = f"{type(exc).__name__}: {exc}"
@@ -246,7 +248,7 @@ def _unpack(outcome: dict[str, Any]) -> None:
     folder = Path(outcome["dir"])
     for name, data in outcome.pop("files", {}).items():
         if not (folder / name).exists():
-            _write_atomic(folder / name, data)
+            write_atomic(folder / name, data)
 
 
 class LocalBackend:
@@ -551,12 +553,6 @@ def collect(budget: str, out: str | Path) -> Collected:
 
 def _fmt(x: float, digits: int = 1) -> str:
     return "" if x is None or x != x else f"{x:,.{digits}f}"
-
-
-def _ci(m: float, lo: float, hi: float, digits: int = 1) -> str:
-    if m != m:
-        return ""
-    return f"{m:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})" if lo == lo else f"{m:.{digits}f}"
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
@@ -930,8 +926,8 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
               "CSV: [fig08_lr_sweep.csv](fig08_lr_sweep.csv)", ""]
     lines += _md_table(["learning rate", "seeds", "success % (95% CI)", "final training return (95% CI)"],
                        [[f"{r['value']:g}", _seeds(r["seeds"], r["failed_runs"]),
-                         _ci(r["success_pct"], r["success_ci95_lo"], r["success_ci95_hi"]),
-                         _ci(r["final_return"], r["final_return_ci95_lo"], r["final_return_ci95_hi"])]
+                         fmt_ci(r["success_pct"], r["success_ci95_lo"], r["success_ci95_hi"]),
+                         fmt_ci(r["final_return"], r["final_return_ci95_lo"], r["final_return_ci95_hi"])]
                         for r in lr_rows])
     lines += ["## Figs. 9-11: training return per algorithm", "",
               "Each run's `charts/episodic_return` (the world's reward summed over an episode, before scaling; our "
@@ -952,7 +948,7 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
               "CSV: [fig15_success_vs_speed.csv](fig15_success_vs_speed.csv)", ""]
     lines += _md_table(["max speed m/s", "seeds", "success % (95% CI)", "range m", "flight time s"],
                        [[f"{r['value']:g}", _seeds(r["seeds"], r["failed_runs"]),
-                         _ci(r["success_pct"], r["success_ci95_lo"], r["success_ci95_hi"]),
+                         fmt_ci(r["success_pct"], r["success_ci95_lo"], r["success_ci95_hi"]),
                          _fmt(r["range_m"], 0), _fmt(r["flight_time_s"], 0)] for r in speed_rows])
     lines += ["## Where we differ from the paper", "", *_differences(c, cells, lr_rows, speed_rows), ""]
     if c.missing or c.failed:
@@ -966,7 +962,7 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
               "(small enough to keep in git).", ""]
     lines += [f"- [{p.name}]({p.name})" for p in files]
     path = out / "REPORT.md"
-    _write_atomic(path, ("\n".join(lines) + "\n").encode())
+    write_atomic(path, ("\n".join(lines) + "\n").encode())
     return [*files, path]
 
 
@@ -1027,11 +1023,11 @@ def _table_section(cells: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
             row[10] = str(PAPER_COMPUTE_S.get(a, {}).get(s, ""))
             if x["seeds"]:
                 row[2] = f"{x['steps']:,}" if a not in EVAL_ALGOS else ""
-                row[3] = _ci(x["success_pct"], x["success_lo"], x["success_hi"])
+                row[3] = fmt_ci(x["success_pct"], x["success_lo"], x["success_hi"])
                 row[5] = _fmt(x["range_m"], 0)
                 row[7] = _fmt(x["flight_time_s"], 0)
                 row[9] = _fmt(x["decision_ms_per_episode"], 1)
-                row[11] = _ci(x["gap_pct"], x["gap_lo"], x["gap_hi"])
+                row[11] = fmt_ci(x["gap_pct"], x["gap_lo"], x["gap_hi"])
                 row[12] = _fmt(x["final_return"], 1)
             if a in PAPER_FINAL_RETURN[s]:
                 row[12] += f" (paper {PAPER_FINAL_RETURN[s][a]})"

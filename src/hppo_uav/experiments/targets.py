@@ -106,12 +106,17 @@ def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
     return out
 
 
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write a file whole or not at all (a temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
 def _write_record(done: Path, out: dict[str, Any]) -> None:
-    """Write a run's eval.json atomically (a temporary file, then rename)."""
-    done.parent.mkdir(parents=True, exist_ok=True)
-    tmp = done.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1) + "\n")
-    tmp.replace(done)
+    """Write a run's eval.json atomically."""
+    write_atomic(done, (json.dumps(out, indent=1) + "\n").encode())
 
 
 def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -154,10 +159,11 @@ def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = N
     return c
 
 
-def _ci(m: float, lo: float, hi: float) -> str:
+def fmt_ci(m: float, lo: float, hi: float, digits: int = 1) -> str:
+    """"m (lo-hi)", "m" without an interval, "" without a value."""
     if m != m:
         return ""
-    return f"{m:.1f} ({lo:.1f}-{hi:.1f})" if lo == lo else f"{m:.1f}"
+    return f"{m:.{digits}f} ({lo:.{digits}f}-{hi:.{digits}f})" if lo == lo else f"{m:.{digits}f}"
 
 
 def summarize(results: list[dict[str, Any]]) -> str:
@@ -183,11 +189,11 @@ def summarize(results: list[dict[str, Any]]) -> str:
         decision = (f"{c['decision_ms_per_episode']:.0f} ms per scenario" if algo == "planner"  # its steps replay
                     else f"{c['decision_us_per_step']:.0f}")
         lines.append(f"| {budget} | {scenario} | {name} | {len(rs)} | {rs[0]['steps']:,} | "
-                     f"{_ci(c['success_pct'], c['success_lo'], c['success_hi'])}{'*' * (len(rs) == 1)} | "
+                     f"{fmt_ci(c['success_pct'], c['success_lo'], c['success_hi'])}{'*' * (len(rs) == 1)} | "
                      f"{'' if paper is None else f'{100 * paper:.0f}'} | "
                      f"{c['range_m']:.0f} | {c['flight_time_s']:.0f} | "
                      f"{c['collision_per_1000']:.0f} / {c['out_of_bounds_per_1000']:.0f} / "
-                     f"{c['timeout_per_1000']:.0f} | {decision} | {_ci(c['gap_pct'], c['gap_lo'], c['gap_hi'])} |")
+                     f"{c['timeout_per_1000']:.0f} | {decision} | {fmt_ci(c['gap_pct'], c['gap_lo'], c['gap_hi'])} |")
     return "\n".join(lines)
 
 

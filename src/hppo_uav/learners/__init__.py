@@ -1,0 +1,6 @@
+"""The learners. Their names live here, importable without torch (the command line's choices)."""
+
+ALGOS = ("hppo", "ppo")
+"""Our own PPO core: H-PPO (two levels) and flat PPO (hppo_uav.learners.train)."""
+SB3_ALGOS = ("sac", "ddpg", "sb3-ppo")
+"""The Stable-Baselines3 baselines (hppo_uav.learners.baselines)."""

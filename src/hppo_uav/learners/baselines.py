@@ -30,13 +30,12 @@ import numpy as np
 import torch
 
 from hppo_uav.errors import UserError
+from hppo_uav.learners import SB3_ALGOS
 from hppo_uav.learners.checkpoint import save_pair
 from hppo_uav.learners.ppo import NonFiniteError
 from hppo_uav.learners.train import MetricLogger, _coerce, git_commit
 from hppo_uav.threads import limit_threads
 from hppo_uav.world.physics import EVENT_NAMES
-
-SB3_ALGOS = ("sac", "ddpg", "sb3-ppo")
 
 
 @dataclass

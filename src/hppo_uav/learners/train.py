@@ -31,13 +31,12 @@ from gymnasium.vector import AutoresetMode
 
 from hppo_uav.envs.vector import ManeuverVectorEnv
 from hppo_uav.errors import UserError
+from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
 from hppo_uav.threads import limit_threads
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
-
-ALGOS = ("hppo", "ppo")
 
 
 def _high_default() -> PPOConfig:
