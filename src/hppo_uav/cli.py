@@ -4,7 +4,9 @@
     hppo-uav train --algo hppo|ppo|sac|ddpg|sb3-ppo --scenario paper-5 --steps N --seed S --out DIR [--resume]
     hppo-uav evaluate RUN_OR_CHECKPOINT --scenario paper-5 --episodes N [--json] [--reference PLANNER.json]
     hppo-uav evaluate --algo planner|reactive --scenario paper-5 --episodes N [--json]
+    hppo-uav evaluate ... --replay DIR  also a replay page of the first failure of each kind
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
+    hppo-uav replay RUN_OR_POLICY|planner|reactive|shipped [--scenario S] [--seed K] [--compare A,B] --out flight.html
     hppo-uav scenario stats|sample|check ...
     hppo-uav reproduce --budget smoke|paper|long --out DIR [--backend local|ray [--address HOST:PORT]]
 
@@ -22,7 +24,7 @@ from typing import NoReturn
 
 from hppo_uav.controllers import BASELINES as EVAL_ALGOS
 from hppo_uav.errors import UserError
-from hppo_uav.learners import ALGOS, SB3_ALGOS
+from hppo_uav.learners import ALGOS, SB3_ALGOS, SHIPPED_POLICIES
 
 CONTROLLERS = ("greedy", "straight")
 TRAIN_ALGOS = (*ALGOS, *SB3_ALGOS)
@@ -78,6 +80,9 @@ def _build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the metrics as JSON")
     e.add_argument("--png", default=None, help="also draw the first test flight to this PNG")
     e.add_argument("--gif", default=None, help="also animate the first test flight to this GIF")
+    e.add_argument("--replay", default=None, metavar="DIR",
+                   help="also write a replay page (HTML) of the first test flight ending in each failure "
+                        "(collision, out of bounds, timeout) to DIR")
 
     r = sub.add_parser("render", help="draw one flight like the paper's Fig. 13 (and Fig. 14 with --gif)")
     r.add_argument("--scenario", required=True, help="preset name or scenario YAML")
@@ -88,6 +93,19 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--controller", choices=CONTROLLERS, default="greedy",
                    help="who flies: greedy (scripted avoidance) or straight (no turning)")
     r.add_argument("--fps", type=int, default=10, help="GIF frames per second (default 10)")
+
+    rl = sub.add_parser("replay", help="an interactive replay page (one self-contained HTML file) of flights on "
+                        "one test scenario: rays, sub-goals, reward terms, other controllers overlaid")
+    rl.add_argument("policy", metavar="RUN_OR_POLICY",
+                    help="run folder or policy file; planner or reactive; shipped (the shipped policy of "
+                         "--scenario) or a shipped policy's name (paper-5, paper-10, paper-15)")
+    rl.add_argument("--scenario", default=None,
+                    help="preset or YAML (default: the policy's training scenario, else paper-5)")
+    rl.add_argument("--seed", type=int, default=0, help="test seed, counted from the test-seed base as in "
+                    "evaluate (default 0)")
+    rl.add_argument("--compare", default=None, metavar="A,B,...",
+                    help="more flyers on the same scenario, comma-separated, named as RUN_OR_POLICY is")
+    rl.add_argument("--out", required=True, help="HTML file to write")
 
     s = sub.add_parser("scenario", help="generate, inspect and check scenarios")
     ssub = s.add_subparsers(dest="scenario_command", parser_class=_Parser, required=True)
@@ -147,8 +165,7 @@ def _writable_dir(path: Path, flag: str) -> Path:
     return path
 
 
-SHIPPED = Path(__file__).resolve().parent / "policies"
-"""Trained H-PPO policies for the presets, made by ``scripts/train_shipped.sh``."""
+SHIPPED = SHIPPED_POLICIES
 
 
 def shipped_policy(scenario: str) -> Path:
@@ -511,18 +528,9 @@ def _evaluate_with_bar(env, ctl, episodes: int, seed: int):
 
 
 def _policy_env(policy, scenario: str | None):
-    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import policy_env
 
-    name = scenario or policy.scenario
-    if name is None:
-        raise UserError("the policy does not name its training scenario; pass --scenario")
-    env = ManeuverEnv(name, config=policy.world)
-    arena = env.scenario.arena
-    trained = policy.meta.get("arena_m")
-    if trained is not None and [arena.length_m, arena.width_m] != list(trained):
-        raise UserError(f"--scenario {name}: arena {arena.length_m:g} x {arena.width_m:g} m differs from the "
-                        f"policy's {trained[0]:g} x {trained[1]:g} m")
-    return env
+    return policy_env(policy, scenario)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -534,6 +542,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     for flag, value, ext in (("--png", args.png, ".png"), ("--gif", args.gif, ".gif")):
         if value is not None and Path(value).suffix.lower() != ext:
             raise UserError(f"{flag} {value}: must end in {ext}")
+    if args.replay is not None and Path(args.replay).exists() and not Path(args.replay).is_dir():
+        raise UserError(f"--replay {args.replay}: exists and is not a folder")
     if (args.policy is None) == (args.algo is None):
         raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
     reference = _load_reference(args.reference, args.seed) if args.reference else None
@@ -568,6 +578,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if args.gif:
             _writable_dir(Path(args.gif).parent, "--gif")
             written.append(str(save_gif(flight, Path(args.gif))))
+    if args.replay is not None:
+        from hppo_uav.replays import ALGO_NAMES, failure_pages
+
+        pages = failure_pages(env, ctl, ALGO_NAMES.get(algo, algo), result.per_episode["event"], args.seed,
+                              _writable_dir(Path(args.replay), "--replay"))
+        written += [str(p) for p in pages] or [f"no replay pages: no failure in {episodes} episodes"]
     if args.json:
         print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
                           "scenario": env.scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],
@@ -577,6 +593,16 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                   f"(test seeds {args.seed}..{args.seed + episodes - 1})", result, extra)
     if written:
         print("wrote " + ", ".join(written))
+    return 0
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from hppo_uav.replays import replay
+
+    page, entries = replay(args.policy, args.scenario, args.seed, args.compare, args.out)
+    flights = "; ".join(f"{e.label}: {e.flight.event.replace('_', ' ')} after {e.flight.flight_time_s:.0f} s"
+                        for e in entries)
+    print(f"wrote {page} ({page.stat().st_size / 1e3:.0f} kB): {flights}")
     return 0
 
 
@@ -599,7 +625,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     handlers = {"demo": _cmd_demo, "render": _cmd_render, "scenario": _cmd_scenario, "train": _cmd_train,
-                "evaluate": _cmd_evaluate, "reproduce": _cmd_reproduce}
+                "evaluate": _cmd_evaluate, "reproduce": _cmd_reproduce, "replay": _cmd_replay}
     try:
         return handlers[args.command](args)
     except UserError as exc:

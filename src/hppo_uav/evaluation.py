@@ -55,6 +55,23 @@ TEST_SEED_BASE = 2**32
 spawned from the run seed, so test scenarios are never ones a training run drew."""
 
 
+def policy_env(policy, scenario: str | None) -> ManeuverEnv:
+    """The single env a trained policy flies in: the scenario given (default: the one it was
+    trained on) in the policy's own world settings; the arena must be the one it was trained in."""
+    from hppo_uav.errors import UserError
+
+    name = scenario or policy.scenario
+    if name is None:
+        raise UserError("the policy does not name its training scenario; pass --scenario")
+    env = ManeuverEnv(name, config=policy.world)
+    arena = env.scenario.arena
+    trained = policy.meta.get("arena_m")
+    if trained is not None and [arena.length_m, arena.width_m] != list(trained):
+        raise UserError(f"--scenario {name}: arena {arena.length_m:g} x {arena.width_m:g} m differs from the "
+                        f"policy's {trained[0]:g} x {trained[1]:g} m")
+    return env
+
+
 def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int = 0,
              progress=None) -> EvalResult:
     """Fly ``episodes`` episodes, episode j reset with seed + j; ``progress(j)`` after each."""

@@ -38,20 +38,22 @@ class ManeuverEnv(gym.Env):
         self.action_space = self.batch.single_action_space
         self._history: dict[str, list] = {}
         self._event = "none"
+        self._ray_slots = self.config.observation_layout()["rays"]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self.batch.set_rng(0, self.np_random)
         obs, _ = self.batch.reset(options={"reset_mask": np.ones(1, dtype=bool)})
-        self._history = {"pos": [], "heading": [], "speed": [], "threats": [], "reward": []}
+        self._history = {"pos": [], "heading": [], "speed": [], "threats": [], "reward": [], "rays": [],
+                         "terms": [], "action": []}
         self._event = "none"
-        self._record()
+        self._record(obs[0])
         return obs[0], {}
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64).reshape(1, 2)
         obs, reward, terminated, truncated, info = self.batch.step(action)
-        self._record(float(reward[0]))
+        self._record(obs[0], float(reward[0]), [info["reward_terms"][name][0] for name in TERM_NAMES], action[0])
         one = {
             "event": EVENT_NAMES[int(info["event"][0])],
             "reward_terms": {name: float(info["reward_terms"][name][0]) for name in TERM_NAMES},
@@ -62,14 +64,18 @@ class ManeuverEnv(gym.Env):
         self._event = one["event"]
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), one
 
-    def _record(self, reward: float | None = None) -> None:
+    def _record(self, obs: np.ndarray, reward: float | None = None, terms: list | None = None,
+                action: np.ndarray | None = None) -> None:
         b, h = self.batch, self._history
         h["pos"].append(b.pos[0].copy())
         h["heading"].append(float(b.heading[0]))
         h["speed"].append(float(b.speed[0]))
         h["threats"].append(b.threat_pos[0].copy())
+        h["rays"].append(obs[self._ray_slots].copy())
         if reward is not None:
             h["reward"].append(reward)
+            h["terms"].append(terms)
+            h["action"].append(action.copy())
 
     def flight(self) -> Flight:
         """The current episode, from its reset to now."""
@@ -92,6 +98,12 @@ class ManeuverEnv(gym.Env):
             event=self._event,
             dt_s=self.config.dt_s,
             name=self.scenario.name,
+            ray_fractions=np.array(h["rays"], dtype=np.float64),
+            ray_offsets_rad=self.config.ray_offsets_rad,
+            detection_range_m=self.config.detection_range_m,
+            reward_terms=np.array(h["terms"], dtype=np.float64).reshape(-1, len(TERM_NAMES)),
+            reward_weights=np.array(self.config.reward.weights, dtype=np.float64),
+            actions=np.array(h["action"], dtype=np.float64).reshape(-1, 2),
         )
 
     def render(self):

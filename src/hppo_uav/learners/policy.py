@@ -151,6 +151,13 @@ class TrainedPolicy:
         self.k[0] += 1
         return np.clip(self.low(buf), -1.0, 1.0)
 
+    def current_subgoal(self) -> tuple[np.ndarray, int, int] | None:
+        """H-PPO: the sub-goal (x, y) in metres that row 0's last action flew to, the steps into
+        its interval at that action (0: chosen then) and the interval M; None for a flat policy."""
+        if not self.hier or self.goal is None or self.k is None:
+            return None
+        return self.goal[0].copy(), int(self.k[0]) - 1, self.subgoals.interval
+
     def describe(self) -> str:
         steps = self.meta.get("global_step")
         return (f"{self.algo} policy, {steps:,} training steps on {self.scenario}, seed {self.meta['config']['seed']}"

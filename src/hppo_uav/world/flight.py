@@ -34,6 +34,26 @@ class Flight:
     """How the episode ended: arrival, collision, out_of_bounds, timeout (none: still running)."""
     dt_s: float = 1.0
     name: str = ""
+    # What the UAV sensed and was paid, step by step (None for a flight made without a simulator).
+    ray_fractions: np.ndarray | None = None
+    """(T + 1, n_rays) each ray's reading over the detection range, as the observation holds it
+    (1: nothing within range); row t is what the controller saw before its decision at step t."""
+    ray_offsets_rad: np.ndarray | None = None
+    """(n_rays,) ray directions relative to the heading, counter-clockwise positive."""
+    detection_range_m: float = float("nan")
+    reward_terms: np.ndarray | None = None
+    """(T, 5) unweighted reward terms (R_app, R_safe, R_mot, R_p, R_s) of each step, from ``info``."""
+    reward_weights: np.ndarray | None = None
+    """(5,) the weights epsilon_1..epsilon_5 the reward of a step sums the terms with."""
+    actions: np.ndarray | None = None
+    """(T, 2) the actions in [-1, 1] the controller chose (acceleration, turn rate commands)."""
+    # H-PPO's high level (set by ``rollout.fly`` for a controller that has sub-goals).
+    subgoal_xy_m: np.ndarray | None = None
+    """(T, 2) the sub-goal the low level flew to at each step."""
+    subgoal_step: np.ndarray | None = None
+    """(T,) steps into the sub-goal's interval at each step (0: the high level chose it then)."""
+    subgoal_interval: int = 0
+    """M, the longest interval of one sub-goal in steps (0: no sub-goals)."""
 
     @property
     def steps(self) -> int:
