@@ -112,7 +112,8 @@ EXPECTED = ["REPORT.md", "runs.csv", "table3_paper-5.csv", "table4_paper-10.csv"
             "fig08_lr_sweep.png", "fig08_lr_sweep.csv", "fig09_reward_paper-5.png", "fig10_reward_paper-10.png",
             "fig11_reward_paper-15.png", "fig09-11_reward_curves.csv", "fig12_success_vs_threats.png",
             "fig12_success_vs_threats.csv", "fig15_success_vs_speed.png", "fig15_success_vs_speed.csv",
-            *(f"fig13_{s}.png" for s in rp.SCENARIOS), *(f"fig14_{s}.gif" for s in rp.SCENARIOS)]
+            *(f"fig13_{s}.png" for s in rp.SCENARIOS), *(f"fig14_{s}.gif" for s in rp.SCENARIOS),
+            *(f"replay_{s}.html" for s in rp.SCENARIOS)]
 
 
 def test_smoke_reproduce_makes_every_table_and_figure(smoke):
@@ -121,7 +122,7 @@ def test_smoke_reproduce_makes_every_table_and_figure(smoke):
     for name in EXPECTED:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     text = (out / "REPORT.md").read_text()
-    linked = set(re.findall(r"\]\(([^)]+)\)", text))
+    linked = {name.split("#")[0] for name in re.findall(r"\]\(([^)]+)\)", text)}  # a page's #focus=N
     assert set(EXPECTED) - {"REPORT.md"} <= linked
     for name in linked:
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name

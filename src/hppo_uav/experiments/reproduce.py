@@ -783,6 +783,23 @@ def _threats_figure(cells: dict[str, dict[str, dict[str, Any]]], out: Path, file
     files.append(_write_csv(out / "fig12_success_vs_threats.csv", rows))
 
 
+def _best(c: Collected, algo: str, scenario: str) -> tuple[dict[str, Any], str, int] | None:
+    """The best finished run of a method on a preset by test success (ties: the lowest seed): its
+    eval.json, its folder and how many runs it was chosen from; None if none finished."""
+    rs, folders, _ = c.of("tables", algo=algo, scenario=scenario)
+    if not rs:
+        return None
+    best = max(range(len(rs)), key=lambda j: (rs[j]["success_rate"], -rs[j]["seed"]))
+    return rs[best], folders[best], len(rs)
+
+
+def _shown_episode(c: Collected, scenario: str) -> int:
+    """The test episode of Figs. 13-14 and the replays: the first that the best H-PPO run arrives in."""
+    best = _best(c, "hppo", scenario)
+    events = best[0]["per_episode"]["event"] if best else []
+    return events.index("arrival") if "arrival" in events else 0
+
+
 def _flights(c: Collected, out: Path, files: list[Path]) -> list[str]:
     """Figs. 13-14: the first test flight that arrives, of the best H-PPO run of each preset."""
     from hppo_uav.envs.single import ManeuverEnv
@@ -793,23 +810,56 @@ def _flights(c: Collected, out: Path, files: list[Path]) -> list[str]:
 
     notes = []
     for s in SCENARIOS:
-        rs, folders, _ = c.of("tables", algo="hppo", scenario=s)
+        found = _best(c, "hppo", s)
         png, gif = out / f"fig13_{s}.png", out / f"fig14_{s}.gif"
-        if not rs:
+        if found is None:
             notes.append(f"{s}: no finished H-PPO run")
             for p in (png, gif):
                 p.unlink(missing_ok=True)
             continue
-        best = max(range(len(rs)), key=lambda j: (rs[j]["success_rate"], -rs[j]["seed"]))
-        events = rs[best]["per_episode"]["event"]
-        j = events.index("arrival") if "arrival" in events else 0
-        policy = TrainedPolicy.load(folders[best])
+        result, folder, n = found
+        j = _shown_episode(c, s)
+        policy = TrainedPolicy.load(folder)
         flight = fly(ManeuverEnv(s, config=policy.world), policy, seed=TEST_SEED_BASE + j)
         files += [save_png(flight, png), save_gif(flight, gif)]
-        notes.append(f"{s}: seed {rs[best]['seed']} (the best of {len(rs)} by success), test episode {j} "
+        notes.append(f"{s}: seed {result['seed']} (the best of {n} by success), test episode {j} "
                      f"(test seed 2^32 + {j}): {flight.event} after {flight.flight_time_s:.0f} s, "
                      f"{flight.path_length_m:.0f} m")
     return notes
+
+
+REPLAY_METHODS = (*TABLE_ALGOS, "planner", "reactive")
+"""The methods of each preset's replay page, in the order of its flights."""
+
+
+def _replays(c: Collected, out: Path, files: list[Path]) -> list[list[str]]:
+    """One replay page per preset (``replay_PRESET.html``): the best finished run of each method
+    and the two controllers, on the test episode of Figs. 13-14. Returns the report's table rows,
+    one link per method and preset (``#focus=N`` opens the page focused on that method's flight)."""
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.replays import Flyer, fly_replay, write_page
+
+    rows = []
+    for s in SCENARIOS:
+        j = _shown_episode(c, s)
+        entries, cells = [], []
+        for algo in REPLAY_METHODS:
+            if algo in TABLE_ALGOS:
+                found = _best(c, algo, s)
+                if found is None:
+                    cells.append("no finished run")
+                    continue
+                flyer = Flyer(algo, f"{NAMES[algo]} (seed {found[0]['seed']})", TrainedPolicy.load(found[1]))
+            else:
+                flyer = Flyer(algo, NAMES[algo])
+            entries.append(fly_replay(flyer, s, j))
+            f = entries[-1].flight
+            cells.append(f"[{f.event.replace('_', ' ')}, {f.flight_time_s:.0f} s](replay_{s}.html#focus="
+                         f"{len(entries) - 1})")
+        page = write_page(entries, s, j, out / f"replay_{s}.html")
+        files.append(page)
+        rows.append([s, str(j), *cells])
+    return rows
 
 
 def _git_state() -> str:
@@ -918,6 +968,7 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     speed_rows = _speed_figure(c, out, files)
     _threats_figure(cells, out, files)
     flight_notes = _flights(c, out, files)
+    replay_rows = _replays(c, out, files)
     files.append(_write_csv(out / "runs.csv", _run_rows(c)))
     _copy_records(c, out)
     lines = _header(c, command, backend, workers, wall_s)
@@ -943,6 +994,13 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     lines.append("")
     lines += [f"![Fig. 13, {s}](fig13_{s}.png) ![Fig. 14, {s}](fig14_{s}.gif)\n" for s in SCENARIOS
               if (out / f"fig13_{s}.png").exists()]
+    lines += ["## Replays: each method's flight on the same test scenario", "",
+              "Interactive pages (open in a browser; self-contained, no network): the best run of each method "
+              "(by test success) and the two controllers fly the test episode of Figs. 13-14; each link opens the "
+              "preset's page focused on that method's flight (its rays, sub-goals, reward terms). Made by this "
+              "report; one flight is made with `hppo-uav replay RUN --scenario PRESET --seed EPISODE "
+              "--compare planner,reactive --out flight.html` (docs/replay.md).", ""]
+    lines += _md_table(["preset", "test episode", *(NAMES[a] for a in REPLAY_METHODS)], replay_rows)
     lines += ["## Fig. 15: success against the maximum speed (H-PPO on paper-5)", "",
               "![Fig. 15](fig15_success_vs_speed.png)", "",
               "CSV: [fig15_success_vs_speed.csv](fig15_success_vs_speed.csv)", ""]

@@ -30,7 +30,7 @@
     scale = (avail - M.left - M.right) / (L + 2 * PAD);
     mapW = Math.round(avail);
     mapH = Math.round((W + 2 * PAD) * scale + M.top + M.bottom);
-    for (const [c, w, h] of [[$("map"), mapW, mapH], [$("plots"), mapW, PLOT_H * PLOTS.length + 28]]) {
+    for (const [c, w, h] of [[$("map"), mapW, mapH], [$("plots"), mapW, PLOT_H * PLOTS.length + 20]]) {
       c.style.width = w + "px"; c.style.height = h + "px";
       c.width = Math.round(w * dpr); c.height = Math.round(h * dpr);
     }
@@ -195,9 +195,11 @@
         const G = px(gx), H = py(gy);
         ctx.beginPath(); ctx.moveTo(G, H - 7); ctx.lineTo(G + 7, H); ctx.lineTo(G, H + 7); ctx.lineTo(G - 7, H);
         ctx.closePath(); ctx.fillStyle = "#fff"; ctx.fill(); ctx.strokeStyle = ff.color; ctx.lineWidth = 2; ctx.stroke();
-        ctx.font = "11px system-ui, sans-serif"; ctx.fillStyle = ff.color; ctx.textAlign = "left";
-        ctx.textBaseline = "middle";
-        ctx.fillText("sub-goal " + (ff.subgoal.step[j] + 1) + "/" + ff.subgoal.interval, G + 10, H);
+        ctx.font = "11px system-ui, sans-serif"; ctx.fillStyle = ff.color; ctx.textBaseline = "middle";
+        const word = "sub-goal " + (ff.subgoal.step[j] + 1) + "/" + ff.subgoal.interval;
+        const right = G + 10 + ctx.measureText(word).width < mapW - 2;  // keep the label on the canvas
+        ctx.textAlign = right ? "left" : "right";
+        ctx.fillText(word, right ? G + 10 : G - 10, H);
       }
     }
     // the UAVs, and how each flight ended
@@ -260,7 +262,7 @@
     off.width = $("plots").width; off.height = $("plots").height;
     const ctx = off.getContext("2d");
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-    ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, mapW, PLOT_H * PLOTS.length + 28);
+    ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, mapW, PLOT_H * PLOTS.length + 20);
     const ranges = [];
     PLOTS.forEach((p, j) => {
       const box = plotBox(j), series = seriesOf(p);
@@ -320,7 +322,7 @@
       }
     });
     ctx.font = "11px system-ui, sans-serif"; ctx.fillStyle = "#555"; ctx.textAlign = "center";
-    ctx.textBaseline = "bottom"; ctx.fillText("step", PM.left + (mapW - PM.left - PM.right) / 2, PLOT_H * PLOTS.length + 26);
+    ctx.textBaseline = "bottom"; ctx.fillText("step", PM.left + (mapW - PM.left - PM.right) / 2, PLOT_H * PLOTS.length + 16);
     plotCache = { canvas: off, ranges };
   }
 
@@ -426,8 +428,9 @@
     $("slider").value = String(t);
     $("clock").textContent = "step " + t + " / " + MAX + " · " + (t * D.dt_s).toFixed(0) + " s";
     $("play").innerHTML = state.playing ? "&#10074;&#10074; Pause" : "&#9654; Play";
-    if (state.playing) state.history.push({ step: t, xy: state.drawn.map((d) => [d.x_m, d.y_m]) });
   }
+  // Every frame drawn while playing, as the map drew it (for tests: what a viewer saw).
+  const remember = () => state.history.push({ step: state.step, xy: state.drawn.map((d) => [d.x_m, d.y_m]) });
   function setStep(t) {
     state.step = Math.max(0, Math.min(MAX, Math.round(t)));
     state.ended = state.step >= MAX;
@@ -443,7 +446,7 @@
         carry -= n;
         state.step = Math.min(MAX, state.step + n);
         if (state.step >= MAX) { state.playing = false; state.ended = true; }
-        draw();
+        draw(); remember();
       }
     }
     last = now;
@@ -453,7 +456,7 @@
     if (state.playing) return;
     if (state.step >= MAX) state.step = 0;
     state.playing = true; state.ended = false; last = null; carry = 0;
-    draw();
+    draw(); remember();
     requestAnimationFrame(tick);
   }
   function pause() { state.playing = false; draw(); }
