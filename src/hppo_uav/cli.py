@@ -583,7 +583,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
         pages = failure_pages(env, ctl, ALGO_NAMES.get(algo, algo), result.per_episode["event"], args.seed,
                               _writable_dir(Path(args.replay), "--replay"))
-        written += [str(p) for p in pages] or [f"no replay pages: no failure in {episodes} episodes"]
+        written += [str(p) for p in pages]
+        if not pages:
+            print(f"--replay: no page written, no test episode of {episodes} failed", file=sys.stderr)
     if args.json:
         print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
                           "scenario": env.scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],
