@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import io
 import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -126,3 +129,12 @@ def test_the_page_plays_to_the_end_and_draws_the_recorded_flights(browser, page)
     assert len(np.unique(shot.reshape(-1, 3), axis=0)) > 200, "many colours: threats, paths, plots, text"
 
     assert b.console_errors() == []
+
+
+def test_without_chromium_the_browser_test_fails_in_ci(tmp_path):
+    """CI=true and no browser on PATH: the test above fails instead of skipping."""
+    env = {**os.environ, "CI": "true", "PATH": str(Path(sys.executable).parent)}
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "plays_to_the_end",
+                          str(Path(__file__))], env=env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert run.returncode == 1, run.stdout[-2000:]
+    assert "no Chromium on PATH" in run.stdout and "1 error" in run.stdout

@@ -455,7 +455,7 @@
   function play() {
     if (state.playing) return;
     if (state.step >= MAX) state.step = 0;
-    state.playing = true; state.ended = false; last = null; carry = 0;
+    state.playing = true; state.ended = false; last = null; carry = 0; state.history = [];
     draw(); remember();
     requestAnimationFrame(tick);
   }
@@ -484,7 +484,7 @@
     $("show-" + name).addEventListener("change", () => { state.show[name] = $("show-" + name).checked; draw(); });
   }
   document.addEventListener("keydown", (e) => {
-    if (e.target.tagName === "SELECT") return;
+    if (["INPUT", "SELECT", "BUTTON"].includes(e.target.tagName)) return;  // those handle their own keys
     if (e.key === " ") { e.preventDefault(); state.playing ? pause() : play(); }
     else if (e.key === "ArrowRight") { state.playing = false; setStep(state.step + 1); }
     else if (e.key === "ArrowLeft") { state.playing = false; setStep(state.step - 1); }
