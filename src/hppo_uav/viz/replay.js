@@ -21,7 +21,7 @@
   // -- geometry of the map ----------------------------------------------------------------------
   const L = D.arena_m[0], W = D.arena_m[1];
   const PAD = 0.02 * Math.max(L, W);
-  const M = { left: 50, right: 12, top: 10, bottom: 34 };  // margins for the axes, CSS px
+  const M = { left: 50, right: 12, top: 18, bottom: 34 };  // margins for the axes, CSS px
   let mapW = 700, mapH = 500, scale = 1, dpr = 1;
 
   function layout() {
@@ -210,21 +210,28 @@
     });
     for (const i of order) {
       const f = F[i], d = state.drawn[i];
-      if (d.ended && f.event !== "none") {
-        ctx.font = "bold 11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "bottom";
-        const word = EVENT_WORDS[f.event] || f.event, w = ctx.measureText(word).width;
-        let lx = d.px + 11, ly = d.py - 8;
-        if (lx + w > mapW - 4) lx = d.px - 11 - w;
-        if (ly < 14) ly = d.py + 22;
-        ctx.fillStyle = "rgba(255,255,255,0.85)"; ctx.fillRect(lx - 2, ly - 13, w + 4, 14);
-        ctx.fillStyle = f.event === "arrival" ? "#1b7a1b" : "#b00000"; ctx.fillText(word, lx, ly);
-        if (f.event !== "arrival") {  // a burst where it went wrong
-          ctx.beginPath(); ctx.arc(d.px, d.py, 11, 0, 2 * Math.PI);
-          ctx.strokeStyle = "#b00000"; ctx.lineWidth = 1.5; ctx.stroke();
-        }
+      if (d.ended && f.event !== "none" && f.event !== "arrival") {  // a ring where it went wrong
+        ctx.beginPath(); ctx.arc(d.px, d.py, 11, 0, 2 * Math.PI);
+        ctx.strokeStyle = "#b00000"; ctx.lineWidth = 1.5; ctx.stroke();
       }
       arrow(ctx, d.px, d.py, f.heading[d.step], i === state.focus ? 11 : 9);
       ctx.fillStyle = f.color; ctx.fill(); ctx.strokeStyle = "#000"; ctx.lineWidth = 0.8; ctx.stroke();
+    }
+    const placed = [];  // the ending labels drawn so far: [x, baseline y, width]
+    for (const i of order) {
+      const f = F[i], d = state.drawn[i];
+      if (!d.ended || f.event === "none") continue;
+      ctx.font = "bold 11px system-ui, sans-serif"; ctx.textAlign = "left"; ctx.textBaseline = "bottom";
+      const word = EVENT_WORDS[f.event] || f.event, w = ctx.measureText(word).width;
+      let lx = d.px + 11, ly = d.py - 8;
+      if (lx + w > mapW - 4) lx = d.px - 11 - w;
+      if (ly < 14) ly = d.py + 22;
+      // Flights that ended in the same place (all arrivals do): stack their labels.
+      while (placed.some(([x, y, pw]) => lx < x + pw && x < lx + w && Math.abs(ly - y) < 14)) ly += 14;
+      placed.push([lx, ly, w]);
+      ctx.fillStyle = "rgba(255,255,255,0.85)"; ctx.fillRect(lx - 2, ly - 13, w + 4, 14);
+      ctx.fillStyle = f.color; ctx.fillRect(lx - 2, ly - 13, 3, 14);  // whose ending it is
+      ctx.fillStyle = f.event === "arrival" ? "#1b7a1b" : "#b00000"; ctx.fillText(word, lx + 3, ly);
     }
   }
 
