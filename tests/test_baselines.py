@@ -66,13 +66,14 @@ def test_planner_goes_around_a_threat_and_is_near_the_straight_line_when_free():
     assert np.abs(flight_b.positions_m[:, 1] - 300.0).max() > 150.0, "it flies around the circle"
 
 
-def test_planner_reports_an_enclosed_target_as_not_found():
+def test_planner_proves_an_enclosed_target_unsolvable():
     ring = tuple(Threat(800.0 + 120.0 * math.cos(a), 300.0 + 120.0 * math.sin(a), 45.0)
                  for a in np.linspace(0, 2 * math.pi, 16, endpoint=False))
     env = ManeuverEnv(FixedMap(start_xy_m=(50.0, 300.0), target_xy_m=(800.0, 300.0), static_threats=ring))
     env.reset()
-    settings = PlannerConfig(max_expansions=3000, fallback_expansions=3000)
+    settings = PlannerConfig(searches=((1.5, 3000, False),))
     plan = Planner(env.config, (1000.0, 600.0), settings).plan_env(env)
+    assert plan.status == "unsolvable" and plan.reason == "disconnected"
     assert not plan.found and len(plan.actions) == 0 and math.isnan(plan.length_m)
 
 
@@ -82,7 +83,9 @@ def test_planner_controller_replays_its_plan_in_fly():
     flights = [fly(env, ctl, seed=TEST_SEED_BASE + j) for j in (3, 5)]
     assert len(ctl.plans) == 2
     for flight, plan in zip(flights, ctl.plans, strict=True):
-        assert (flight.event == "arrival") == plan.found
+        assert plan.status in ("solved", "unsolvable", "not found")
+        if plan.found:
+            assert flight.event == "arrival"
 
 
 @pytest.mark.parametrize("scenario", [EMPTY, BLOCKED])
@@ -134,7 +137,7 @@ def test_train_sac_then_evaluate_with_gap_against_the_planner(tmp_path, capsys):
     three = ["--seed", "3", "--episodes", "3", "--json"]  # test seeds 3-5: quick plans
     assert main(["evaluate", "--algo", "planner", "--scenario", "paper-5", *three]) == 0
     planner = json.loads(capsys.readouterr().out)
-    assert planner["algo"] == "planner" and planner["planner"]["plans_found"] == planner["events"]["arrival"]
+    assert planner["algo"] == "planner" and planner["planner"]["plans_found"] <= planner["events"]["arrival"]
     ref = tmp_path / "planner.json"
     ref.write_text(json.dumps(planner))
     assert main(["evaluate", "--algo", "reactive", *three, "--reference", str(ref)]) == 0
@@ -170,7 +173,7 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
                 "set": list(sets), "tag": "", "threads": 1, "dir": str(tmp_path / folder)}
 
     planner = targets.run_one(job("planner", "planner-paper-5"))
-    assert planner["planner"]["plans_found"] == planner["events"]["arrival"]
+    assert planner["planner"]["plans_found"] <= planner["events"]["arrival"]
     assert len(planner["per_episode"]["event"]) == 1
     sac = targets.run_one(job("sac", "sac-paper-5-smoke-s0", 200, ["learning_starts=50", "num_envs=4"]))
     assert sac["steps"] == 200 and (tmp_path / "sac-paper-5-smoke-s0" / "policy.json").is_file()

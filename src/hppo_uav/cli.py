@@ -487,7 +487,8 @@ def _print_result(title: str, result, extra: dict | None = None) -> None:
     extra = extra or {}
     if "planner" in extra:
         p = extra["planner"]
-        table.add_row("plans found (of them by the fallback search)", f"{p['plans_found']} ({p['found_by_fallback']})")
+        table.add_row("plans: solved / unsolvable (proved) / not found",
+                      " / ".join(str(p["outcomes"][o]) for o in ("solved", "unsolvable", "not found")))
         table.add_row("planning time per scenario (median / max)",
                       f"{p['compute_ms_median']:.0f} / {p['compute_ms_max']:.0f} ms")
     if "optimality_gap" in extra:

@@ -91,18 +91,18 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
 
 
 def near_optimal_plans(record: dict) -> list[bool] | None:
-    """Which episodes of a planner's evaluation record were planned by its first, near-optimal
-    search (weight 1.2) rather than the greedy fallback, whose paths only prove solvability;
-    None for a record that is not a planner's."""
+    """Which episodes of a planner's evaluation record the optimality gap is measured on: None (all
+    the episodes both arrived in) for the hybrid A* planner's records (they carry "status") and for
+    records that are not a planner's; for records of the earlier lattice planner, the episodes its
+    first, near-optimal search (weight 1.2) planned rather than its greedy fallback, whose paths only
+    proved solvability."""
     planner = record.get("planner")
-    if not isinstance(planner, dict):
+    if not isinstance(planner, dict) or "status" in planner:
         return None
     if "first_search" in planner:
         return [bool(x) for x in planner["first_search"]]
-    if "expansions" in planner:  # records written before "first_search": the fallback starts at the budget
-        from hppo_uav.controllers.planner import PlannerConfig
-
-        return [e < PlannerConfig().max_expansions for e in planner["expansions"]]
+    if "expansions" in planner:  # records written before "first_search": the fallback started at 30,000
+        return [e < 30_000 for e in planner["expansions"]]
     return None
 
 

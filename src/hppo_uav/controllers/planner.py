@@ -1,22 +1,44 @@
-"""A planner with full knowledge: space-time A* over a lattice of motion primitives.
+"""A planner with full knowledge: hybrid A* (Dolgov, Thrun, Montemerlo and Diebel 2008) over the
+UAV's flyable motions, with time in the state for the moving threats.
 
-It knows every threat, and the future motion of the moving ones (straight lines reflected at the
-arena border, as the world moves them), and searches for an action sequence that reaches the
-target. Every primitive (an action (a, omega) held for ``hold_steps`` steps) is expanded by the
-world's own step function, ``hppo_uav.world.physics._step_one``: the speed, turn-rate and overload
-limits, the swept collision test and the arena border are the simulator's, so a returned plan flies
-through the environment exactly as planned (``tests/test_planner.py`` checks this).
+It knows every threat and the future motion of the moving ones (straight lines reflected at the
+arena border, as the world moves them). Split as OMPL splits a planner:
 
-It answers two questions the learners cannot: (a) which scenarios any method could solve (a plan
-found proves a scenario solvable, so the share of plans found is a lower bound on the ceiling of
-every success rate); and (b) how short a feasible path is (the planned length is an upper bound on
-the shortest feasible path: the lattice is coarse). Costs are path length (default) or flight time;
-the heuristic, straight-line distance to the arrival circle (over V_max for time), is admissible.
+- **Motions and validity.** A node is a state (position, heading, speed, step) the world actually
+  reaches. Its children are the primitives, an action (a, omega) held for ``hold_steps`` steps (and
+  two loiters at V_min), each flown by the world's own step function
+  ``hppo_uav.world.physics._step_one`` against the threats' positions at that step: the speed,
+  turn-rate and overload limits, the swept collision test and the arena border are the
+  simulator's, so a plan flies through the environment exactly as planned.
+- **Heuristic: the larger of two.** (a) The obstacle-aware distance: one Dijkstra distance field
+  per layout, from the arrival circle over an 8-connected grid around the static threats, a cell
+  blocked only where it lies wholly inside their *union* (walls of overlapping circles do not leak;
+  the test covers each cell by sub-squares that each lie inside one circle). The circles are the
+  threats themselves, not inflated by the safety margin: the world ends an episode only on entering
+  R, and a ceiling must allow every path another controller may fly (coming within the margin is a
+  cost, not a failure). Divided by the octile stretch and less the cells' half diagonals it is a
+  lower bound in open space; along walls only approximately (the grid's detours are within a few
+  cells of the true ones). (b) The turn-limited distance ignoring threats: the shortest
+  curvature-bounded path to the target with free final heading (turn on the tightest circle, then
+  straight), less the arrival radius.
+- **Analytic expansion.** When the straight line from a popped node to the target clears every
+  static threat, a pursuit shot (turn at the target, full speed) is flown by the step function up
+  to arrival; if it arrives, the plan is the path to the node plus the shot.
+- **Search.** Weighted A* (``heuristic_weight``): states in the same cell, heading and speed bin keep
+  only the cheapest arrival (time-free key, fast); if that finds nothing, a second search that also
+  keys on the time bin (so plans may loiter for a moving threat) with ``fallback_weight``. Both are
+  bounded in expansions and together by ``time_limit_s`` (checked every 256 expansions).
 
-Search state: position, heading, speed and time. States that fall into the same cell of
-``cell_m`` metres, heading bin and speed bin keep only the cheapest arrival (first-arrival pruning
-over a time-free key): with moving threats this can miss a plan that needed to be somewhere later,
-so a scenario where no plan is found is "not found", not "unsolvable".
+Outcomes (``Plan.status``): "solved" (a plan: proof that the scenario is solvable; its length is an
+upper bound on the shortest feasible path), "unsolvable" (proved: the start lies inside a threat,
+the target is farther than V_max can fly in the time left, or no chain of grid cells that are not
+certainly inside the static threats' union joins start and target, so no path exists even before
+the moving threats are added), and "not found" (neither: the budget ran out, or the lattice is too
+coarse, or only the moving threats close the way).
+
+``Planner.plan`` plans from any state (mid-flight: the current threat positions and velocities and
+the step count give the remaining threat motion), so it can label states for a learner; the field
+of a layout is cached, so a replan costs only the search.
 """
 
 from __future__ import annotations
@@ -32,6 +54,9 @@ import numpy as np
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
 
+SOLVED, UNSOLVABLE, NOT_FOUND = "solved", "unsolvable", "not found"
+OUTCOMES = (SOLVED, UNSOLVABLE, NOT_FOUND)
+
 
 @dataclass(frozen=True)
 class PlannerConfig:
@@ -45,40 +70,48 @@ class PlannerConfig:
     """Two more primitives circle at minimum speed, left and right, for this many steps (13 s is one
     full turn at V_min and omega_max): a way to wait for a moving threat to pass (0: none)."""
     cell_m: float = 10.0
+    """Grid cell of the distance field and of the search's duplicate-state key."""
     heading_bins: int = 16
     speed_bins: int = 3
     time_bin_steps: int = 20
-    """States in the same cell, heading and speed bins but different time bins of this many steps
-    are distinct, so plans may loiter until a moving threat has passed (0: time-free key)."""
+    """The fallback search keys states also on time bins of this many steps, so plans may loiter
+    until a moving threat has passed (0: time-free there too)."""
     objective: str = "length"
     """length (shortest path, the paper's range) or time (quickest arrival)."""
-    heuristic_weight: float = 1.2
-    """1: optimal within the lattice; above 1: weighted A*, much faster, within that factor of it."""
-    max_expansions: int = 30_000
-    fallback_weight: float = 10.0
-    """When the first search finds nothing within max_expansions, a greedier one (this weight) looks
-    for any plan within fallback_expansions: a proof of solvability, with a longer path (it finds
-    the long waits for a moving threat to clear the target that the first search gives up on)."""
-    fallback_expansions: int = 100_000
+    searches: tuple[tuple[float, int, bool], ...] = ((1.5, 5_000, False), (30.0, 20_000, True))
+    """The searches tried in turn until one finds a plan: (heuristic weight, expansion budget, keyed
+    on time). The first is near-optimal (its path is within its weight of the lattice's shortest)
+    and time-free (fast); the second also keys states on the time bin, so plans may loiter until a
+    moving threat has passed, and is greedy (weight 30): it looks for any plan, a proof of
+    solvability, and finds the long waits that a near-optimal search gives up on."""
+    shot_every: int = 4
+    """After a failed analytic expansion, the next is tried at least this many expansions later."""
+    time_limit_s: float = 1.8
+    """Wall-clock limit of all searches together (checked every 256 expansions)."""
 
     def __post_init__(self) -> None:
         from hppo_uav.errors import UserError
 
         if self.objective not in ("length", "time"):
             raise UserError(f"planner: objective must be length or time, got {self.objective!r}")
-        if min(self.hold_steps, self.heading_bins, self.speed_bins, self.max_expansions, self.fallback_expansions) < 1:
-            raise UserError("planner: hold_steps, heading_bins, speed_bins and the expansion budgets must be >= 1")
+        if min(self.hold_steps, self.heading_bins, self.speed_bins, self.shot_every) < 1:
+            raise UserError("planner: hold_steps, heading_bins, speed_bins and shot_every must be >= 1")
+        if not self.searches or any(len(x) != 3 or not x[0] >= 1.0 or x[1] < 1 for x in self.searches):
+            raise UserError("planner: searches must be (weight >= 1, expansions >= 1, time-keyed) triples")
         if self.loiter_steps < 0 or self.time_bin_steps < 0:
             raise UserError("planner: loiter_steps and time_bin_steps must be >= 0")
-        if not self.cell_m > 0 or not self.heuristic_weight >= 1.0:
-            raise UserError("planner: cell_m must be > 0 and heuristic_weight >= 1")
+        if not self.cell_m > 0:
+            raise UserError("planner: cell_m must be > 0")
+        if not self.time_limit_s > 0:
+            raise UserError("planner: time_limit_s must be > 0")
 
 
 @dataclass
 class Plan:
-    found: bool
+    status: str
+    """"solved", "unsolvable" (proved) or "not found" (see the module docstring)."""
     actions: np.ndarray
-    """(T, 2) actions in [-1, 1], one per step, that reach the target (empty when not found)."""
+    """(T, 2) actions in [-1, 1], one per step, that reach the target (empty unless solved)."""
     length_m: float
     time_s: float
     expansions: int
@@ -86,6 +119,12 @@ class Plan:
     weight: float = math.nan
     """Heuristic weight of the search that found the plan: its length is within this factor of the
     lattice's shortest."""
+    reason: str = ""
+    """Why a scenario is unsolvable: "start inside a threat", "out of time", "disconnected"."""
+
+    @property
+    def found(self) -> bool:
+        return self.status == SOLVED
 
 
 @nb.njit(cache=True)
@@ -117,38 +156,75 @@ def _threat_track(threat_pos, threat_vel, threat_radius, P, steps):
 
 _OCTILE_STRETCH = 1.0824
 """An 8-connected grid path is at most this much longer than the straight path it follows."""
+_SUB = 4
+"""Each grid cell is covered by _SUB x _SUB sub-squares in the test 'wholly inside the union'."""
 
 
 @nb.njit(cache=True)
-def _distance_field(tx, ty, r_arr, threat_pos, threat_vel, threat_radius, cell, nx, ny):
-    """Shortest 8-connected grid distance from each cell centre to the arrival circle, around the
-    static threats (a cell counts as blocked only when it lies wholly inside one). Divided by the
-    octile stretch and less half a cell diagonal, it is a lower bound on the path length from any
-    point of the cell: the A* heuristic."""
+def _blocked_cells(static_pos, static_radius, cell, nx, ny):
+    """Cells (nx, ny) that lie wholly inside the union of the open discs: every one of the cell's
+    _SUB^2 sub-squares lies wholly inside some disc (its centre is within the disc's radius less the
+    sub-square's half diagonal). A sufficient test, so a blocked cell is certainly blocked."""
     blocked = np.zeros((nx, ny), np.bool_)
     half_diag = 0.5 * math.sqrt(2.0) * cell
-    for j in range(threat_radius.shape[0]):
-        r = threat_radius[j]
-        if r <= half_diag or threat_vel[j, 0] != 0.0 or threat_vel[j, 1] != 0.0:
-            continue
-        cx = threat_pos[j, 0]
-        cy = threat_pos[j, 1]
+    sub = cell / _SUB
+    sub_half = 0.5 * math.sqrt(2.0) * sub
+    k = static_radius.shape[0]
+    for j in range(k):
+        r = static_radius[j]
+        cx = static_pos[j, 0]
+        cy = static_pos[j, 1]
         i0 = max(0, int((cx - r) / cell))
         i1 = min(nx - 1, int((cx + r) / cell) + 1)
         j0 = max(0, int((cy - r) / cell))
         j1 = min(ny - 1, int((cy + r) / cell) + 1)
         for a in range(i0, i1 + 1):
             for b in range(j0, j1 + 1):
-                if math.hypot((a + 0.5) * cell - cx, (b + 0.5) * cell - cy) < r - half_diag:
+                if blocked[a, b]:
+                    continue
+                d = math.hypot((a + 0.5) * cell - cx, (b + 0.5) * cell - cy)
+                if d <= r - half_diag:
                     blocked[a, b] = True
+                    continue
+                if d >= r + half_diag:
+                    continue
+                covered = True  # the cell straddles this circle's edge: test its sub-squares
+                for sa in range(_SUB):
+                    for sb in range(_SUB):
+                        px = a * cell + (sa + 0.5) * sub
+                        py = b * cell + (sb + 0.5) * sub
+                        inside = False
+                        for m in range(k):
+                            if math.hypot(px - static_pos[m, 0], py - static_pos[m, 1]) < static_radius[m] - sub_half:
+                                inside = True
+                                break
+                        if not inside:
+                            covered = False
+                            break
+                    if not covered:
+                        break
+                blocked[a, b] = covered
+    return blocked
+
+
+@nb.njit(cache=True)
+def _distance_field(tx, ty, r_arr, static_pos, static_radius, cell, nx, ny):
+    """Grid distance from each cell centre to the arrival circle around the static threats
+    (8-connected Dijkstra over the cells not wholly inside their union; inf where none joins),
+    converted to a lower bound on the path length from any point of the cell (see the module
+    docstring)."""
+    blocked = _blocked_cells(static_pos, static_radius, cell, nx, ny)
+    half_diag = 0.5 * math.sqrt(2.0) * cell
     dist = np.full((nx, ny), np.inf)
     heap = [(0.0, 0, 0)]
     heap.pop()
     for a in range(nx):
         for b in range(ny):
-            d = math.hypot((a + 0.5) * cell - tx, (b + 0.5) * cell - ty) - r_arr
-            if d <= half_diag and not blocked[a, b]:
-                dist[a, b] = max(0.0, d)
+            # cells that touch the arrival circle start at the distance of their centre from it
+            qx = min(max(tx, a * cell), (a + 1) * cell)
+            qy = min(max(ty, b * cell), (b + 1) * cell)
+            if math.hypot(qx - tx, qy - ty) <= r_arr and not blocked[a, b]:
+                dist[a, b] = max(0.0, math.hypot((a + 0.5) * cell - tx, (b + 0.5) * cell - ty) - r_arr)
                 heapq.heappush(heap, (dist[a, b], a, b))
     diag = math.sqrt(2.0) * cell
     while len(heap) > 0:
@@ -167,28 +243,81 @@ def _distance_field(tx, ty, r_arr, threat_pos, threat_vel, threat_radius, cell, 
                 if d2 < dist[a2, b2]:
                     dist[a2, b2] = d2
                     heapq.heappush(heap, (d2, a2, b2))
-    return dist / _OCTILE_STRETCH - half_diag
+    out = np.empty((nx, ny))
+    for a in range(nx):
+        for b in range(ny):
+            out[a, b] = max(0.0, (dist[a, b] - half_diag) / _OCTILE_STRETCH - 2.0 * half_diag)
+    return out
+
+
+@nb.njit(cache=True)
+def _turn_distance(x, y, b, tx, ty, r_turn):
+    """Shortest path with curvature <= 1 / r_turn from (x, y, heading b) to the point (tx, ty),
+    final heading free: an arc on the tight circle towards the target, then the tangent; the
+    straight distance when the target lies inside that circle."""
+    dx = tx - x
+    dy = ty - y
+    c = math.cos(b)
+    s = math.sin(b)
+    fx = c * dx + s * dy  # target in the body frame, mirrored to the left
+    fy = abs(-s * dx + c * dy)
+    dc = math.hypot(fx, fy - r_turn)
+    if dc <= r_turn:
+        return math.hypot(fx, fy)
+    beta = math.atan2(fy - r_turn, fx)
+    phi = beta - math.acos(r_turn / dc) + 0.5 * math.pi
+    phi = phi - 2.0 * math.pi * math.floor(phi / (2.0 * math.pi))
+    return r_turn * phi + math.sqrt(dc * dc - r_turn * r_turn)
+
+
+@nb.njit(cache=True)
+def _now():
+    with nb.objmode(t="float64"):
+        t = time.perf_counter()
+    return t
+
+
+@nb.njit(cache=True)
+def _segment_clear(x, y, tx, ty, static_pos, static_radius):
+    """Does the straight segment to the target keep outside every static threat?"""
+    for j in range(static_radius.shape[0]):
+        d = physics.segment_min_distance(x - static_pos[j, 0], y - static_pos[j, 1], tx - x, ty - y)
+        if d <= static_radius[j]:
+            return False
+    return True
 
 
 @nb.njit(cache=True)
 def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
-            prims, cell, n_head, n_speed, t_bin, by_time, weight, max_exp):
-    """A* from (x0, y0, v0, b0) at step t0. Returns (found, goal node, nodes' parent, primitive and
-    steps used, expansions, cost)."""
+            static_pos, static_radius, field, prims, cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
+            shot_every, time_left_s):
+    """Hybrid A* from (x0, y0, v0, b0) at step t0 (time bins of ``t_bin`` steps in the state key;
+    0: time-free). Returns (found, goal node, nodes'
+    parent, primitive and steps used, the analytic shot's actions, expansions, cost, seconds spent). The clock starts
+    here, so compiling the function does not count against ``time_left_s``."""
+    start = _now()
+    deadline = start + time_left_s
     max_steps = int(P[physics.P_MAXSTEPS])
     vmax = P[physics.P_VMAX]
     vmin = P[physics.P_VMIN]
+    dt = P[physics.P_DT]
     r_arr = P[physics.P_ARRIVE]
     ax = P[physics.P_ARENA_X]
     ay = P[physics.P_ARENA_Y]
+    w_max = P[physics.P_WMAX]
+    # The tightest turn over all speeds (v / min(omega_max, n g / v)), a little tighter still: the
+    # step's polygon can turn inside the circle.
+    r_turn = 0.9 * min(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
     tx = target[0]
     ty = target[1]
-    tp, tv = _threat_track(threat_pos, threat_vel, threat_radius, P, max_steps - t0)
+    horizon = max(0, max_steps - t0)
+    tp, tv = _threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
     k = threat_radius.shape[0]
-    nx = int(math.ceil(ax / cell)) + 1
-    ny = int(math.ceil(ay / cell)) + 1
+    nx = field.shape[0]
+    ny = field.shape[1]
     n_time = 1 if t_bin <= 0 else max_steps // t_bin + 1
-    best = np.full(nx * ny * n_head * n_speed * n_time, np.inf, np.float32)
+    best = nb.typed.Dict.empty(key_type=nb.types.int64, value_type=nb.types.float64)
+    """The cheapest arrival of each state key."""
     cap = max_exp * prims.shape[0] + 1
     nxs = np.empty(cap)
     nys = np.empty(cap)
@@ -200,6 +329,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     prim_of = np.empty(cap, np.int64)
     used = np.empty(cap, np.int64)  # steps of the primitive flown (fewer on the arrival step)
     goal = np.zeros(cap, np.bool_)
+    shot = np.zeros((horizon + 1, 2))
     # One-row world arrays for the step function.
     pos = np.zeros((1, 2))
     speed = np.zeros(1)
@@ -224,14 +354,22 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     clear = np.zeros(1)
     act = np.zeros((1, 2))
 
-    field = _distance_field(tx, ty, r_arr, threat_pos, threat_vel, threat_radius, cell, nx, ny)
-
-    def h(x, y):
+    def h(x, y, b):
         d = max(0.0, math.hypot(tx - x, ty - y) - r_arr)
         a = min(nx - 1, max(0, int(x / cell)))
-        b = min(ny - 1, max(0, int(y / cell)))
-        d = max(d, field[a, b])
+        c = min(ny - 1, max(0, int(y / cell)))
+        d = max(d, field[a, c], _turn_distance(x, y, b, tx, ty, r_turn) - r_arr)
         return d / vmax if by_time else d
+
+    def load(i):
+        pos[0, 0] = nxs[i]
+        pos[0, 1] = nys[i]
+        speed[0] = nvs[i]
+        heading[0] = nbs[i]
+        steps[0] = nts[i]
+        t = nts[i] - t0
+        tpos[0] = tp[t]
+        tvel[0] = tv[t]
 
     n = 1
     nxs[0] = x0
@@ -243,24 +381,44 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     parent[0] = -1
     prim_of[0] = -1
     used[0] = 0
-    heap = [(weight * h(x0, y0), 0.0, 0)]
+    heap = [(weight * h(x0, y0, b0), 0.0, 0)]
     expansions = 0
+    next_shot = 0
     while len(heap) > 0:
+        # 1. Pop the node of least f; a goal node ends the search.
         _, _, i = heapq.heappop(heap)
         if goal[i]:
-            return True, i, parent[:n], prim_of[:n], used[:n], expansions, ngs[i]
+            return True, i, parent[:n], prim_of[:n], used[:n], shot[:0], expansions, ngs[i], _now() - start
         if expansions >= max_exp:
             break
+        if expansions % 256 == 255 and _now() > deadline:
+            break
         expansions += 1
+        # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
+        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius):
+            load(i)
+            g = ngs[i]
+            s = 0
+            while True:
+                px = pos[0, 0]
+                py = pos[0, 1]
+                err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
+                act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
+                act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+                shot[s, 0] = act[0, 0]
+                shot[s, 1] = act[0, 1]
+                physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
+                                  trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                s += 1
+                g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+                if event[0] != physics.EV_NONE:
+                    break
+            if event[0] == physics.EV_ARRIVAL:
+                return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
+            next_shot = expansions + shot_every
+        # 3. Fly every primitive from the node through the world's step; keep the valid children.
         for p in range(prims.shape[0]):
-            pos[0, 0] = nxs[i]
-            pos[0, 1] = nys[i]
-            speed[0] = nvs[i]
-            heading[0] = nbs[i]
-            steps[0] = nts[i]
-            t = nts[i] - t0
-            tpos[0] = tp[t]
-            tvel[0] = tv[t]
+            load(i)
             act[0, 0] = prims[p, 0]
             act[0, 1] = prims[p, 1]
             hold = int(prims[p, 2])
@@ -274,7 +432,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                 physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
                                   trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
                 s += 1
-                g += P[physics.P_DT] if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+                g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                 ev = event[0]
                 if ev == physics.EV_ARRIVAL:
                     arrived = True
@@ -286,12 +444,15 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                 continue
             x = pos[0, 0]
             y = pos[0, 1]
+            # 4. Duplicate states: one per cell, heading and speed bin (and time bin).
             if not arrived:
                 ih = int(math.floor((heading[0] + math.pi) / (2.0 * math.pi) * n_head)) % n_head
                 iv = min(n_speed - 1, int((speed[0] - vmin) / max(vmax - vmin, 1e-9) * n_speed))
                 it = 0 if t_bin <= 0 else steps[0] // t_bin
-                key = (((int(x / cell) * ny + int(y / cell)) * n_head + ih) * n_speed + iv) * n_time + it
-                if g >= best[key]:
+                ci = min(nx - 1, max(0, int(x / cell)))
+                cj = min(ny - 1, max(0, int(y / cell)))
+                key = (((ci * ny + cj) * n_head + ih) * n_speed + iv) * n_time + it
+                if g >= best.get(key, np.inf):
                     continue
                 best[key] = g
             nxs[n] = x
@@ -304,13 +465,14 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             prim_of[n] = p
             used[n] = s
             goal[n] = arrived
-            heapq.heappush(heap, (g + (0.0 if arrived else weight * h(x, y)), -g, n))
+            # 5. Push it with f = g + weight h (a goal node with f = g).
+            heapq.heappush(heap, (g + (0.0 if arrived else weight * h(x, y, heading[0])), -g, n))
             n += 1
-    return False, -1, parent[:n], prim_of[:n], used[:n], expansions, np.inf
+    return False, -1, parent[:n], prim_of[:n], used[:n], shot[:0], expansions, np.inf, _now() - start
 
 
 class Planner:
-    """Plans for one world configuration; :meth:`plan` takes a scenario's full state."""
+    """Plans for one world configuration and arena; :meth:`plan` takes any full state."""
 
     def __init__(self, config: WorldConfig, arena_m: tuple[float, float], settings: PlannerConfig | None = None):
         self.config = config
@@ -329,35 +491,82 @@ class Planner:
             prims += [(-1.0, 1.0, s.loiter_steps), (-1.0, -1.0, s.loiter_steps)]
         self._prims = np.array(prims, dtype=np.float64)
         """(a, omega, steps held) of each primitive."""
+        self._nx = int(math.ceil(arena_m[0] / s.cell_m)) + 1
+        self._ny = int(math.ceil(arena_m[1] / s.cell_m)) + 1
+        self._field_key: bytes | None = None
+        self._field: np.ndarray | None = None
+
+    def distance_field(self, target, static_pos, static_radius) -> np.ndarray:
+        """The heuristic's distance field of a layout (nx, ny), cached for the last layout: a
+        lower bound on the path length from each cell to the arrival circle; inf where no chain of
+        cells not certainly inside the static threats joins the cell to it."""
+        key = np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
+        if key != self._field_key:
+            self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
+                                          static_pos, static_radius, self.settings.cell_m, self._nx, self._ny)
+            self._field_key = key
+        assert self._field is not None
+        return self._field
 
     def plan(self, pos, speed: float, heading: float, target, threat_pos, threat_vel, threat_radius,
              step: int = 0) -> Plan:
+        """Plan from a full state: the UAV's position, speed and heading at ``step``, the target,
+        and every threat's position, velocity and radius at that step (radius 0: an empty slot).
+        Works from any mid-flight state (a teacher's query): the threats move on from there as the
+        world moves them."""
         s = self.settings
-        t0 = time.perf_counter()
+        t_start = time.perf_counter()
+        threat_pos = np.ascontiguousarray(threat_pos, np.float64)
+        threat_vel = np.ascontiguousarray(threat_vel, np.float64)
+        threat_radius = np.ascontiguousarray(threat_radius, np.float64)
+        x, y = float(pos[0]), float(pos[1])
+
+        def done(status: str, reason: str = "", expansions: int = 0) -> Plan:
+            return Plan(status=status, actions=np.zeros((0, 2)), length_m=math.nan, time_s=math.nan,
+                        expansions=expansions, compute_s=time.perf_counter() - t_start, reason=reason)
+
+        real = threat_radius > 0.0
+        if np.any(real & (np.hypot(threat_pos[:, 0] - x, threat_pos[:, 1] - y) < threat_radius)):
+            return done(UNSOLVABLE, "start inside a threat")
+        left_s = (self.config.max_steps - step) * self.config.dt_s
+        reach = math.hypot(float(target[0]) - x, float(target[1]) - y) - self.config.arrival_radius_m
+        if reach > self.config.max_speed_mps * left_s:
+            return done(UNSOLVABLE, "out of time")
+        static = real & ~np.any(threat_vel != 0.0, axis=1)
+        static_pos = np.ascontiguousarray(threat_pos[static])
+        static_radius = np.ascontiguousarray(threat_radius[static])
+        field = self.distance_field(target, static_pos, static_radius)
+        a = min(self._nx - 1, max(0, int(x / s.cell_m)))
+        b = min(self._ny - 1, max(0, int(y / s.cell_m)))
+        if not math.isfinite(field[a, b]):
+            return done(UNSOLVABLE, "disconnected")
+        searched_s = 0.0
         total = 0
-        for weight, budget in ((s.heuristic_weight, s.max_expansions), (s.fallback_weight, s.fallback_expansions)):
-            found, gi, parent, prim, used, expansions, cost = _search(
-                self._params, self._ray_cos, self._ray_sin, self._front, float(pos[0]), float(pos[1]),
-                float(speed), float(heading), int(step), np.asarray(target, np.float64),
-                np.ascontiguousarray(threat_pos, np.float64), np.ascontiguousarray(threat_vel, np.float64),
-                np.ascontiguousarray(threat_radius, np.float64), self._prims, s.cell_m,
-                s.heading_bins, s.speed_bins, s.time_bin_steps, s.objective == "time", weight, budget)
+        found = False
+        tgt = np.asarray(target, np.float64)
+        for weight, budget, time_keyed in s.searches:
+            t_bin = s.time_bin_steps if time_keyed else 0
+            found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
+                self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
+                int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field,
+                self._prims, s.cell_m, s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight, budget,
+                s.shot_every, s.time_limit_s - searched_s)
+            searched_s += spent_s
             total += expansions
-            if found or s.fallback_weight <= s.heuristic_weight:
+            if found or searched_s >= s.time_limit_s:
                 break
+        if not found:
+            return done(NOT_FOUND, expansions=total)
         actions: list[np.ndarray] = []
-        if found:
-            node = gi
-            while parent[node] >= 0:
-                actions.extend([self._prims[prim[node], :2]] * int(used[node]))
-                node = parent[node]
-            actions.reverse()
-        acts = np.array(actions, dtype=np.float64).reshape(-1, 2)
-        dt = self.config.dt_s
-        length = float(cost) if found and s.objective == "length" else math.nan
-        return Plan(found=bool(found), actions=acts, length_m=length, time_s=len(acts) * dt if found else math.nan,
-                    expansions=int(total), compute_s=time.perf_counter() - t0,
-                    weight=float(weight) if found else math.nan)
+        node = gi
+        while parent[node] >= 0:
+            actions.extend([self._prims[prim[node], :2]] * int(used[node]))
+            node = parent[node]
+        actions.reverse()
+        acts = np.concatenate([np.array(actions, dtype=np.float64).reshape(-1, 2), shot])
+        length = float(cost) if s.objective == "length" else math.nan
+        return Plan(status=SOLVED, actions=acts, length_m=length, time_s=len(acts) * self.config.dt_s,
+                    expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight))
 
     def plan_env(self, env) -> Plan:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
@@ -368,15 +577,19 @@ class Planner:
 
 class PlannerController:
     """The planner as a controller of a ``ManeuverEnv``: at the first call of each episode it plans
-    from the env's full state, then replays the plan. Without a plan it flies straight on (and so
-    fails); ``plans`` keeps each episode's plan."""
+    from the env's full state, then replays the plan. Without a plan (unsolvable or not found) it
+    flies the reactive controller (``controllers.greedy``) on the observation, so an episode
+    without a plan ends as that controller's would; ``plans`` keeps each episode's plan."""
 
     needs_world = True
 
     def __init__(self, env, settings: PlannerConfig | None = None) -> None:
+        from hppo_uav.controllers.greedy import GreedyAvoidController
+
         arena = env.scenario.arena
         self.env = env
         self.planner = Planner(env.config, (arena.length_m, arena.width_m), settings)
+        self.reactive = GreedyAvoidController(env.config)
         self.plans: list[Plan] = []
         self._plan: Plan | None = None
         self._j = 0
@@ -386,13 +599,13 @@ class PlannerController:
         self._j = 0
 
     def summary(self) -> dict:
-        """What the plans so far found and cost: counts, and per scenario whether the first
-        (near-optimal) search found it, its planning time and expansions."""
-        plans, first = self.plans, self.planner.settings.heuristic_weight
+        """What the plans so far found and cost: the count of each outcome, and per scenario its
+        outcome, planning time and expansions."""
+        plans = self.plans
         times = [p.compute_s for p in plans] or [math.nan]
         return {"plans_found": sum(p.found for p in plans),
-                "found_by_fallback": sum(p.found and p.weight != first for p in plans),
-                "first_search": [p.found and p.weight == first for p in plans],
+                "outcomes": {o: sum(p.status == o for p in plans) for o in OUTCOMES},
+                "status": [p.status for p in plans],
                 "compute_s": [round(p.compute_s, 4) for p in plans],
                 "expansions": [p.expansions for p in plans],
                 "compute_ms_median": float(np.median(times) * 1e3), "compute_ms_mean": float(np.mean(times) * 1e3),
@@ -403,9 +616,8 @@ class PlannerController:
             self._plan = self.planner.plan_env(self.env)
             self.plans.append(self._plan)
         plan = self._plan
-        if self._j < len(plan.actions):
-            action = plan.actions[self._j]
-        else:
-            action = np.zeros(2)
+        j = self._j
         self._j += 1
-        return action[None, :]
+        if j < len(plan.actions):
+            return plan.actions[j][None, :]
+        return self.reactive(obs)
