@@ -143,6 +143,11 @@ def test_train_sac_then_evaluate_with_gap_against_the_planner(tmp_path, capsys):
     assert main(["evaluate", "--algo", "reactive", *three, "--reference", str(ref)]) == 0
     reactive = json.loads(capsys.readouterr().out)
     assert reactive["algo"] == "reactive" and "optimality_gap" in reactive
+    over = reactive["success_over_planner_solved"]  # beside the success over all scenarios
+    solved = [j for j, s in enumerate(planner["planner"]["status"]) if s == "solved"]
+    assert over["episodes"] == len(solved) == planner["planner"]["outcomes"]["solved"]
+    assert over["success_rate"] == pytest.approx(
+        sum(reactive["per_episode"]["event"][j] == "arrival" for j in solved) / max(1, len(solved)))
     assert main(["evaluate", str(run), *three, "--reference", str(ref)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["algo"] == "sac" and len(out["per_episode"]["event"]) == 3

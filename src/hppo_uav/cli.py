@@ -449,9 +449,9 @@ def _train_sb3(cfg, out: Path, quiet: bool) -> int:
     return 0
 
 
-def _load_reference(path: str, seed: int) -> tuple[dict, list[bool] | None]:
-    """The per-episode records of a planner's ``evaluate --json`` on the same test seeds, and which
-    of its plans came from the near-optimal search (the gap is measured on those)."""
+def _load_reference(path: str, seed: int) -> dict:
+    """A planner's ``evaluate --json`` on the same test seeds (its per-episode records, and for the
+    hybrid A* planner each scenario's outcome)."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -464,9 +464,7 @@ def _load_reference(path: str, seed: int) -> tuple[dict, list[bool] | None]:
     if data.get("test_seeds", [None])[0] != seed:
         raise UserError(f"--reference {path}: starts at test seed {data.get('test_seeds', [None])[0]}, "
                         f"this evaluation at {seed}: the episodes would not match")
-    from hppo_uav.evaluation import near_optimal_plans
-
-    return per, near_optimal_plans(data)
+    return data
 
 
 def _print_result(title: str, result, extra: dict | None = None) -> None:
@@ -491,6 +489,11 @@ def _print_result(title: str, result, extra: dict | None = None) -> None:
                       " / ".join(str(p["outcomes"][o]) for o in ("solved", "unsolvable", "not found")))
         table.add_row("planning time per scenario (median / max)",
                       f"{p['compute_ms_median']:.0f} / {p['compute_ms_max']:.0f} ms")
+    if "success_over_planner_solved" in extra:
+        o = extra["success_over_planner_solved"]
+        lo, hi = o["success_ci95"]
+        table.add_row("success rate over the planner-solved scenarios",
+                      f"{100 * o['success_rate']:.1f} % (95% CI {100 * lo:.1f}-{100 * hi:.1f}), n = {o['episodes']}")
     if "optimality_gap" in extra:
         g = extra["optimality_gap"]
         lo, hi = g["excess_length_pct_ci95"]
@@ -555,9 +558,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.algo == "planner":
         extra["planner"] = ctl.summary()
     if reference is not None:
-        from hppo_uav.evaluation import optimality_gap
+        from hppo_uav.evaluation import near_optimal_plans, optimality_gap, success_over_planner_solved
 
-        extra["optimality_gap"] = optimality_gap(result.per_episode, *reference)
+        extra["optimality_gap"] = optimality_gap(result.per_episode, reference["per_episode"],
+                                                 near_optimal_plans(reference))
+        over_solved = success_over_planner_solved(result.per_episode, reference)
+        if over_solved is not None:
+            extra["success_over_planner_solved"] = over_solved
     written = []
     if args.png or args.gif:
         from hppo_uav.viz.render import save_gif, save_png

@@ -106,6 +106,20 @@ def near_optimal_plans(record: dict) -> list[bool] | None:
     return None
 
 
+def success_over_planner_solved(episodes: dict[str, list], reference: dict) -> dict | None:
+    """Success over the scenarios a planner's evaluation record (the hybrid A* planner's, on the
+    same test seeds) solved, beside the success over all: the share of those episodes arrived in
+    and its Wilson interval; None for a reference without per-scenario outcomes."""
+    status = reference.get("planner", {}).get("status") if isinstance(reference.get("planner"), dict) else None
+    if status is None:
+        return None
+    n = min(len(episodes["event"]), len(status))
+    solved = [j for j in range(n) if status[j] == "solved"]
+    wins = sum(episodes["event"][j] == "arrival" for j in solved)
+    return {"episodes": len(solved), "success_rate": wins / len(solved) if solved else math.nan,
+            "success_ci95": list(wilson_interval(wins, len(solved)))}
+
+
 def optimality_gap(episodes: dict[str, list], reference: dict[str, list],
                    include: list[bool] | None = None) -> dict[str, float]:
     """Path length relative to a reference (the planner's) on the episodes both arrived in, given

@@ -608,6 +608,13 @@ def _no_data(ax, text: str = "no finished runs yet") -> None:
     ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", color="0.4")
 
 
+def _planner_outcomes(results: list[dict[str, Any]]) -> dict[str, float]:
+    """The planner's plans solved / proved unsolvable / not found, for its row of a table (empty
+    for other methods and for records of the earlier planner, which did not count them)."""
+    outcomes = results[0].get("planner", {}).get("outcomes", {}) if results else {}
+    return {f"plans_{o.replace(' ', '_')}": outcomes.get(o, math.nan) for o in ("solved", "unsolvable", "not found")}
+
+
 def _tables(c: Collected, out: Path, files: list[Path]) -> dict[str, dict[str, dict[str, Any]]]:
     cells: dict[str, dict[str, dict[str, Any]]] = {}
     for s in SCENARIOS:
@@ -640,6 +647,7 @@ def _tables(c: Collected, out: Path, files: list[Path]) -> dict[str, dict[str, d
                          "collision_per_1000": x.get("collision_per_1000", math.nan),
                          "out_of_bounds_per_1000": x.get("out_of_bounds_per_1000", math.nan),
                          "timeout_per_1000": x.get("timeout_per_1000", math.nan),
+                         **_planner_outcomes(rs if a == "planner" else []),
                          "final_return": x.get("final_return", math.nan),
                          "final_return_ci95_lo": x.get("final_return_lo", math.nan),
                          "final_return_ci95_hi": x.get("final_return_hi", math.nan),

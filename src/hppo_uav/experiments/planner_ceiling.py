@@ -1,0 +1,162 @@
+"""Is the planner a ceiling? Plan the 1,000 test scenarios of each preset and compare, episode by
+episode, with every committed run of the other controllers on the same scenarios.
+
+    nice -n 5 python -m hppo_uav.experiments.planner_ceiling --out results/planner
+    python -m hppo_uav.experiments.planner_ceiling --out results/planner --summarize
+
+For each preset: the planner controller is tested by ``evaluate`` on test seeds 2^32 .. 2^32 + 999
+(exactly as ``hppo-uav evaluate --algo planner`` does), and its outcome counts (solved, unsolvable,
+not found) get 95% Wilson intervals. Against ``results/paper/records/*/eval.json`` (H-PPO, PPO,
+SAC, DDPG and the reactive controller, every seed; runs of another world, the V_max sweep, left
+out) it counts the scenarios some controller arrives on and the planner has no plan for (the
+target is zero), and measures each method's optimality gap on every scenario both arrived in.
+Writes ``OUT/ceiling_PRESET.json`` per preset (resumable: a finished preset is not run again).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+PRESETS = ("paper-5", "paper-10", "paper-15")
+EPISODES = 1000
+RECORDS = Path(__file__).resolve().parents[3] / "results" / "paper" / "records"
+
+
+def _plan_preset(job: tuple[str, str, int]) -> dict[str, Any]:
+    from hppo_uav.controllers.planner import PlannerController
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.threads import limit_threads
+
+    preset, out, episodes = job
+    limit_threads(1)
+    env = ManeuverEnv(preset)
+    ctl = PlannerController(env)
+    t0 = time.perf_counter()
+    res = evaluate(env, ctl, episodes, seed=TEST_SEED_BASE)
+    record = {"scenario": preset, "episodes": episodes, "eval_s": time.perf_counter() - t0, **res.as_dict(),
+              "planner": ctl.summary()}
+    path = Path(out) / f"planner_{preset}.json"
+    path.write_text(json.dumps(record) + "\n")
+    return record
+
+
+def _records(preset: str) -> dict[str, dict]:
+    """Run name -> eval.json of the committed runs on this preset in the default world."""
+    out = {}
+    for p in sorted(RECORDS.glob("*/eval.json")):
+        r = json.loads(p.read_text())
+        if r.get("scenario") != preset or "vmax" in p.parent.name or r.get("algo") == "planner":
+            continue
+        out[p.parent.name] = r
+    return out
+
+
+def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
+    """The planner's outcome shares, the scenarios it misses that others arrive on, and the gaps."""
+    from hppo_uav.evaluation import optimality_gap
+    from hppo_uav.stats import mean_ci95, wilson_interval
+
+    n = planner["episodes"]
+    status = planner["planner"]["status"]
+    shares = {}
+    for outcome in ("solved", "unsolvable", "not found"):
+        k = sum(s == outcome for s in status)
+        lo, hi = wilson_interval(k, n)
+        shares[outcome] = {"count": k, "pct": 100 * k / n, "ci95": [100 * lo, 100 * hi]}
+    missed = []
+    for j in range(n):
+        arrived = [name for name, r in records.items() if r["per_episode"]["event"][j] == "arrival"]
+        if arrived and status[j] != "solved":
+            missed.append({"test_seed": j, "planner": status[j],
+                           "planner_flight": planner["per_episode"]["event"][j], "arrived": arrived})
+    gaps: dict[str, list[float]] = {}
+    both: dict[str, list[int]] = {}
+    for name, r in records.items():
+        g = optimality_gap(r["per_episode"], planner["per_episode"])
+        gaps.setdefault(r["algo"], []).append(g["excess_length_pct"])
+        both.setdefault(r["algo"], []).append(g["episodes_both_arrived"])
+    gap = {}
+    for algo, values in gaps.items():
+        m, lo, hi = mean_ci95(values) if len(values) > 1 else (values[0], math.nan, math.nan)
+        gap[algo] = {"runs": len(values), "excess_length_pct": m, "ci95_over_runs": [lo, hi],
+                     "episodes_both_arrived_per_run": both[algo]}
+    return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
+            "arrival_flights": planner["events"]["arrival"], "gap_over_planner": gap,
+            "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
+
+
+def summarize(out: Path) -> str:
+    lines = ["| preset | solved % (95% CI) | unsolvable % (95% CI) | not found % (95% CI) | planner flights arrived | "
+             "scenarios another run arrives on and the planner has no plan for | plan time median / mean / max ms |",
+             "|---|---|---|---|---|---|---|"]
+    gap_lines = ["| preset | " + " | ".join(("hppo", "ppo", "sac", "ddpg", "reactive")) + " |", "|---|" + "---|" * 5]
+    for preset in PRESETS:
+        path = out / f"ceiling_{preset}.json"
+        if not path.exists():
+            continue
+        c = json.loads(path.read_text())
+        s = c["shares"]
+        cells = [f"{s[o]['pct']:.1f} ({s[o]['ci95'][0]:.1f}-{s[o]['ci95'][1]:.1f})" for o in ("solved", "unsolvable",
+                                                                                         "not found")]
+        ms = c["compute_ms"]
+        lines.append(f"| {preset} | " + " | ".join(cells) + f" | {c['arrival_flights']} | {len(c['missed'])} | "
+                     f"{ms['median']:.0f} / {ms['mean']:.0f} / {ms['max']:.0f} |")
+        row = []
+        for algo in ("hppo", "ppo", "sac", "ddpg", "reactive"):
+            g = c["gap_over_planner"].get(algo)
+            if g is None:
+                row.append("")
+            elif g["runs"] > 1:
+                row.append(f"{g['excess_length_pct']:+.1f} ({g['ci95_over_runs'][0]:+.1f} to "
+                           f"{g['ci95_over_runs'][1]:+.1f}), {g['runs']} runs")
+            else:
+                row.append(f"{g['excess_length_pct']:+.1f}, 1 run")
+        gap_lines.append(f"| {preset} | " + " | ".join(row) + " |")
+    return "\n".join(lines) + "\n\nPath length over the planner's, % (mean over runs, 95% CI over runs), on every " \
+        "scenario both arrived in:\n\n" + "\n".join(gap_lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m hppo_uav.experiments.planner_ceiling", description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="results/planner")
+    p.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
+    p.add_argument("--episodes", type=int, default=EPISODES)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--summarize", action="store_true", help="only print the tables of the finished presets")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    if args.summarize:
+        print(summarize(out))
+        return 0
+    if args.episodes < 1 or args.workers < 1:
+        print("error: --episodes and --workers must be >= 1", file=sys.stderr)
+        return 2
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in args.presets if not (out / f"ceiling_{s}.json").exists()]
+    jobs = [(s, str(out), args.episodes) for s in todo]
+    with mp.get_context("spawn").Pool(min(args.workers, max(1, len(jobs)))) as pool:
+        for planner in pool.imap_unordered(_plan_preset, jobs):
+            preset = planner["scenario"]
+            c = {"scenario": preset, "episodes": planner["episodes"], "eval_s": planner["eval_s"],
+                 **compare(planner, _records(preset)),
+                 "planner_per_episode": {"status": planner["planner"]["status"],
+                                         "event": planner["per_episode"]["event"],
+                                         "length_m": planner["per_episode"]["length_m"]}}
+            (out / f"ceiling_{preset}.json").write_text(json.dumps(c, indent=1) + "\n")
+            (out / f"planner_{preset}.json").unlink(missing_ok=True)
+            print(f"{preset}: solved {c['shares']['solved']['pct']:.1f} %, missed {len(c['missed'])}, "
+                  f"{planner['eval_s']:.0f} s", flush=True)
+    print(summarize(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
