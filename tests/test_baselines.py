@@ -71,7 +71,7 @@ def test_planner_proves_an_enclosed_target_unsolvable():
                  for a in np.linspace(0, 2 * math.pi, 16, endpoint=False))
     env = ManeuverEnv(FixedMap(start_xy_m=(50.0, 300.0), target_xy_m=(800.0, 300.0), static_threats=ring))
     env.reset()
-    settings = PlannerConfig(searches=((1.5, 3000, False),))
+    settings = PlannerConfig(searches=((1.5, 3000, False, 10.0),))
     plan = Planner(env.config, (1000.0, 600.0), settings).plan_env(env)
     assert plan.status == "unsolvable" and plan.reason == "disconnected"
     assert not plan.found and len(plan.actions) == 0 and math.isnan(plan.length_m)

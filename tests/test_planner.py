@@ -48,11 +48,13 @@ def test_blocked_cells_lie_inside_the_union_of_the_threats_and_close_its_junctio
     pos, rad = _static(m)
     cell = 10.0
     nx, ny = 101, 61
-    blocked = _blocked_cells(pos, rad, cell, nx, ny)
+    blocked = _blocked_cells(pos, rad, cell, nx, ny, 1000.0, 600.0)
     union = shapely.union_all([Point(x, y).buffer(r, quad_segs=64) for (x, y), r in zip(pos, rad, strict=True)])
     shrunk = union.buffer(-0.2)  # the polygon's chords lie inside the circles: allow for them
+    arena = box(0, 0, 1000, 600)
     for a, b in zip(*np.nonzero(blocked), strict=True):
-        assert shrunk.buffer(0.2 + 1e-6).contains(box(a * cell, b * cell, (a + 1) * cell, (b + 1) * cell))
+        in_arena = box(a * cell, b * cell, (a + 1) * cell, (b + 1) * cell).intersection(arena)
+        assert in_arena.is_empty or in_arena.area == 0 or shrunk.buffer(0.2 + 1e-6).contains(in_arena)
     column = blocked[int(430 / cell)]
     first, last = int(178 / cell), int(598 / cell)
     assert column[first:last + 1].all(), "the junctions between overlapping circles do not leak"

@@ -70,7 +70,7 @@ class PlannerConfig:
     """Two more primitives circle at minimum speed, left and right, for this many steps (13 s is one
     full turn at V_min and omega_max): a way to wait for a moving threat to pass (0: none)."""
     cell_m: float = 10.0
-    """Grid cell of the distance field and of the search's duplicate-state key."""
+    """Grid cell of the distance field."""
     heading_bins: int = 16
     speed_bins: int = 3
     time_bin_steps: int = 20
@@ -78,12 +78,13 @@ class PlannerConfig:
     until a moving threat has passed (0: time-free there too)."""
     objective: str = "length"
     """length (shortest path, the paper's range) or time (quickest arrival)."""
-    searches: tuple[tuple[float, int, bool], ...] = ((1.5, 5_000, False), (30.0, 20_000, True))
+    searches: tuple[tuple[float, int, bool, float], ...] = ((1.5, 5_000, False, 10.0), (30.0, 20_000, True, 20.0))
     """The searches tried in turn until one finds a plan: (heuristic weight, expansion budget, keyed
-    on time). The first is near-optimal (its path is within its weight of the lattice's shortest)
-    and time-free (fast); the second also keys states on the time bin, so plans may loiter until a
-    moving threat has passed, and is greedy (weight 30): it looks for any plan, a proof of
-    solvability, and finds the long waits that a near-optimal search gives up on."""
+    on time, cell of the duplicate-state key in m). The first is near-optimal (its path is within
+    its weight of the lattice's shortest) and time-free (fast); the second also keys states on the
+    time bin, so plans may loiter until a moving threat has passed, and is greedy (weight 30, coarse
+    20 m cells): it looks for any plan, a proof of solvability, and finds the long waits that a
+    near-optimal search gives up on."""
     shot_every: int = 4
     """After a failed analytic expansion, the next is tried at least this many expansions later."""
     time_limit_s: float = 1.8
@@ -96,8 +97,8 @@ class PlannerConfig:
             raise UserError(f"planner: objective must be length or time, got {self.objective!r}")
         if min(self.hold_steps, self.heading_bins, self.speed_bins, self.shot_every) < 1:
             raise UserError("planner: hold_steps, heading_bins, speed_bins and shot_every must be >= 1")
-        if not self.searches or any(len(x) != 3 or not x[0] >= 1.0 or x[1] < 1 for x in self.searches):
-            raise UserError("planner: searches must be (weight >= 1, expansions >= 1, time-keyed) triples")
+        if not self.searches or any(len(x) != 4 or not x[0] >= 1.0 or x[1] < 1 or not x[3] > 0 for x in self.searches):
+            raise UserError("planner: searches must be (weight >= 1, expansions >= 1, time-keyed, cell_m > 0) tuples")
         if self.loiter_steps < 0 or self.time_bin_steps < 0:
             raise UserError("planner: loiter_steps and time_bin_steps must be >= 0")
         if not self.cell_m > 0:
@@ -161,15 +162,21 @@ _SUB = 4
 
 
 @nb.njit(cache=True)
-def _blocked_cells(static_pos, static_radius, cell, nx, ny):
-    """Cells (nx, ny) that lie wholly inside the union of the open discs: every one of the cell's
-    _SUB^2 sub-squares lies wholly inside some disc (its centre is within the disc's radius less the
-    sub-square's half diagonal). A sufficient test, so a blocked cell is certainly blocked."""
+def _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
+    """Cells (nx, ny) where no point of the arena lies outside the union of the open discs: every
+    one of the cell's _SUB^2 sub-squares lies wholly outside the arena or wholly inside some disc
+    (its centre is within the disc's radius less the sub-square's half diagonal). A sufficient
+    test, so a blocked cell is certainly blocked. (The arena matters: a circle that reaches past
+    the border closes the way along it.)"""
     blocked = np.zeros((nx, ny), np.bool_)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     sub = cell / _SUB
     sub_half = 0.5 * math.sqrt(2.0) * sub
     k = static_radius.shape[0]
+    for a in range(nx):  # cells wholly beyond the border
+        for b in range(ny):
+            if a * cell >= arena_x or b * cell >= arena_y:
+                blocked[a, b] = True
     for j in range(k):
         r = static_radius[j]
         cx = static_pos[j, 0]
@@ -193,8 +200,10 @@ def _blocked_cells(static_pos, static_radius, cell, nx, ny):
                     for sb in range(_SUB):
                         px = a * cell + (sa + 0.5) * sub
                         py = b * cell + (sb + 0.5) * sub
-                        inside = False
+                        inside = px - 0.5 * sub >= arena_x or py - 0.5 * sub >= arena_y
                         for m in range(k):
+                            if inside:
+                                break
                             if math.hypot(px - static_pos[m, 0], py - static_pos[m, 1]) < static_radius[m] - sub_half:
                                 inside = True
                                 break
@@ -208,12 +217,12 @@ def _blocked_cells(static_pos, static_radius, cell, nx, ny):
 
 
 @nb.njit(cache=True)
-def _distance_field(tx, ty, r_arr, static_pos, static_radius, cell, nx, ny):
+def _distance_field(tx, ty, r_arr, static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
     """Grid distance from each cell centre to the arrival circle around the static threats
     (8-connected Dijkstra over the cells not wholly inside their union; inf where none joins),
     converted to a lower bound on the path length from any point of the cell (see the module
     docstring)."""
-    blocked = _blocked_cells(static_pos, static_radius, cell, nx, ny)
+    blocked = _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     dist = np.full((nx, ny), np.inf)
     heap = [(0.0, 0, 0)]
@@ -289,10 +298,10 @@ def _segment_clear(x, y, tx, ty, static_pos, static_radius):
 
 @nb.njit(cache=True)
 def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
-            static_pos, static_radius, field, prims, cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
+            static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, time_left_s):
-    """Hybrid A* from (x0, y0, v0, b0) at step t0 (time bins of ``t_bin`` steps in the state key;
-    0: time-free). Returns (found, goal node, nodes'
+    """Hybrid A* from (x0, y0, v0, b0) at step t0 (``field`` on cells of ``cell`` m; the state key
+    on cells of ``key_cell`` m and time bins of ``t_bin`` steps, 0: time-free). Returns (found, goal node, nodes'
     parent, primitive and steps used, the analytic shot's actions, expansions, cost, seconds spent). The clock starts
     here, so compiling the function does not count against ``time_left_s``."""
     start = _now()
@@ -316,6 +325,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     nx = field.shape[0]
     ny = field.shape[1]
     n_time = 1 if t_bin <= 0 else max_steps // t_bin + 1
+    nky = int(math.ceil(ay / key_cell)) + 1
     best = nb.typed.Dict.empty(key_type=nb.types.int64, value_type=nb.types.float64)
     """The cheapest arrival of each state key."""
     cap = max_exp * prims.shape[0] + 1
@@ -449,9 +459,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                 ih = int(math.floor((heading[0] + math.pi) / (2.0 * math.pi) * n_head)) % n_head
                 iv = min(n_speed - 1, int((speed[0] - vmin) / max(vmax - vmin, 1e-9) * n_speed))
                 it = 0 if t_bin <= 0 else steps[0] // t_bin
-                ci = min(nx - 1, max(0, int(x / cell)))
-                cj = min(ny - 1, max(0, int(y / cell)))
-                key = (((ci * ny + cj) * n_head + ih) * n_speed + iv) * n_time + it
+                ci = max(0, int(x / key_cell))
+                cj = min(nky - 1, max(0, int(y / key_cell)))
+                key = (((ci * nky + cj) * n_head + ih) * n_speed + iv) * n_time + it
                 if g >= best.get(key, np.inf):
                     continue
                 best[key] = g
@@ -503,7 +513,8 @@ class Planner:
         key = np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
         if key != self._field_key:
             self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
-                                          static_pos, static_radius, self.settings.cell_m, self._nx, self._ny)
+                                          static_pos, static_radius, self.settings.cell_m, self._nx, self._ny,
+                                          self._params[physics.P_ARENA_X], self._params[physics.P_ARENA_Y])
             self._field_key = key
         assert self._field is not None
         return self._field
@@ -544,12 +555,12 @@ class Planner:
         total = 0
         found = False
         tgt = np.asarray(target, np.float64)
-        for weight, budget, time_keyed in s.searches:
+        for weight, budget, time_keyed, key_cell in s.searches:
             t_bin = s.time_bin_steps if time_keyed else 0
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
                 self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
-                int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field,
-                self._prims, s.cell_m, s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight, budget,
+                int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
+                self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight, budget,
                 s.shot_every, s.time_limit_s - searched_s)
             searched_s += spent_s
             total += expansions
