@@ -155,3 +155,34 @@ def test_replanning_from_a_mid_flight_state_reaches_the_target():
         if terminated or truncated:
             break
     assert info["event"] == "arrival" and len(plan.actions) == int(env.batch.steps[0]) - step
+
+
+def test_a_verified_generator_keeps_only_layouts_the_planner_solves():
+    import dataclasses
+
+    from hppo_uav.world.scenario import PRESETS, scenario_from_dict, scenario_to_dict
+
+    spec = dataclasses.replace(PRESETS["paper-15"], verified=True, name="paper-15-verified")
+    assert scenario_from_dict(scenario_to_dict(spec)) == spec
+    plain, verified = ManeuverEnv("paper-15"), ManeuverEnv(spec)
+    planner = _planner(plain)
+    seed = TEST_SEED_BASE + 14  # a layout of paper-15 the planner has no plan for
+    plain.reset(seed=seed)
+    assert not planner.plan_env(plain).found
+    verified.reset(seed=seed)
+    assert not np.array_equal(verified.batch.threat_pos, plain.batch.threat_pos), "the unsolved layout was drawn again"
+    assert planner.plan_env(verified).found
+    plain.reset(seed=seed + 1)
+    verified.reset(seed=seed + 1)  # a layout the planner solves is kept as drawn
+    np.testing.assert_array_equal(verified.batch.threat_pos, plain.batch.threat_pos)
+
+
+def test_verified_in_a_scenario_file_must_be_a_boolean(tmp_path):
+    from hppo_uav.errors import UserError
+
+    path = tmp_path / "g.yaml"
+    path.write_text("kind: generator\nverified: yes please\n")
+    with pytest.raises(UserError, match="verified"):
+        load_scenario(path)
+    path.write_text("kind: generator\nverified: true\n")
+    assert load_scenario(path).verified

@@ -116,6 +116,8 @@ class ManeuverVectorEnv(VectorEnv):
         self._ray_cos = np.cos(cfg.ray_offsets_rad)
         self._ray_sin = np.sin(cfg.ray_offsets_rad)
         self._front = cfg.front_ray_mask
+        self._verifier = None
+        """The planner that checks the layouts of a ``verified`` generator (made at its first use)."""
         self.pos = np.zeros((n, 2))
         self.speed = np.full(n, cfg.initial_speed_mps)
         self.heading = np.zeros(n)
@@ -265,6 +267,29 @@ class ManeuverVectorEnv(VectorEnv):
         assert self._rngs is not None
         self._rngs[i] = rng
 
+    VERIFY_DRAWS = 100
+    """Most layouts drawn for one reset of a ``verified`` generator before giving up."""
+
+    def _keep_verified(self, idx: np.ndarray) -> None:
+        """Draw again, env by env, every fresh layout the full-knowledge planner does not solve."""
+        from hppo_uav.controllers.planner import Planner  # it depends on the world only
+
+        if self._verifier is None:
+            arena = self.scenario.arena
+            self._verifier = Planner(self.config, (arena.length_m, arena.width_m))
+        assert self._rngs is not None
+        for i in idx:
+            for _ in range(self.VERIFY_DRAWS):
+                if self._verifier.plan(self.pos[i], self.speed[i], self.heading[i], self.target[i], self.threat_pos[i],
+                                       self.threat_vel[i], self.threat_radius[i]).found:
+                    break
+                draw_layouts(self._rngs, np.array([i]), self._gen, self.pos, self.speed, self.heading, self.target,
+                             self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
+                             self.scenario.name)
+            else:
+                raise UserError(f"scenario {self.scenario.name}: no layout the planner solves in "
+                                f"{self.VERIFY_DRAWS} draws; loosen the generator settings or drop verified")
+
     def _reset_envs(self, idx: np.ndarray) -> None:
         if idx.size == 0:
             return
@@ -273,6 +298,8 @@ class ManeuverVectorEnv(VectorEnv):
             draw_layouts(self._rngs, idx, self._gen, self.pos, self.speed, self.heading, self.target,
                          self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
                          self.scenario.name)
+            if self.scenario.verified:
+                self._keep_verified(idx)
         else:
             pos, speed, heading, target, tpos, tvel, trad = self._map_state
             self.pos[idx] = pos

@@ -95,7 +95,8 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
 
 def summarize(out: Path) -> str:
     lines = ["| preset | solved % (95% CI) | unsolvable % (95% CI) | not found % (95% CI) | planner flights arrived | "
-             "scenarios another run arrives on and the planner has no plan for | plan time median / mean / max ms |",
+             "scenarios another run arrives on and the planner has no plan for (of them, its flight on the reactive "
+             "fallback does not arrive either) | plan time median / mean / max ms |",
              "|---|---|---|---|---|---|---|"]
     gap_lines = ["| preset | " + " | ".join(("hppo", "ppo", "sac", "ddpg", "reactive")) + " |", "|---|" + "---|" * 5]
     for preset in PRESETS:
@@ -107,7 +108,8 @@ def summarize(out: Path) -> str:
         cells = [f"{s[o]['pct']:.1f} ({s[o]['ci95'][0]:.1f}-{s[o]['ci95'][1]:.1f})" for o in ("solved", "unsolvable",
                                                                                          "not found")]
         ms = c["compute_ms"]
-        lines.append(f"| {preset} | " + " | ".join(cells) + f" | {c['arrival_flights']} | {len(c['missed'])} | "
+        lines.append(f"| {preset} | " + " | ".join(cells) + f" | {c['arrival_flights']} | {len(c['missed'])} "
+                     f"({sum(m['planner_flight'] != 'arrival' for m in c['missed'])}) | "
                      f"{ms['median']:.0f} / {ms['mean']:.0f} / {ms['max']:.0f} |")
         row = []
         for algo in ("hppo", "ppo", "sac", "ddpg", "reactive"):

@@ -89,6 +89,10 @@ class GeneratorSpec:
     """Cell size of the path check."""
     max_threat_redraws: int = 200
     max_draws: int = 10_000
+    verified: bool = False
+    """Keep only layouts the full-knowledge planner solves (a plan flown by the world's physics, so
+    provably solvable, moving threats included); the others are drawn again. Resets cost a plan
+    each (milliseconds, up to the planner's time limit)."""
     arena: Arena = field(default_factory=Arena)
     name: str = "generator"
 
@@ -545,6 +549,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
         "grid_cell_m": s.grid_cell_m,
         "max_threat_redraws": s.max_threat_redraws,
         "max_draws": s.max_draws,
+        "verified": s.verified,
     }
 
 
@@ -700,7 +705,7 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
 def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     known = {"kind", "name", "arena", "start_box", "target_box", "static_threats", "moving_threats",
              "radius_m", "threat_speed_mps", "start_clearance_m", "target_clearance_m",
-             "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws"}
+             "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws", "verified"}
     r.mapping(data, "", known)
     base = GeneratorSpec()
     arena = _read_arena(r, data)
@@ -715,6 +720,9 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     name = data.get("name", default_name)
     if not isinstance(name, str):
         r.fail("name", f"must be a string, got {name!r}")
+    verified = data.get("verified", base.verified)
+    if not isinstance(verified, bool):
+        r.fail("verified", f"must be true or false, got {verified!r}")
     radius = r.interval(data, "radius_m", "", base.radius_range_m, 0, math.inf)
     if radius[0] <= 0:
         r.fail("radius_m", f"must be > 0, got {list(radius)!r}")
@@ -733,6 +741,7 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
                              lo=max(arena.length_m, arena.width_m) / MAX_GRID),
         max_threat_redraws=r.integer(data, "max_threat_redraws", "", base.max_threat_redraws, lo=1, hi=100_000),
         max_draws=r.integer(data, "max_draws", "", base.max_draws, lo=1, hi=1_000_000),
+        verified=verified,
         arena=arena,
         name=name,
     )
