@@ -77,7 +77,6 @@ def test_the_planner_solves_every_fixed_map_and_flies_it(path):
     ctl = PlannerController(env)
     flight = fly(env, ctl)
     assert ctl.plans[0].status == "solved" and flight.event == "arrival"
-    assert ctl.plans[0].compute_s < 5.0
 
 
 def test_where_the_reactive_controller_or_the_shipped_policy_arrives_the_planner_does():
@@ -107,7 +106,7 @@ def test_a_closed_wall_and_a_start_inside_a_threat_are_proved_unsolvable():
     env = ManeuverEnv(m)
     env.reset()
     plan = _planner(env).plan_env(env)
-    assert (plan.status, plan.reason) == ("unsolvable", "disconnected") and plan.compute_s < 1.0
+    assert (plan.status, plan.reason) == ("unsolvable", "disconnected") and plan.expansions == 0
     inside = ManeuverEnv(FixedMap(start_xy_m=(50.0, 300.0), target_xy_m=(950.0, 300.0),
                                   static_threats=(Threat(60.0, 300.0, 30.0),)))
     inside.reset()

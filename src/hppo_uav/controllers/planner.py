@@ -12,22 +12,26 @@ arena border, as the world moves them). Split as OMPL splits a planner:
   simulator's, so a plan flies through the environment exactly as planned.
 - **Heuristic: the larger of two.** (a) The obstacle-aware distance: one Dijkstra distance field
   per layout, from the arrival circle over an 8-connected grid around the static threats, a cell
-  blocked only where it lies wholly inside their *union* (walls of overlapping circles do not leak;
-  the test covers each cell by sub-squares that each lie inside one circle). The circles are the
-  threats themselves, not inflated by the safety margin: the world ends an episode only on entering
-  R, and a ceiling must allow every path another controller may fly (coming within the margin is a
-  cost, not a failure). Divided by the octile stretch and less the cells' half diagonals it is a
-  lower bound in open space; along walls only approximately (the grid's detours are within a few
-  cells of the true ones). (b) The turn-limited distance ignoring threats: the shortest
-  curvature-bounded path to the target with free final heading (turn on the tightest circle, then
-  straight), less the arrival radius.
+  blocked only where no point of the arena in it lies outside their *union* (each of its 4 x 4
+  sub-squares lies inside one circle or beyond the border), so walls of overlapping circles do not
+  leak at their junctions, nor along the border past a circle that reaches over it. The circles
+  are the threats themselves, not inflated by the safety margin: the world ends an episode only on
+  entering R, and a ceiling must allow every path another controller may fly (coming within the
+  margin is a cost, not a failure); a margin-inflated field would be a tighter heuristic but would
+  call some solvable layouts unsolvable. Divided by the octile stretch and less the cells' half
+  diagonals it is a lower bound in open space, and close to one along walls (the grid's detours
+  are within a few cells of the true ones). (b) The turn-limited distance ignoring threats: the
+  shortest curvature-bounded path to the target with free final heading (turn on the tightest
+  circle, then straight), less the arrival radius.
 - **Analytic expansion.** When the straight line from a popped node to the target clears every
   static threat, a pursuit shot (turn at the target, full speed) is flown by the step function up
   to arrival; if it arrives, the plan is the path to the node plus the shot.
-- **Search.** Weighted A* (``heuristic_weight``): states in the same cell, heading and speed bin keep
-  only the cheapest arrival (time-free key, fast); if that finds nothing, a second search that also
-  keys on the time bin (so plans may loiter for a moving threat) with ``fallback_weight``. Both are
-  bounded in expansions and together by ``time_limit_s`` (checked every 256 expansions).
+- **Searches** (``PlannerConfig.searches``), tried in turn until one finds a plan: a weighted A*
+  (weight 1.5) whose duplicate-state key is time-free (cell, heading and speed bin: fast and
+  near-optimal), then a greedy one (weight 30) that also keys on the time bin, so plans may loiter
+  until a moving threat has passed. Each is bounded in expansions, and all together by
+  ``time_limit_s`` (checked every 256 expansions; the clock starts inside the compiled search, so
+  compiling never counts).
 
 Outcomes (``Plan.status``): "solved" (a plan: proof that the scenario is solvable; its length is an
 upper bound on the shortest feasible path), "unsolvable" (proved: the start lies inside a threat,
@@ -87,7 +91,7 @@ class PlannerConfig:
     near-optimal search gives up on."""
     shot_every: int = 4
     """After a failed analytic expansion, the next is tried at least this many expansions later."""
-    time_limit_s: float = 1.8
+    time_limit_s: float = 1.6
     """Wall-clock limit of all searches together (checked every 256 expansions)."""
 
     def __post_init__(self) -> None:
@@ -311,12 +315,11 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     vmin = P[physics.P_VMIN]
     dt = P[physics.P_DT]
     r_arr = P[physics.P_ARRIVE]
-    ax = P[physics.P_ARENA_X]
     ay = P[physics.P_ARENA_Y]
     w_max = P[physics.P_WMAX]
-    # The tightest turn over all speeds (v / min(omega_max, n g / v)), a little tighter still: the
-    # step's polygon can turn inside the circle.
-    r_turn = 0.9 * min(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
+    # The tightest turn over all speeds: the radius v / min(omega_max, n g / v) grows with v, so it is
+    # V_min's; a little tighter still, as the steps' polygon can turn inside the circle.
+    r_turn = 0.9 * max(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
     tx = target[0]
     ty = target[1]
     horizon = max(0, max_steps - t0)
@@ -560,8 +563,8 @@ class Planner:
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
                 self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
                 int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
-                self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight, budget,
-                s.shot_every, s.time_limit_s - searched_s)
+                self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight,
+                budget, s.shot_every, s.time_limit_s - searched_s)
             searched_s += spent_s
             total += expansions
             if found or searched_s >= s.time_limit_s:

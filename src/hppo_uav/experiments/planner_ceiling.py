@@ -3,6 +3,7 @@ episode, with every committed run of the other controllers on the same scenarios
 
     nice -n 5 python -m hppo_uav.experiments.planner_ceiling --out results/planner
     python -m hppo_uav.experiments.planner_ceiling --out results/planner --summarize
+    python -m hppo_uav.experiments.planner_ceiling --out results/planner --diagnose   # what defeats it
 
 For each preset: the planner controller is tested by ``evaluate`` on test seeds 2^32 .. 2^32 + 999
 (exactly as ``hppo-uav evaluate --algo planner`` does), and its outcome counts (solved, unsolvable,
@@ -79,7 +80,7 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
                            "planner_flight": planner["per_episode"]["event"][j], "arrived": arrived})
     gaps: dict[str, list[float]] = {}
     both: dict[str, list[int]] = {}
-    for name, r in records.items():
+    for r in records.values():
         g = optimality_gap(r["per_episode"], planner["per_episode"])
         gaps.setdefault(r["algo"], []).append(g["excess_length_pct"])
         both.setdefault(r["algo"], []).append(g["episodes_both_arrived"])
@@ -91,6 +92,42 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
     return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
             "arrival_flights": planner["events"]["arrival"], "gap_over_planner": gap,
             "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
+
+
+def diagnose(out: Path, preset: str) -> str:
+    """What the scenarios without a plan have in common: planned again with the moving threats
+    left out, and how long a moving threat covers the target (its edge within the arrival radius
+    of the target) during the 600 steps."""
+    import numpy as np
+
+    from hppo_uav.controllers.planner import Planner, _threat_track
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE
+
+    c = json.loads((out / f"ceiling_{preset}.json").read_text())
+    unsolved = [j for j, s in enumerate(c["planner_per_episode"]["status"]) if s != "solved"]
+    env = ManeuverEnv(preset)
+    arena = env.scenario.arena
+    planner = Planner(env.config, (arena.length_m, arena.width_m))
+    static_solved, covered, largest = 0, [], []
+    for j in unsolved:
+        env.reset(seed=TEST_SEED_BASE + j)
+        b = env.batch
+        moving = b.threat_vel[0].any(axis=1)
+        radius = np.where(moving, 0.0, b.threat_radius[0])
+        static_solved += planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0],
+                                      b.threat_vel[0], radius).found
+        track, _ = _threat_track(b.threat_pos[0].copy(), b.threat_vel[0].copy(), b.threat_radius[0].copy(),
+                                 planner._params, env.config.max_steps)
+        edge = np.hypot(track[:, :, 0] - b.target[0, 0], track[:, :, 1] - b.target[0, 1]) - b.threat_radius[0]
+        covered.append(int((edge[:, moving] < env.config.arrival_radius_m).any(axis=1).sum()))
+        largest.append(float(b.threat_radius[0][moving].max()) if moving.any() else 0.0)
+    n = len(unsolved)
+    hit = [x for x in covered if x > 0]
+    return (f"{preset}: {n} scenarios without a plan; {static_solved} of them solved with the moving threats left "
+            f"out; in {len(hit)} a moving threat covers the target for {min(hit, default=0)}-{max(hit, default=0)} "
+            f"of the {env.config.max_steps} steps; their largest moving threat: median radius "
+            f"{np.median(largest) if largest else math.nan:.0f} m")
 
 
 def summarize(out: Path) -> str:
@@ -127,16 +164,24 @@ def summarize(out: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hppo_uav.experiments.planner_ceiling", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m hppo_uav.experiments.planner_ceiling",
+                                description=__doc__.splitlines()[0])
     p.add_argument("--out", default="results/planner")
     p.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
     p.add_argument("--episodes", type=int, default=EPISODES)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--summarize", action="store_true", help="only print the tables of the finished presets")
+    p.add_argument("--diagnose", action="store_true",
+                   help="only print what the finished presets' scenarios without a plan have in common")
     args = p.parse_args(argv)
     out = Path(args.out)
     if args.summarize:
         print(summarize(out))
+        return 0
+    if args.diagnose:
+        for preset in args.presets:
+            if (out / f"ceiling_{preset}.json").exists():
+                print(diagnose(out, preset), flush=True)
         return 0
     if args.episodes < 1 or args.workers < 1:
         print("error: --episodes and --workers must be >= 1", file=sys.stderr)
