@@ -229,7 +229,7 @@ GENERATOR = GeneratorSpec(
     n_static=9, n_moving=4, radius_range_m=(15.0, 90.0), threat_speed_mps=3.5,
     start_box_m=((0.0, 80.0), (10.0, 200.0)), target_box_m=((850.0, 1100.0), (450.0, 700.0)),
     start_clearance_m=40.0, target_clearance_m=35.0, heading_jitter_deg=12.0, path_margin_m=8.0,
-    grid_cell_m=5.0, max_threat_redraws=150, max_draws=5000, arena=Arena(1200.0, 700.0),
+    grid_cell_m=5.0, max_threat_redraws=150, max_draws=5000, verified=True, arena=Arena(1200.0, 700.0),
     name="round-trip-generator",
 )
 

@@ -91,14 +91,16 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
 
 
 def near_optimal_plans(record: dict) -> list[bool] | None:
-    """Which episodes of a planner's evaluation record the optimality gap is measured on: None (all
-    the episodes both arrived in) for the hybrid A* planner's records (they carry "status") and for
-    records that are not a planner's; for records of the earlier lattice planner, the episodes its
-    first, near-optimal search (weight 1.2) planned rather than its greedy fallback, whose paths only
-    proved solvability."""
+    """Which episodes of a planner's evaluation record the optimality gap is measured on: for the
+    hybrid A* planner's records (they carry "status"), every scenario it solved (not those it flew
+    on the reactive fallback); for records of the earlier lattice planner, the episodes its first,
+    near-optimal search (weight 1.2) planned rather than its greedy fallback, whose paths only
+    proved solvability; None (all) for records that are not a planner's."""
     planner = record.get("planner")
-    if not isinstance(planner, dict) or "status" in planner:
+    if not isinstance(planner, dict):
         return None
+    if "status" in planner:
+        return [s == "solved" for s in planner["status"]]
     if "first_search" in planner:
         return [bool(x) for x in planner["first_search"]]
     if "expansions" in planner:  # records written before "first_search": the fallback started at 30,000

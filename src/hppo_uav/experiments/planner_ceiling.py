@@ -10,7 +10,7 @@ For each preset: the planner controller is tested by ``evaluate`` on test seeds 
 not found) get 95% Wilson intervals. Against ``results/paper/records/*/eval.json`` (H-PPO, PPO,
 SAC, DDPG and the reactive controller, every seed; runs of another world, the V_max sweep, left
 out) it counts the scenarios some controller arrives on and the planner has no plan for (the
-target is zero), and measures each method's optimality gap on every scenario both arrived in.
+target is zero); ``--summarize`` adds each method's optimality gap on every scenario both solved.
 Writes ``OUT/ceiling_PRESET.json`` per preset (resumable: a finished preset is not run again).
 """
 
@@ -61,9 +61,8 @@ def _records(preset: str) -> dict[str, dict]:
 
 
 def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
-    """The planner's outcome shares, the scenarios it misses that others arrive on, and the gaps."""
-    from hppo_uav.evaluation import optimality_gap
-    from hppo_uav.stats import mean_ci95, wilson_interval
+    """The planner's outcome shares, and the scenarios it has no plan for that others arrive on."""
+    from hppo_uav.stats import wilson_interval
 
     n = planner["episodes"]
     status = planner["planner"]["status"]
@@ -78,20 +77,28 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
         if arrived and status[j] != "solved":
             missed.append({"test_seed": j, "planner": status[j],
                            "planner_flight": planner["per_episode"]["event"][j], "arrived": arrived})
+    return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
+            "arrival_flights": planner["events"]["arrival"],
+            "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
+
+
+def gap_over_planner(planner_per_episode: dict[str, list], records: dict[str, dict]) -> dict[str, dict]:
+    """Each method's path length over the planner's on every scenario both solved (the planner with
+    a plan, not on its reactive fallback; the method arrived): per method, the mean over its runs and
+    the 95% CI over runs."""
+    from hppo_uav.evaluation import optimality_gap
+    from hppo_uav.stats import mean_ci95
+
+    solved = [s == "solved" for s in planner_per_episode["status"]]
     gaps: dict[str, list[float]] = {}
-    both: dict[str, list[int]] = {}
     for r in records.values():
-        g = optimality_gap(r["per_episode"], planner["per_episode"])
-        gaps.setdefault(r["algo"], []).append(g["excess_length_pct"])
-        both.setdefault(r["algo"], []).append(g["episodes_both_arrived"])
-    gap = {}
+        gaps.setdefault(r["algo"], []).append(
+            optimality_gap(r["per_episode"], planner_per_episode, solved)["excess_length_pct"])
+    out = {}
     for algo, values in gaps.items():
         m, lo, hi = mean_ci95(values) if len(values) > 1 else (values[0], math.nan, math.nan)
-        gap[algo] = {"runs": len(values), "excess_length_pct": m, "ci95_over_runs": [lo, hi],
-                     "episodes_both_arrived_per_run": both[algo]}
-    return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
-            "arrival_flights": planner["events"]["arrival"], "gap_over_planner": gap,
-            "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
+        out[algo] = {"runs": len(values), "excess_length_pct": m, "ci95_over_runs": [lo, hi]}
+    return out
 
 
 def diagnose(out: Path, preset: str) -> str:
@@ -145,12 +152,13 @@ def summarize(out: Path) -> str:
         cells = [f"{s[o]['pct']:.1f} ({s[o]['ci95'][0]:.1f}-{s[o]['ci95'][1]:.1f})" for o in ("solved", "unsolvable",
                                                                                          "not found")]
         ms = c["compute_ms"]
+        gaps = gap_over_planner(c["planner_per_episode"], _records(preset))
         lines.append(f"| {preset} | " + " | ".join(cells) + f" | {c['arrival_flights']} | {len(c['missed'])} "
                      f"({sum(m['planner_flight'] != 'arrival' for m in c['missed'])}) | "
                      f"{ms['median']:.0f} / {ms['mean']:.0f} / {ms['max']:.0f} |")
         row = []
         for algo in ("hppo", "ppo", "sac", "ddpg", "reactive"):
-            g = c["gap_over_planner"].get(algo)
+            g = gaps.get(algo)
             if g is None:
                 row.append("")
             elif g["runs"] > 1:
@@ -160,7 +168,7 @@ def summarize(out: Path) -> str:
                 row.append(f"{g['excess_length_pct']:+.1f}, 1 run")
         gap_lines.append(f"| {preset} | " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n\nPath length over the planner's, % (mean over runs, 95% CI over runs), on every " \
-        "scenario both arrived in:\n\n" + "\n".join(gap_lines)
+        "scenario both solved (the planner with a plan):\n\n" + "\n".join(gap_lines)
 
 
 def main(argv: list[str] | None = None) -> int:
