@@ -78,8 +78,8 @@ class PlannerConfig:
     heading_bins: int = 16
     speed_bins: int = 3
     time_bin_steps: int = 20
-    """The fallback search keys states also on time bins of this many steps, so plans may loiter
-    until a moving threat has passed (0: time-free there too)."""
+    """The time-keyed searches (see ``searches``) key states also on time bins of this many steps,
+    so plans may loiter until a moving threat has passed (0: time-free there too)."""
     objective: str = "length"
     """length (shortest path, the paper's range) or time (quickest arrival)."""
     searches: tuple[tuple[float, int, bool, float], ...] = ((1.5, 5_000, False, 10.0), (30.0, 20_000, True, 20.0))
