@@ -108,19 +108,35 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
 
 
 def near_optimal_plans(record: dict) -> list[bool] | None:
-    """Which episodes of a planner's evaluation record were planned by its first, near-optimal
-    search (weight 1.2) rather than the greedy fallback, whose paths only prove solvability;
-    None for a record that is not a planner's."""
+    """Which episodes of a planner's evaluation record the optimality gap is measured on: for the
+    hybrid A* planner's records (they carry "status"), every scenario it solved (not those it flew
+    on the reactive fallback); for records of the earlier lattice planner, the episodes its first,
+    near-optimal search (weight 1.2) planned rather than its greedy fallback, whose paths only
+    proved solvability; None (all) for records that are not a planner's."""
     planner = record.get("planner")
     if not isinstance(planner, dict):
         return None
+    if "status" in planner:
+        return [s == "solved" for s in planner["status"]]
     if "first_search" in planner:
         return [bool(x) for x in planner["first_search"]]
-    if "expansions" in planner:  # records written before "first_search": the fallback starts at the budget
-        from hppo_uav.controllers.planner import PlannerConfig
-
-        return [e < PlannerConfig().max_expansions for e in planner["expansions"]]
+    if "expansions" in planner:  # records written before "first_search": the fallback started at 30,000
+        return [e < 30_000 for e in planner["expansions"]]
     return None
+
+
+def success_over_planner_solved(episodes: dict[str, list], reference: dict) -> dict | None:
+    """Success over the scenarios a planner's evaluation record (the hybrid A* planner's, on the
+    same test seeds) solved, beside the success over all: the share of those episodes arrived in
+    and its Wilson interval; None for a reference without per-scenario outcomes."""
+    status = reference.get("planner", {}).get("status") if isinstance(reference.get("planner"), dict) else None
+    if status is None:
+        return None
+    n = min(len(episodes["event"]), len(status))
+    solved = [j for j in range(n) if status[j] == "solved"]
+    wins = sum(episodes["event"][j] == "arrival" for j in solved)
+    return {"episodes": len(solved), "success_rate": wins / len(solved) if solved else math.nan,
+            "success_ci95": list(wilson_interval(wins, len(solved)))}
 
 
 def optimality_gap(episodes: dict[str, list], reference: dict[str, list],
