@@ -34,6 +34,17 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _seed(text: str) -> int:
+    """An argparse type: a seed, a whole number >= 0 (the test seeds count up from it)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {value}")
+    return value
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hppo-uav", description="UAV maneuvering past static and moving threats.")
     p.add_argument("--version", action="store_true", help="print the version and exit")
@@ -42,7 +53,7 @@ def _build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="fly the shipped default on a preset: a table, a PNG and a GIF")
     d.add_argument("--scenario", default="paper-5", help="preset name or scenario YAML (default paper-5)")
     d.add_argument("--episodes", type=int, default=100, help="test episodes (default 100)")
-    d.add_argument("--seed", type=int, default=0, help="first test seed, counted from the test-seed base (default 0)")
+    d.add_argument("--seed", type=_seed, default=0, help="first test seed, counted from the test-seed base (default 0)")
     d.add_argument("--out", default="out", help="folder for demo.png and demo.gif (default ./out)")
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")
     d.add_argument("--controller", choices=("shipped", *CONTROLLERS), default="shipped",
@@ -52,8 +63,11 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument("--algo", choices=TRAIN_ALGOS, default="hppo",
                    help="hppo (two levels), ppo (flat), or the Stable-Baselines3 baselines sac, ddpg, sb3-ppo")
     t.add_argument("--scenario", default="paper-5", help="preset name or scenario YAML (default paper-5)")
-    t.add_argument("--steps", type=int, default=None, help="environment steps (default: the paper's budget)")
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--steps", type=int, default=None,
+                   help="environment steps (default: the paper's budget); hppo and ppo round it up to whole "
+                        "batches of num_envs x num_steps (32 x 128 = 4096 by default)")
+    t.add_argument("--seed", type=_seed, default=0,
+                   help="seeds the networks, the sampling and the training layouts (default 0)")
     t.add_argument("--out", default=None, help="run folder (default runs/ALGO-SCENARIO-sSEED)")
     t.add_argument("--config", default=None, help="YAML or JSON file of TrainConfig settings")
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -74,7 +88,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="a planner's evaluate --json on the same test seeds: adds the optimality gap")
     e.add_argument("--scenario", default=None, help="preset or YAML (default: the one it was trained on)")
     e.add_argument("--episodes", type=int, default=1000, help="test episodes (default 1000)")
-    e.add_argument("--seed", type=int, default=0, help="first test seed, counted from the test-seed base (default 0)")
+    e.add_argument("--seed", type=_seed, default=0, help="first test seed, counted from the test-seed base (default 0)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON")
     e.add_argument("--png", default=None, help="also draw the first test flight to this PNG")
     e.add_argument("--gif", default=None, help="also animate the first test flight to this GIF")
@@ -84,7 +98,7 @@ def _build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="PNG to write")
     r.add_argument("--gif", nargs="?", const=True, default=None,
                    help="also write an animation (to PATH, or next to --out with .gif)")
-    r.add_argument("--seed", type=int, default=0, help="episode seed (default 0)")
+    r.add_argument("--seed", type=_seed, default=0, help="episode seed (default 0)")
     r.add_argument("--controller", choices=CONTROLLERS, default="greedy",
                    help="who flies: greedy (scripted avoidance) or straight (no turning)")
     r.add_argument("--fps", type=int, default=10, help="GIF frames per second (default 10)")
@@ -94,11 +108,11 @@ def _build_parser() -> argparse.ArgumentParser:
     st = ssub.add_parser("stats", help="share of generated draws rejected by the solvability check")
     st.add_argument("--scenario", action="append", help="preset or YAML (repeatable; default: all presets)")
     st.add_argument("--draws", type=int, default=2000, help="accepted layouts per scenario (default 2000)")
-    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--seed", type=_seed, default=0, help="seed of the draws (default 0)")
     st.add_argument("--json", action="store_true", help="print JSON")
     sa = ssub.add_parser("sample", help="freeze one generated layout as a fixed-map YAML file")
     sa.add_argument("--scenario", default="paper-5", help="generator preset or YAML (default paper-5)")
-    sa.add_argument("--seed", type=int, default=0)
+    sa.add_argument("--seed", type=_seed, default=0, help="seed of the layout (default 0)")
     sa.add_argument("--out", required=True, help="YAML file to write")
     sa.add_argument("--force", action="store_true", help="overwrite an existing file")
     ch = ssub.add_parser("check", help="validate a scenario file and check that a path exists")
@@ -304,12 +318,25 @@ PAPER_BUDGETS = {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000}
 """Table 2's training rounds times T = 600 steps."""
 
 
+CONFIG_MAX_BYTES = 1 << 20
+"""Largest --config file read (a whole TrainConfig is about 2 kB)."""
+
+
+def _resolved_scenario(scenario: str) -> str:
+    """A preset name as given; a scenario file as its absolute path, so that the run finds it again
+    from any folder (the policy also keeps the map itself)."""
+    from hppo_uav.world.scenario import PRESETS
+
+    path = Path(scenario)
+    return str(path.resolve()) if scenario not in PRESETS and path.is_file() else scenario
+
+
 def _parse_value(text: str):
     import yaml
 
     try:
         return yaml.safe_load(text)
-    except yaml.YAMLError:
+    except (yaml.YAMLError, RecursionError, ValueError):
         return text
 
 
@@ -322,15 +349,22 @@ def _train_config(args: argparse.Namespace):
     if args.config is not None:
         path = Path(args.config)
         try:
+            if path.stat().st_size > CONFIG_MAX_BYTES:
+                raise UserError(f"--config {path}: {path.stat().st_size:,} bytes, more than the "
+                                f"{CONFIG_MAX_BYTES:,} a file of settings may take")
             loaded = yaml.safe_load(path.read_text())
         except OSError as exc:
             raise UserError(f"--config {path}: {exc.strerror}") from None
+        except UnicodeDecodeError:
+            raise UserError(f"--config {path}: not a text file") from None
         except yaml.YAMLError as exc:
             raise UserError(f"--config {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+        except (RecursionError, ValueError):
+            raise UserError(f"--config {path}: not a readable file of settings") from None
         if not isinstance(loaded, dict):
             raise UserError(f"--config {path}: expected a mapping of settings")
         data = loaded
-    data.update(algo=args.algo, scenario=args.scenario, seed=args.seed)
+    data.update(algo=args.algo, scenario=_resolved_scenario(args.scenario), seed=args.seed)
     data["total_steps"] = args.steps if args.steps is not None else PAPER_BUDGETS.get(args.scenario, 300_000)
     for item in args.set:
         key, sep, value = item.partition("=")
@@ -356,11 +390,11 @@ def _train_config(args: argparse.Namespace):
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
+    from hppo_uav.learners.train import TrainConfig
+    from hppo_uav.runlock import hold
 
-    from hppo_uav.learners.ppo import NonFiniteError
-    from hppo_uav.learners.train import Interrupted, TrainConfig, Trainer
-
-    if args.resume is not None and args.resume is not True:
+    fresh = args.resume is None or args.resume is True
+    if not fresh:
         out = Path(args.resume)
         given = [flag for flag, value in (("--set", args.set), ("--steps", args.steps), ("--config", args.config),
                                           ("--out", args.out)) if value]
@@ -370,7 +404,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             raise UserError(f"--resume {out}: no config.json in this folder (not a run folder)")
         try:
             cfg = TrainConfig.from_dict(json.loads((out / "config.json").read_text()), f"{out}/config.json")
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise UserError(f"{out}/config.json: not valid JSON ({exc})") from None
         resume = True
     else:
@@ -379,19 +413,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
         resume = args.resume is True
         if resume and cfg.algo in SB3_ALGOS:
             raise UserError(f"--resume: {cfg.algo} runs (Stable-Baselines3) do not resume; start afresh with --force")
-        if cfg.algo in SB3_ALGOS and (out / "policy.json").exists() and not args.force:
-            raise UserError(f"--out {out}: holds a trained run already; pass --force to train it afresh")
-        if not resume and (out / "checkpoint.json").exists() and not args.force:
-            raise UserError(f"--out {out}: holds a run already; pass --resume to continue it or --force to "
-                            "start afresh")
-        if resume and not (out / "checkpoint.json").exists():
-            raise UserError(f"--resume: {out} holds no checkpoint.json")
-    _writable_dir(out, "--out")
-    if cfg.algo in SB3_ALGOS:
-        return _train_sb3(cfg, out, args.quiet)
+    # One writer per run folder; the folder appears only now, and goes again if the run is refused.
+    with hold(out, "--out" if fresh else "--resume"):
+        if fresh:
+            if cfg.algo in SB3_ALGOS and (out / "policy.json").exists() and not args.force:
+                raise UserError(f"--out {out}: holds a trained run already; pass --force to train it afresh")
+            if not resume and (out / "checkpoint.json").exists() and not args.force:
+                raise UserError(f"--out {out}: holds a run already; pass --resume to continue it or --force to "
+                                "start afresh")
+            if resume and not (out / "checkpoint.json").exists():
+                raise UserError(f"--resume: {out} holds no checkpoint.json")
+        if cfg.algo in SB3_ALGOS:
+            return _train_sb3(cfg, out, args.quiet)
+        return _train_ppo(cfg, out, resume, args.quiet)
+
+
+def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
+    from hppo_uav.learners.ppo import NonFiniteError
+    from hppo_uav.learners.train import Interrupted, Trainer
+
     trainer = Trainer(cfg, out, resume=resume)
     total = cfg.iterations * cfg.batch_steps
-    with _training_bar(f"{cfg.algo} on {cfg.scenario}", total, trainer.global_step, args.quiet) as progress:
+    if total != cfg.total_steps:
+        print(f"hppo-uav: note: {cfg.total_steps:,} steps rounded up to {total:,}, whole batches of "
+              f"num_envs x num_steps = {cfg.batch_steps:,}", file=sys.stderr)
+    with _training_bar(f"{cfg.algo} on {cfg.scenario}", total, trainer.global_step, quiet) as progress:
         try:
             row = trainer.run(progress)
         except Interrupted as exc:
@@ -449,9 +495,10 @@ def _train_sb3(cfg, out: Path, quiet: bool) -> int:
     return 0
 
 
-def _load_reference(path: str, seed: int) -> tuple[dict, list[bool] | None]:
-    """The per-episode records of a planner's ``evaluate --json`` on the same test seeds, and which
-    of its plans came from the near-optimal search (the gap is measured on those)."""
+def _load_reference(path: str, seed: int, episodes: int) -> tuple[str, dict, list[bool] | None]:
+    """The scenario and per-episode records of a planner's ``evaluate --json`` on the same test
+    seeds (at least as many episodes), and which of its plans came from the near-optimal search
+    (the gap is measured on those)."""
     try:
         data = json.loads(Path(path).read_text())
     except OSError as exc:
@@ -461,12 +508,32 @@ def _load_reference(path: str, seed: int) -> tuple[dict, list[bool] | None]:
     per = data.get("per_episode") if isinstance(data, dict) else None
     if not isinstance(per, dict) or not {"event", "length_m"} <= set(per):
         raise UserError(f"--reference {path}: holds no per-episode records (expected the output of evaluate --json)")
-    if data.get("test_seeds", [None])[0] != seed:
-        raise UserError(f"--reference {path}: starts at test seed {data.get('test_seeds', [None])[0]}, "
-                        f"this evaluation at {seed}: the episodes would not match")
+    seeds = data.get("test_seeds")
+    first = seeds[0] if isinstance(seeds, list) and seeds else None
+    if first != seed:
+        raise UserError(f"--reference {path}: starts at test seed {first}, this evaluation at {seed}: the "
+                        "episodes would not match")
+    if data.get("algo") != "planner":
+        raise UserError(f"--reference {path}: is an evaluation of {data.get('algo')!r}, not of the planner "
+                        "(make it with evaluate --algo planner --json)")
+    events, lengths = per["event"], per["length_m"]
+    if not (isinstance(events, list) and isinstance(lengths, list) and len(events) == len(lengths)
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in lengths)):
+        raise UserError(f"--reference {path}: its per-episode records are malformed")
+    if len(events) < episodes:
+        raise UserError(f"--reference {path}: holds {len(events)} episodes, this evaluation runs {episodes}: "
+                        f"give --episodes {len(events)} or fewer, or a longer reference")
+    if not isinstance(data.get("scenario"), str):
+        raise UserError(f"--reference {path}: does not name its scenario")
     from hppo_uav.evaluation import near_optimal_plans
 
-    return per, near_optimal_plans(data)
+    try:
+        include = near_optimal_plans(data)
+    except (TypeError, ValueError, AttributeError):
+        raise UserError(f"--reference {path}: its planner records are malformed") from None
+    if include is not None and len(include) < episodes:
+        raise UserError(f"--reference {path}: its planner records cover {len(include)} episodes, not {episodes}")
+    return data["scenario"], per, include
 
 
 def _print_result(title: str, result, extra: dict | None = None) -> None:
@@ -493,8 +560,10 @@ def _print_result(title: str, result, extra: dict | None = None) -> None:
     if "optimality_gap" in extra:
         g = extra["optimality_gap"]
         lo, hi = g["excess_length_pct_ci95"]
+        n = g["episodes_both_arrived"]
         table.add_row("path length over the planner's (both arrived)",
-                      f"+{g['excess_length_pct']:.1f} % (95% CI {lo:.1f}-{hi:.1f}), n = {g['episodes_both_arrived']}")
+                      f"{g['excess_length_pct']:+.1f} % (95% CI {lo:.1f}-{hi:.1f}), n = {n}" if n
+                      else "no episode where both arrived")
     Console().print(table)
 
 
@@ -516,13 +585,62 @@ def _policy_env(policy, scenario: str | None):
     name = scenario or policy.scenario
     if name is None:
         raise UserError("the policy does not name its training scenario; pass --scenario")
-    env = ManeuverEnv(name, config=policy.world)
+    source = name
+    if scenario is None:
+        from hppo_uav.world.scenario import PRESETS, scenario_from_dict
+
+        if name not in PRESETS and not Path(name).is_file():
+            kept = policy.meta.get("scenario_map")
+            if not isinstance(kept, dict):
+                raise UserError(f"the policy was trained on scenario file {name}, not found from {Path.cwd()}; "
+                                "pass --scenario")
+            source = scenario_from_dict(kept, where=f"the policy's copy of {name}", default_name=Path(name).stem)
+    env = ManeuverEnv(source, config=policy.world)
     arena = env.scenario.arena
     trained = policy.meta.get("arena_m")
     if trained is not None and [arena.length_m, arena.width_m] != list(trained):
         raise UserError(f"--scenario {name}: arena {arena.length_m:g} x {arena.width_m:g} m differs from the "
                         f"policy's {trained[0]:g} x {trained[1]:g} m")
     return env
+
+
+RUN_FOLDER_FILES = ("config.json", "checkpoint.json", "policy.json")
+"""A folder holding one of these is a run folder: one writer at a time (hppo_uav.runlock)."""
+
+
+def _run_folders(*outputs: tuple[str, str | None]) -> dict[Path, str]:
+    """The run folders that outputs (flag, path or None) would be written into, with their flag."""
+    found: dict[Path, str] = {}
+    for flag, path in outputs:
+        if path is not None:
+            folder = Path(path).parent
+            if any((folder / name).is_file() for name in RUN_FOLDER_FILES):
+                found.setdefault(folder.resolve(), flag)
+    return found
+
+
+def _refuse_busy_run_folders(*outputs: tuple[str, str | None]) -> None:
+    """Refuse at once, before the work, to write into a run folder another process holds."""
+    from hppo_uav.runlock import holder_of
+
+    for folder, flag in _run_folders(*outputs).items():
+        holder = holder_of(folder)
+        if holder is not None:
+            raise UserError(f"{flag}: {folder} is in use by another hppo-uav process ({holder}); wait for it "
+                            "to finish or write elsewhere")
+
+
+@contextmanager
+def _holding_run_folders(*outputs: tuple[str, str | None]):
+    """Hold the lock of every run folder the outputs go into while they are written."""
+    from contextlib import ExitStack
+
+    from hppo_uav.runlock import hold
+
+    with ExitStack() as stack:
+        for folder, flag in _run_folders(*outputs).items():
+            stack.enter_context(hold(folder, flag))
+        yield
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
@@ -536,7 +654,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             raise UserError(f"{flag} {value}: must end in {ext}")
     if (args.policy is None) == (args.algo is None):
         raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
-    reference = _load_reference(args.reference, args.seed) if args.reference else None
+    reference = _load_reference(args.reference, args.seed, episodes) if args.reference else None
+    _refuse_busy_run_folders(("--png", args.png), ("--gif", args.gif))
     if args.algo is not None:
         from hppo_uav.controllers import baseline_controller
         from hppo_uav.envs.single import ManeuverEnv
@@ -549,6 +668,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         ctl = TrainedPolicy.load(args.policy)
         env = _policy_env(ctl, args.scenario)
         algo, title = ctl.algo, ctl.describe()
+    if reference is not None and reference[0] != env.scenario.name:
+        raise UserError(f"--reference {args.reference}: made on scenario {reference[0]!r}, this evaluation runs on "
+                        f"{env.scenario.name!r}: the episodes would not match")
     result = _evaluate_with_bar(env, ctl, episodes, TEST_SEED_BASE + args.seed)
     extra: dict = {}
     if args.algo == "planner":
@@ -556,18 +678,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if reference is not None:
         from hppo_uav.evaluation import optimality_gap
 
-        extra["optimality_gap"] = optimality_gap(result.per_episode, *reference)
+        extra["optimality_gap"] = optimality_gap(result.per_episode, *reference[1:])
     written = []
     if args.png or args.gif:
         from hppo_uav.viz.render import save_gif, save_png
 
         flight = fly(env, ctl, seed=TEST_SEED_BASE + args.seed)
-        if args.png:
-            _writable_dir(Path(args.png).parent, "--png")
-            written.append(str(save_png(flight, Path(args.png))))
-        if args.gif:
-            _writable_dir(Path(args.gif).parent, "--gif")
-            written.append(str(save_gif(flight, Path(args.gif))))
+        with _holding_run_folders(("--png", args.png), ("--gif", args.gif)):
+            if args.png:
+                _writable_dir(Path(args.png).parent, "--png")
+                written.append(str(save_png(flight, Path(args.png))))
+            if args.gif:
+                _writable_dir(Path(args.gif).parent, "--gif")
+                written.append(str(save_gif(flight, Path(args.gif))))
     if args.json:
         print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
                           "scenario": env.scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.errors import UserError
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.flight import Flight
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
@@ -49,7 +50,13 @@ class ManeuverEnv(gym.Env):
         return obs[0], {}
 
     def step(self, action):
-        action = np.asarray(action, dtype=np.float64).reshape(1, 2)
+        try:
+            action = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise UserError(f"action must be 2 numbers (shape (2,)), got {action!r}") from None
+        if action.shape != (2,):
+            raise UserError(f"action must have shape (2,) (acceleration, turn rate), got shape {action.shape}")
+        action = action.reshape(1, 2)
         obs, reward, terminated, truncated, info = self.batch.step(action)
         self._record(float(reward[0]))
         one = {

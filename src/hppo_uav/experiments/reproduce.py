@@ -46,8 +46,9 @@ from hppo_uav.experiments.targets import (
     fmt_ci,
     run_dir,
     run_one,
-    write_atomic,
 )
+from hppo_uav.files import atomic_path, write_atomic
+from hppo_uav.runlock import hold
 from hppo_uav.stats import mean_ci95
 
 SCENARIOS = ("paper-5", "paper-10", "paper-15")
@@ -251,6 +252,19 @@ def _unpack(outcome: dict[str, Any]) -> None:
             write_atomic(folder / name, data)
 
 
+def exit_with_parent(parent_pid: int, poll_s: float = 0.2) -> None:
+    """Pool initializer: a watcher thread ends this worker within ``poll_s`` of its parent's death
+    (a ``kill -9`` of ``reproduce`` leaves no run going on without it; its run resumes next time)."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
 class LocalBackend:
     """A pool of spawned processes on this machine, one torch thread each."""
 
@@ -262,7 +276,8 @@ class LocalBackend:
     def imap(self, jobs: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
         import multiprocessing as mp
 
-        with mp.get_context("spawn").Pool(min(self.workers, len(jobs))) as pool:
+        with mp.get_context("spawn").Pool(min(self.workers, len(jobs)), initializer=exit_with_parent,
+                                          initargs=(os.getpid(),)) as pool:
             yield from pool.imap_unordered(_work, jobs)
 
     def close(self) -> None:
@@ -559,14 +574,12 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> Path:
     fields: list[str] = []
     for row in rows:
         fields += [k for k in row if k not in fields]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields or ["empty"])
         w.writeheader()
         for row in rows:
             w.writerow({k: (round(v, 4) if isinstance(v, float) and v == v else ("" if v != v else v))
                         for k, v in row.items()})
-    tmp.replace(path)
     return path
 
 
@@ -581,9 +594,8 @@ def _figure(width: float = 6.4, height: float = 4.2):
 
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, format="png")
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
     return path
 
 
@@ -1115,21 +1127,19 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
         return 0
     t0 = time.perf_counter()
     outcomes: list[dict[str, Any]] = []
-    if not report_only:
-        engine = open_backend(backend, n_workers, address)  # a missing Ray or cluster fails here, before any file
-        try:
-            try:
-                out_dir.mkdir(parents=True, exist_ok=True)
-            except OSError as exc:
-                raise UserError(f"--out {out_dir}: cannot create folder ({exc.strerror})") from None
-            jobs = [j for j in grid(budget, out_dir.resolve()) if not only or j["algo"] in only]
-            outcomes = run_jobs(jobs, engine, quiet=quiet, workers=n_workers)
-        finally:
-            engine.close()
-    elif not out_dir.is_dir():
+    if report_only and not out_dir.is_dir():
         raise UserError(f"--out {out_dir}: no such folder (nothing to report)")
-    files = report(budget, out_dir, command + (" --report" if report_only else ""), backend, n_workers,
-                   time.perf_counter() - t0)
+    engine = None if report_only else open_backend(backend, n_workers, address)  # a missing Ray fails here
+    try:
+        with hold(out_dir, "--out"):  # one reproduce per output folder; each run also holds its own folder
+            if engine is not None:
+                jobs = [j for j in grid(budget, out_dir.resolve()) if not only or j["algo"] in only]
+                outcomes = run_jobs(jobs, engine, quiet=quiet, workers=n_workers)
+            files = report(budget, out_dir, command + (" --report" if report_only else ""), backend, n_workers,
+                           time.perf_counter() - t0)
+    finally:
+        if engine is not None:
+            engine.close()
     bad = [o for o in outcomes if o["error"] and not o["error"].startswith("diverged")]
     n = len(outcomes)
     echo(f"{n} run{'s' * (n != 1)} made now; wrote {len(files)} files to {out_dir}, see {out_dir / 'REPORT.md'}")

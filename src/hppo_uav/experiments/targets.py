@@ -15,6 +15,7 @@ import argparse
 import json
 import math
 import multiprocessing as mp
+import os
 import platform
 import sys
 import time
@@ -23,6 +24,7 @@ from typing import Any
 
 from hppo_uav.controllers import BASELINES
 from hppo_uav.errors import UserError
+from hppo_uav.files import write_atomic
 from hppo_uav.stats import mean_ci95
 
 BUDGETS = {
@@ -41,8 +43,21 @@ def run_dir(out: Path, algo: str, scenario: str, budget: str, seed: int, tag: st
 
 
 def run_one(job: dict[str, Any]) -> dict[str, Any]:
-    """Train (or resume) one run, then test it on ``episodes`` held-out scenarios; returns the result."""
+    """Train (or resume) one run, then test it on ``episodes`` held-out scenarios; returns the result.
+    The run folder is held (hppo_uav.runlock) from start to end: a second process on it is refused."""
+    from hppo_uav.runlock import hold
 
+    folder = Path(job["dir"])
+    done = folder / "eval.json"
+    if done.exists():
+        old = json.loads(done.read_text())
+        if "per_episode" in old:
+            return old
+    with hold(folder, "run folder", what=f"run {folder.name} of a grid (parent pid {os.getppid()})"):
+        return _train_and_test(job)
+
+
+def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
     from hppo_uav.cli import _train_config  # one parser of --set for the CLI and the grid
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
@@ -54,10 +69,6 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
     limit_threads(job["threads"])
     folder = Path(job["dir"])
     done = folder / "eval.json"
-    if done.exists():
-        old = json.loads(done.read_text())
-        if "per_episode" in old:
-            return old
     if job["algo"] in EVAL_ALGOS:
         return _evaluate_controller(job, done)
     ns = argparse.Namespace(config=None, algo=job["algo"], scenario=job["scenario"], seed=job["seed"],
@@ -104,14 +115,6 @@ def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
         out["planner"] = ctl.summary()
     _write_record(done, out)
     return out
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write a file whole or not at all (a temporary file, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)
 
 
 def _write_record(done: Path, out: dict[str, Any]) -> None:

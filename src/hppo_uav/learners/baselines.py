@@ -33,9 +33,12 @@ from hppo_uav.errors import UserError
 from hppo_uav.learners import SB3_ALGOS
 from hppo_uav.learners.checkpoint import save_pair
 from hppo_uav.learners.ppo import NonFiniteError
-from hppo_uav.learners.train import MetricLogger, _coerce, git_commit
+from hppo_uav.learners.train import MetricLogger, git_commit
+from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads
+from hppo_uav.world.config import world_overrides
 from hppo_uav.world.physics import EVENT_NAMES
+from hppo_uav.world.scenario import PRESETS, scenario_to_dict
 
 
 @dataclass
@@ -104,6 +107,8 @@ class SB3Config:
         if unknown:
             raise UserError(f"{where}: unknown setting {unknown[0]!r} for {algo} (known: {', '.join(sorted(fields))})")
         values = {name: _coerce(value, getattr(base, name), f"{where}.{name}") for name, value in data.items()}
+        if "world" in values:
+            values["world"] = world_overrides(values["world"], f"{where}.world")
         return dataclasses.replace(base, **values)
 
     def check(self) -> None:
@@ -207,6 +212,8 @@ def export_policy(base: Path, cfg: SB3Config, model, env, venv, global_step: int
             "commit": git_commit(), "world": dataclasses.asdict(venv.config),
             "arena_m": [arena.length_m, arena.width_m], "scenario": cfg.scenario, "scenario_name": venv.scenario.name,
             "actor": {"activation": "relu", "norm_obs": True, "squash": squash}}
+    if cfg.scenario not in PRESETS:  # the map itself, for evaluation where the file is not
+        meta["scenario_map"] = scenario_to_dict(venv.scenario)
     save_pair(base, tensors, meta)
 
 

@@ -15,8 +15,8 @@ import numpy as np
 import torch
 
 from hppo_uav.errors import UserError
-from hppo_uav.learners.checkpoint import load_pair, resolve_policy_path
-from hppo_uav.learners.subgoals import SubgoalConfig, SubgoalGeometry
+from hppo_uav.learners.checkpoint import check_shapes, load_pair, resolve_policy_path
+from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
 from hppo_uav.world.config import WorldConfig
 
 
@@ -57,6 +57,32 @@ class NumpyActor:
         return x[:, :self.act_dim]
 
 
+def _check_level(tensors: dict[str, torch.Tensor], prefix: str, inputs: int, hidden: list[int] | None,
+                 where: str, settings: str, level: str) -> None:
+    """One level's tensors against the shapes the JSON implies: the observation size (from the
+    world's observation and rays; H-PPO's low level adds the sub-goal features), the hidden widths,
+    and a last layer that ends in the 2 actions (or their means and log-stds)."""
+    settings = f"{settings}: {inputs} inputs to the {level} level"
+    expected = {f"{prefix}model.obs_rms.mean": (inputs,), f"{prefix}model.obs_rms.var": (inputs,)}
+    if hidden is not None:
+        settings += f"; {level}.hidden {list(hidden)}"
+        widths = [inputs, *(int(h) for h in hidden)]
+        for j in range(len(hidden)):
+            expected[f"{prefix}model.actor.{2 * j}.weight"] = (widths[j + 1], widths[j])
+    check_shapes(tensors, expected, where, settings)
+    last = 0
+    while f"{prefix}model.actor.{last + 2}.weight" in tensors:
+        last += 2
+    key = f"{prefix}model.actor.{last}.weight"
+    if key in tensors:
+        first_in = tensors[f"{prefix}model.actor.0.weight"].shape[-1]
+        out = tensors[key].shape[0]
+        if first_in != inputs or out not in (2, 4) or (hidden is not None and last != 2 * len(hidden)):
+            raise UserError(f"{where}: the JSON's settings ({settings}) do not fit the actor in the .safetensors "
+                            f"file ({last // 2 + 1} layers, {first_in} inputs, {out} outputs): the two halves of "
+                            "the pair do not match")
+
+
 class TrainedPolicy:
     """Controller (obs batch -> actions in [-1, 1]) of a flat PPO or an H-PPO run.
 
@@ -81,7 +107,12 @@ class TrainedPolicy:
             self.hier = self.algo == "hppo"
             self.goal: np.ndarray | None = None
             self.k: np.ndarray | None = None
+            obs_size = world.observation_size()
+            settings = f"observation {world.observation!r}, n_rays {world.n_rays}"
+            _check_level(tensors, "low.", obs_size + (SUBGOAL_FEATURES if self.hier else 0),
+                         None if "actor" in meta else low.get("hidden"), source, settings, "low")
             if self.hier:
+                _check_level(tensors, "high.", obs_size, high.get("hidden"), source, settings, "high")
                 self.high = NumpyActor(tensors, "high.", high["activation"], high["norm_obs"])
                 sg = SubgoalConfig(**subgoals)
                 self.subgoals = sg

@@ -32,11 +32,14 @@ from gymnasium.vector import AutoresetMode
 from hppo_uav.envs.vector import ManeuverVectorEnv
 from hppo_uav.errors import UserError
 from hppo_uav.learners import ALGOS
-from hppo_uav.learners.checkpoint import load_pair, save_pair
+from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
+from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads
+from hppo_uav.world.config import world_overrides
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
+from hppo_uav.world.scenario import PRESETS, scenario_to_dict
 
 
 def _high_default() -> PPOConfig:
@@ -131,49 +134,14 @@ def _build(cls, data: Any, where: str):
         default = getattr(cls(), name)
         if dataclasses.is_dataclass(default):
             kwargs[name] = _build(type(default), value, f"{where}.{name}")
+        elif name == "world":
+            kwargs[name] = world_overrides(value, f"{where}.world")
         else:
             kwargs[name] = _coerce(value, default, f"{where}.{name}")
     try:
         return cls(**kwargs)
     except TypeError as exc:
         raise UserError(f"{where}: {exc}") from None
-
-
-def _coerce(value: Any, default: Any, where: str) -> Any:
-    """Check a setting against the type of its default (ints pass for floats, "1e-3" parses)."""
-    if isinstance(default, bool):
-        if isinstance(value, bool):
-            return value
-        raise UserError(f"{where}: expected true or false, got {value!r}")
-    if isinstance(default, (int, float)) or (default is None and isinstance(value, (int, float, str))):
-        if isinstance(value, str) and default is not None:
-            try:
-                value = float(value)
-            except ValueError:
-                raise UserError(f"{where}: expected a number, got {value!r}") from None
-        if default is None and isinstance(value, str):
-            try:
-                return float(value)  # e.g. target_kl: 1e-2 (YAML reads it as text)
-            except ValueError:
-                return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise UserError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(float(value)):
-            raise UserError(f"{where}: expected a finite number, got {value!r}")
-        if isinstance(default, int) and not isinstance(default, bool):
-            if float(value) != int(value):
-                raise UserError(f"{where}: expected a whole number, got {value!r}")
-            return int(value)
-        return float(value)
-    if isinstance(default, tuple):
-        if not isinstance(value, (list, tuple)):
-            raise UserError(f"{where}: expected a list, got {value!r}")
-        return tuple(value)
-    if isinstance(default, str) and not isinstance(value, str):
-        raise UserError(f"{where}: expected text, got {value!r}")
-    if isinstance(default, dict) and not isinstance(value, dict):
-        raise UserError(f"{where}: expected a mapping, got {value!r}")
-    return value
 
 
 def git_commit() -> str:
@@ -286,7 +254,8 @@ class Trainer:
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
         (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
-        logger = MetricLogger(self.out, purge_step=self.global_step if self.iteration else None,
+        # On resume TensorBoard hides the steps after the checkpoint's (its own point is kept).
+        logger = MetricLogger(self.out, purge_step=self.global_step + 1 if self.iteration else None,
                               keep_iterations=self.iteration)
         old = {sig: signal.signal(sig, self._on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
         row: dict[str, float] = {}
@@ -504,6 +473,8 @@ class Trainer:
             meta["arena_m"] = [arena.length_m, arena.width_m]
             meta["scenario"] = self.cfg.scenario  # the preset name or file it was trained on
             meta["scenario_name"] = self.env.scenario.name
+            if self.cfg.scenario not in PRESETS:  # the map itself, for evaluation where the file is not
+                meta["scenario_map"] = scenario_to_dict(self.env.scenario)
         return meta
 
     def _model_tensors(self) -> dict[str, torch.Tensor]:
@@ -557,6 +528,7 @@ class Trainer:
             self.saving = False
 
     def _load_checkpoint(self) -> None:
+        cfg = self.cfg
         tensors, meta = load_pair(self.out / "checkpoint")
         if meta.get("kind") != "checkpoint":
             raise UserError(f"{self.out}/checkpoint.json is a {meta.get('kind')!r} file, not a training checkpoint")
@@ -570,6 +542,12 @@ class Trainer:
             diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
             raise UserError(f"{self.out}: the checkpoint was made with a different configuration "
                             f"(differs in: {', '.join(diff)})")
+        levels = (("low", self.low), ("high", self.high))
+        expected = {f"{prefix}.model.{k}": tuple(v.shape) for prefix, learner in levels
+                    if learner is not None for k, v in learner.model.state_dict().items()}
+        world = "" if self.world is None else f"observation {self.world.observation!r}, n_rays {self.world.n_rays}, "
+        hidden = f"low.hidden {list(cfg.low.hidden)}" + (f", high.hidden {list(cfg.high.hidden)}" if self.hier else "")
+        check_shapes(tensors, expected, f"{self.out}/checkpoint", world + hidden)
         try:
             self.low.load_tensors(tensors, "low.")
             if self.high is not None:
@@ -600,6 +578,14 @@ class Trainer:
         self.global_step = int(meta["global_step"])
 
 
+def _iteration(row: dict[str, Any]) -> float:
+    """The iteration of a metrics.csv row; a row cut short by a kill counts as after every checkpoint."""
+    try:
+        return int(float(row["iteration"]))
+    except (KeyError, TypeError, ValueError):
+        return math.inf
+
+
 class MetricLogger:
     """CSV plus TensorBoard, one row per iteration, under CleanRL's names. On resume the CSV is cut
     back to the checkpoint's iteration and TensorBoard purges the later steps."""
@@ -609,7 +595,7 @@ class MetricLogger:
         self.rows: list[dict[str, Any]] = []
         if keep_iterations and self.path.exists():
             with open(self.path, newline="") as f:
-                self.rows = [r for r in csv.DictReader(f) if int(float(r["iteration"])) <= keep_iterations]
+                self.rows = [r for r in csv.DictReader(f) if _iteration(r) <= keep_iterations]
         else:  # a fresh run: no curves of an earlier run in this folder
             if self.path.exists():
                 self.path.unlink()

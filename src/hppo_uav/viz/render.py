@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -25,6 +24,7 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.transforms import ScaledTranslation
 from PIL import Image
 
+from hppo_uav.files import atomic_path
 from hppo_uav.world.flight import Flight
 
 __all__ = ["draw_flight", "frame_rgb", "save_gif", "save_png"]
@@ -242,20 +242,8 @@ def frame_rgb(flight: Flight, t: int | None = None, width_px: int = 640) -> np.n
 def _atomic(path: str | os.PathLike[str]) -> Iterator[tuple[Path, IO[bytes]]]:
     """Yield (final path, temp file in the same folder); on success the temp file replaces path."""
     final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            yield final, fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        mode = final.stat().st_mode & 0o777 if final.exists() else 0o644
-        os.chmod(tmp, mode)
-        os.replace(tmp, final)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
+    with atomic_path(final) as tmp, open(tmp, "wb") as fh:
+        yield final, fh
 
 
 def save_png(flight: Flight, path: str | os.PathLike[str], dpi: int = 120) -> Path:

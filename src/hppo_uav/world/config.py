@@ -7,7 +7,6 @@ threats are not here: they belong to a scenario (``hppo_uav.world.scenario``).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from hppo_uav.errors import UserError
+from hppo_uav.settings import coerce_fields
 
 OBSERVATIONS = ("paper", "rich")
 
@@ -163,25 +163,34 @@ class WorldConfig:
         return cls.from_dict(base)
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> WorldConfig:
-        """Build from plain values (e.g. keyword overrides or YAML), naming any unknown field."""
-        values = dict(values)
+    def from_dict(cls, values: dict[str, Any], where: str = "world") -> WorldConfig:
+        """Build from plain values (keyword overrides, YAML, --set text such as "2e1"), each coerced
+        to its field's type (``hppo_uav.settings``), naming any unknown or malformed field."""
+        values = coerce_fields(cls, values, where, skip=("reward",))
         reward_values = values.pop("reward", {}) or {}
         if isinstance(reward_values, RewardConfig):
             reward = reward_values
         else:
-            known_r = {f.name for f in dataclasses.fields(RewardConfig)}
-            for key in reward_values:
-                if key not in known_r:
-                    raise UserError(f"world config: unknown field reward.{key}")
-            if "weights" in reward_values:
-                reward_values = {**reward_values, "weights": tuple(float(w) for w in reward_values["weights"])}
-            reward = RewardConfig(**reward_values)
-        known = {f.name for f in dataclasses.fields(cls)}
-        for key in values:
-            if key not in known:
-                raise UserError(f"world config: unknown field {key}")
+            reward = RewardConfig(**coerce_fields(RewardConfig, reward_values, f"{where}.reward"))
         return cls(reward=reward, **values)
+
+
+def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
+    """A run's ``world`` settings (WorldConfig fields, ``reward`` as a mapping, optional ``variant``)
+    as plain values of the right types, checked by building the WorldConfig they describe."""
+    if not isinstance(values, dict):
+        raise UserError(f"{where}: expected a mapping, got {values!r}")
+    values = dict(values)
+    variant = values.pop("variant", None)
+    if variant is not None and not isinstance(variant, str):
+        raise UserError(f"{where}.variant: expected text, got {variant!r}")
+    out = coerce_fields(WorldConfig, values, where, skip=("reward",))
+    if "reward" in out:
+        out["reward"] = coerce_fields(RewardConfig, out["reward"] or {}, f"{where}.reward")
+        if "weights" in out["reward"]:
+            out["reward"]["weights"] = list(out["reward"]["weights"])
+    WorldConfig.variant(variant or "paper", **out)
+    return out if variant is None else {"variant": variant, **out}
 
 
 def _get(cfg: WorldConfig, dotted: str) -> Any:

@@ -13,7 +13,7 @@ the field of any malformed entry.
 from __future__ import annotations
 
 import math
-import os
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,9 @@ import numpy as np
 import yaml
 
 from hppo_uav.errors import UserError
+from hppo_uav.files import write_atomic
 from hppo_uav.stats import wilson_interval
+from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import segment_min_distance, wrap_angle
 
 
@@ -103,6 +105,14 @@ MAX_THREATS = 500
 """Most threats of each kind a scenario file may ask for."""
 MAX_GRID = 10_000
 """Most path-check cells along the longer side of the arena."""
+MAX_SCENARIO_BYTES = 256 * 1024
+"""Largest scenario file read. A map of 2 x MAX_THREATS threats written by ``scenario sample`` takes
+about 140 kB; the limit keeps parsing any file under a few seconds and its memory small."""
+MAX_ARENA_M = 100_000.0
+"""Longest arena side (100 km): the path check's default 10 m grid then has at most MAX_GRID cells a side."""
+MAX_SPEED_MPS = 1000.0
+"""Fastest threat velocity component, threat speed or start speed a file may give (numbers far
+beyond the physics' scale would overflow the motion and the pictures)."""
 
 PRESETS: dict[str, GeneratorSpec] = {
     "paper-5": GeneratorSpec(n_static=4, n_moving=1, name="paper-5"),
@@ -483,6 +493,13 @@ def load_scenario(source: str | Path | Scenario) -> Scenario:
     if not path.is_file():
         raise UserError(f"scenario file {text}: no such file")
     try:
+        size = path.stat().st_size
+    except OSError as exc:
+        raise UserError(f"scenario file {text}: cannot be read ({exc.strerror})") from None
+    if size > MAX_SCENARIO_BYTES:
+        raise UserError(f"scenario file {text}: {size:,} bytes, more than the {MAX_SCENARIO_BYTES:,} a scenario "
+                        f"may take (at most {MAX_THREATS} threats of each kind)")
+    try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
@@ -490,6 +507,10 @@ def load_scenario(source: str | Path | Scenario) -> Scenario:
         raise UserError(f"scenario file {text}: not valid YAML{where}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UserError(f"scenario file {text}: cannot be read ({exc.__class__.__name__})") from None
+    except RecursionError:
+        raise UserError(f"scenario file {text}: nested too deeply to be a scenario") from None
+    except ValueError as exc:  # e.g. an integer of more digits than Python converts
+        raise UserError(f"scenario file {text}: not a readable scenario ({str(exc).splitlines()[0][:80]})") from None
     return scenario_from_dict(data, where=f"scenario file {text}", default_name=path.stem)
 
 
@@ -504,7 +525,7 @@ def scenario_from_dict(data: Any, where: str = "scenario", default_name: str = "
         return _read_generator(r, data, default_name)
     if "kind" not in data:
         r.fail("kind", "is missing (must be 'map' or 'generator')")
-    r.fail("kind", f"must be 'map' or 'generator', got {kind!r}")
+    r.fail("kind", f"must be 'map' or 'generator', got {show(kind)}")
     raise AssertionError("unreachable")
 
 
@@ -550,13 +571,7 @@ def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
 
 def save_scenario(scenario: Scenario, path: str | Path) -> None:
     """Write the scenario as YAML; the file appears whole or not at all (temp file, then rename)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        tmp.write_text(yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    write_atomic(path, yaml.safe_dump(scenario_to_dict(scenario), sort_keys=False))
 
 
 def map_is_solvable(m: FixedMap, margin_m: float = GeneratorSpec.path_margin_m,
@@ -581,10 +596,12 @@ class _Reader:
     def mapping(self, value: Any, path: str, allowed: set[str] | None = None) -> dict:
         if not isinstance(value, dict):
             self.fail(path, f"must be a mapping, got {type(value).__name__}")
+        if len(value) > 64:
+            self.fail(path, f"has {len(value)} fields, more than any part of a scenario has")
         if allowed is not None:
             for key in value:
                 if key not in allowed:
-                    name = str(key) if str(key).isprintable() else repr(key)
+                    name = str(key) if isinstance(key, str) and key.isprintable() and len(key) < 60 else show(key)
                     self.fail(_join(path, name), "is not a known field")
         return value
 
@@ -597,7 +614,7 @@ class _Reader:
             return default
         v = _as_number(parent[key])
         if v is None or not math.isfinite(v):
-            self.fail(full, f"must be a finite number, got {parent[key]!r}")
+            self.fail(full, f"must be a finite number, got {show(parent[key])}")
         if positive and v <= 0:
             self.fail(full, f"must be > 0, got {v!r}")
         if lo is not None and v < lo:
@@ -610,7 +627,7 @@ class _Reader:
         full = _join(path, key)
         v = parent.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            self.fail(full, f"must be an integer in [{lo}, {hi}], got {v!r}")
+            self.fail(full, f"must be an integer in [{lo}, {hi}], got {show(v)}")
         return int(v)
 
     def interval(self, parent: dict, key: str, path: str, default: tuple[float, float],
@@ -621,13 +638,18 @@ class _Reader:
         v = parent[key]
         pair = [_as_number(e) for e in v] if isinstance(v, (list, tuple)) and len(v) == 2 else None
         if pair is None or any(e is None or not math.isfinite(e) for e in pair):
-            self.fail(full, f"must be a pair of numbers [low, high], got {v!r}")
+            self.fail(full, f"must be a pair of numbers [low, high], got {show(v)}")
         a, b = pair
         if a > b:
             self.fail(full, f"low must not exceed high, got {v!r}")
         if a < lo or b > hi:
             self.fail(full, f"must lie within [{lo:g}, {hi:g}], got {v!r}")
         return (a, b)
+
+
+def show(value: Any) -> str:
+    """A value for an error message, cut short (a YAML alias can make a small file a huge tree)."""
+    return reprlib.repr(value)
 
 
 def _as_number(v: Any) -> float | None:
@@ -650,8 +672,8 @@ def _join(path: str, key: str) -> str:
 
 def _read_arena(r: _Reader, data: dict) -> Arena:
     a = r.mapping(data.get("arena", {}), "arena", {"length_m", "width_m"})
-    return Arena(r.number(a, "length_m", "arena", 1000.0, positive=True),
-                 r.number(a, "width_m", "arena", 600.0, positive=True))
+    return Arena(r.number(a, "length_m", "arena", 1000.0, positive=True, hi=MAX_ARENA_M),
+                 r.number(a, "width_m", "arena", 600.0, positive=True, hi=MAX_ARENA_M))
 
 
 def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
@@ -663,11 +685,15 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
     s = r.mapping(data["start"], "start", {"x_m", "y_m", "heading_deg", "speed_mps"})
     start = (r.number(s, "x_m", "start", lo=0, hi=ax), r.number(s, "y_m", "start", lo=0, hi=ay))
     heading = r.number(s, "heading_deg", "start", 0.0)
-    speed = r.number(s, "speed_mps", "start", None, positive=True)
+    speed = r.number(s, "speed_mps", "start", None, positive=True, hi=MAX_SPEED_MPS)
     if "target" not in data:
         r.fail("target", "is missing")
     t = r.mapping(data["target"], "target", {"x_m", "y_m"})
     target = (r.number(t, "x_m", "target", lo=0, hi=ax), r.number(t, "y_m", "target", lo=0, hi=ay))
+    apart, arrival = math.hypot(target[0] - start[0], target[1] - start[1]), WorldConfig.arrival_radius_m
+    if apart <= arrival:
+        r.fail("target", f"lies {apart:g} m from the start, within the arrival radius ({arrival:g} m): "
+                         "the flight would be over before it began")
 
     def threats(key: str, moving: bool) -> tuple[Threat, ...]:
         items = data.get(key, []) or []
@@ -681,9 +707,9 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
             p = f"{key}[{j}]"
             d = r.mapping(item, p, allowed)
             th = Threat(r.number(d, "x_m", p, lo=0, hi=ax), r.number(d, "y_m", p, lo=0, hi=ay),
-                        r.number(d, "radius_m", p, positive=True),
-                        r.number(d, "vx_mps", p, 0.0) if moving else 0.0,
-                        r.number(d, "vy_mps", p, 0.0) if moving else 0.0)
+                        r.number(d, "radius_m", p, positive=True, hi=MAX_ARENA_M),
+                        r.number(d, "vx_mps", p, 0.0, lo=-MAX_SPEED_MPS, hi=MAX_SPEED_MPS) if moving else 0.0,
+                        r.number(d, "vy_mps", p, 0.0, lo=-MAX_SPEED_MPS, hi=MAX_SPEED_MPS) if moving else 0.0)
             for label, (px, py) in (("start", start), ("target", target)):
                 if math.hypot(px - th.x_m, py - th.y_m) < th.radius_m:
                     r.fail(p, f"covers the {label} point")
@@ -692,7 +718,7 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
 
     name = data.get("name", default_name)
     if not isinstance(name, str):
-        r.fail("name", f"must be a string, got {name!r}")
+        r.fail("name", f"must be a string, got {show(name)}")
     return FixedMap(start, target, heading, speed, threats("static_threats", False),
                     threats("moving_threats", True), arena, name)
 
@@ -714,15 +740,15 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
 
     name = data.get("name", default_name)
     if not isinstance(name, str):
-        r.fail("name", f"must be a string, got {name!r}")
-    radius = r.interval(data, "radius_m", "", base.radius_range_m, 0, math.inf)
+        r.fail("name", f"must be a string, got {show(name)}")
+    radius = r.interval(data, "radius_m", "", base.radius_range_m, 0, MAX_ARENA_M)
     if radius[0] <= 0:
         r.fail("radius_m", f"must be > 0, got {list(radius)!r}")
     spec = GeneratorSpec(
         n_static=r.integer(data, "static_threats", "", base.n_static, hi=MAX_THREATS),
         n_moving=r.integer(data, "moving_threats", "", base.n_moving, hi=MAX_THREATS),
         radius_range_m=radius,
-        threat_speed_mps=r.number(data, "threat_speed_mps", "", base.threat_speed_mps, lo=0),
+        threat_speed_mps=r.number(data, "threat_speed_mps", "", base.threat_speed_mps, lo=0, hi=MAX_SPEED_MPS),
         start_box_m=box("start_box", base.start_box_m),
         target_box_m=box("target_box", base.target_box_m),
         start_clearance_m=r.number(data, "start_clearance_m", "", base.start_clearance_m, lo=0),
