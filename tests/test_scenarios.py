@@ -235,7 +235,7 @@ GENERATOR = GeneratorSpec(
 
 
 @pytest.mark.parametrize("scenario", [FIXED, GENERATOR,
-                                      FixedMap((1.0, 2.0), (3.0, 4.0), name="bare")],
+                                      FixedMap((1.0, 2.0), (300.0, 400.0), name="bare")],
                          ids=["map", "generator", "bare-map"])
 def test_yaml_round_trip(scenario, tmp_path):
     path = tmp_path / "s.yaml"

@@ -66,7 +66,7 @@ def _build_parser() -> argparse.ArgumentParser:
     t.add_argument("--steps", type=int, default=None,
                    help="environment steps (default: the paper's budget); hppo and ppo round it up to whole "
                         "batches of num_envs x num_steps (32 x 128 = 4096 by default)")
-    t.add_argument("--seed", type=_seed, default=0,
+    t.add_argument("--seed", type=int, default=0,
                    help="seeds the networks, the sampling and the training layouts (default 0)")
     t.add_argument("--out", default=None, help="run folder (default runs/ALGO-SCENARIO-sSEED)")
     t.add_argument("--config", default=None, help="YAML or JSON file of TrainConfig settings")

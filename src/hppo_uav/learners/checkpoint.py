@@ -43,14 +43,15 @@ def save_pair(base: str | Path, tensors: dict[str, torch.Tensor], meta: dict[str
     Between the two renames the pending JSON describes the tensor file, and :func:`load_pair` reads it."""
     base = Path(base)
     st, js = base.with_suffix(".safetensors"), base.with_suffix(".json")
-    with atomic_path(st) as tmp_st:
-        save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp_st))
-        meta = dict(meta, format=FORMAT, tensors_sha256=_sha256(tmp_st), tensors_bytes=tmp_st.stat().st_size)
-        write_atomic(_pending(js), json.dumps(meta, indent=1, sort_keys=True) + "\n")
     try:
+        with atomic_path(st) as tmp_st:
+            save_file({k: v.contiguous() for k, v in tensors.items()}, str(tmp_st))
+            meta = dict(meta, format=FORMAT, tensors_sha256=_sha256(tmp_st), tensors_bytes=tmp_st.stat().st_size)
+            write_atomic(_pending(js), json.dumps(meta, indent=1, sort_keys=True) + "\n")
         os.replace(_pending(js), js)
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(js)) from None
+    except OSError as exc:  # named as the pair's file the user knows, not the pending one
+        name = str(js) if str(exc.filename or "").endswith(".pending") or exc.filename is None else exc.filename
+        raise OSError(exc.errno, exc.strerror, name) from None
 
 
 def _read_meta(js: Path) -> dict[str, Any]:
