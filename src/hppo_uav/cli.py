@@ -334,6 +334,10 @@ def _resolved_scenario(scenario: str) -> str:
 def _parse_value(text: str):
     import yaml
 
+    from hppo_uav.settings import bracket_depth
+
+    if bracket_depth(text) > 16:  # no setting nests deeper; deep text would only slow the parser down
+        return text
     try:
         return yaml.safe_load(text)
     except (yaml.YAMLError, RecursionError, ValueError):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 from typing import Any
 
 from hppo_uav.errors import UserError
@@ -19,7 +20,7 @@ def coerce(value: Any, default: Any, where: str) -> Any:
     if isinstance(default, bool):
         if isinstance(value, bool):
             return value
-        raise UserError(f"{where}: expected true or false, got {value!r}")
+        raise UserError(f"{where}: expected true or false, got {_show(value)}")
     if isinstance(default, (int, float)):
         return _number(value, where, whole=isinstance(default, int))
     if default is None:
@@ -35,17 +36,21 @@ def coerce(value: Any, default: Any, where: str) -> Any:
         return value
     if isinstance(default, tuple):
         if not isinstance(value, (list, tuple)):
-            raise UserError(f"{where}: expected a list, got {value!r}")
+            raise UserError(f"{where}: expected a list, got {_show(value)}")
         if default and all(isinstance(d, float) for d in default):
             return tuple(_number(v, f"{where}[{j}]", whole=False) for j, v in enumerate(value))
         return tuple(value)
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise UserError(f"{where}: expected text, got {value!r}")
+            raise UserError(f"{where}: expected text, got {_show(value)}")
         return value
     if isinstance(default, dict) and not isinstance(value, dict):
-        raise UserError(f"{where}: expected a mapping, got {value!r}")
+        raise UserError(f"{where}: expected a mapping, got {_show(value)}")
     return value
+
+
+def _show(value: Any) -> str:
+    return reprlib.repr(value)  # bounded: a value may be a huge (or, through a YAML alias, self-containing) tree
 
 
 def _number(value: Any, where: str, whole: bool) -> int | float:
@@ -53,14 +58,14 @@ def _number(value: Any, where: str, whole: bool) -> int | float:
         try:
             value = float(value.strip())
         except ValueError:
-            raise UserError(f"{where}: expected a number, got {value!r}") from None
+            raise UserError(f"{where}: expected a number, got {_show(value)}") from None
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise UserError(f"{where}: expected a number, got {value!r}")
+        raise UserError(f"{where}: expected a number, got {_show(value)}")
     if not math.isfinite(value):
-        raise UserError(f"{where}: expected a finite number, got {value!r}")
+        raise UserError(f"{where}: expected a finite number, got {_show(value)}")
     if whole:
         if float(value) != int(value):
-            raise UserError(f"{where}: expected a whole number, got {value!r}")
+            raise UserError(f"{where}: expected a whole number, got {_show(value)}")
         return int(value)
     return float(value)
 
@@ -87,3 +92,17 @@ def coerce_fields(cls: type, values: Any, where: str, skip: tuple[str, ...] = ()
             default = 0.0
         out[key] = coerce(value, default, f"{where}.{key}")
     return out
+
+
+def bracket_depth(text: str) -> int:
+    """The deepest nesting of YAML flow brackets in text (quotes and comments not told apart: an
+    upper bound). Readers refuse deep text before parsing: PyYAML slows down and finally overflows
+    the stack on it."""
+    depth = deepest = 0
+    for ch in text:
+        if ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+    return deepest

@@ -114,6 +114,8 @@ class SB3Config:
     def check(self) -> None:
         if self.seed < 0:
             raise UserError(f"seed must be >= 0, got {self.seed}")
+        if self.seed >= 2**32:
+            raise UserError(f"seed must be < 2**32, got {self.seed}")
         for name in ("total_steps", "num_envs", "batch_size", "buffer_size", "train_freq", "gradient_steps",
                      "n_steps", "n_epochs", "num_minibatches", "log_every_steps"):
             if int(getattr(self, name)) < 1:

@@ -94,6 +94,8 @@ class TrainConfig:
             raise UserError("env_id (a Gymnasium task) trains flat PPO only: use algo ppo")
         if self.seed < 0:
             raise UserError(f"seed must be >= 0, got {self.seed}")
+        if self.seed >= 2**32:
+            raise UserError(f"seed must be < 2**32, got {self.seed}")
         if not self.reward_scale > 0:
             raise UserError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.low_pretrain_steps < 0:

@@ -24,6 +24,7 @@ import yaml
 
 from hppo_uav.errors import UserError
 from hppo_uav.files import write_atomic
+from hppo_uav.settings import bracket_depth
 from hppo_uav.stats import wilson_interval
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import segment_min_distance, wrap_angle
@@ -108,6 +109,9 @@ MAX_GRID = 10_000
 MAX_SCENARIO_BYTES = 256 * 1024
 """Largest scenario file read. A map of 2 x MAX_THREATS threats written by ``scenario sample`` takes
 about 140 kB; the limit keeps parsing any file under a few seconds and its memory small."""
+MAX_NESTING = 64
+"""Deepest nesting of [ and { a scenario file may have (a scenario needs 3; deep nesting makes the
+YAML parser slow and ends in a RecursionError)."""
 MAX_ARENA_M = 100_000.0
 """Longest arena side (100 km): the path check's default 10 m grid then has at most MAX_GRID cells a side."""
 MAX_SPEED_MPS = 1000.0
@@ -500,7 +504,10 @@ def load_scenario(source: str | Path | Scenario) -> Scenario:
         raise UserError(f"scenario file {text}: {size:,} bytes, more than the {MAX_SCENARIO_BYTES:,} a scenario "
                         f"may take (at most {MAX_THREATS} threats of each kind)")
     try:
-        data = yaml.safe_load(path.read_text())
+        text_in = path.read_text()
+        if bracket_depth(text_in) > MAX_NESTING:
+            raise UserError(f"scenario file {text}: brackets nested more than {MAX_NESTING} deep: not a scenario")
+        data = yaml.safe_load(text_in)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
