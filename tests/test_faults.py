@@ -3,6 +3,7 @@ writers on one folder, a killed ``reproduce``. Nothing is lost and nothing half-
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -119,22 +120,47 @@ def test_kill_during_a_checkpoint_write_leaves_a_whole_pair(stage, survivor, tmp
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.json", "checkpoint.safetensors"]
 
 
-def _no_space(after: int):
-    """An os.fsync that reports a full disk from its ``after``-th call on."""
+def _no_space(after: int, only: str = ""):
+    """An os.fsync that reports a full disk from its ``after``-th call on (for files whose name
+    holds ``only``)."""
     real, calls = os.fsync, [0]
 
     def fsync(fd):
-        calls[0] += 1
-        if calls[0] > after:
-            raise OSError(errno.ENOSPC, "No space left on device")
+        if only in os.path.basename(os.readlink(f"/proc/self/fd/{fd}")):
+            calls[0] += 1
+            if calls[0] > after:
+                raise OSError(errno.ENOSPC, "No space left on device")
         return real(fd)
 
     return fsync
 
 
-def test_disk_full_on_a_checkpoint_is_one_line_and_keeps_the_last_one(tmp_path, capsys, monkeypatch):
+def _no_space_in_tensors(after: int):
+    """A safetensors writer that writes half of the file, then finds the disk full, from its
+    ``after``-th call on."""
+    from hppo_uav.learners import checkpoint
+
+    real, calls = checkpoint.save_file, [0]
+
+    def save_file(tensors, path):
+        calls[0] += 1
+        real(tensors, path)
+        if calls[0] > after:
+            with open(path, "r+b") as f:
+                f.truncate(os.path.getsize(path) // 2)
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    return checkpoint, "save_file", save_file
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="names an open file from /proc")
+@pytest.mark.parametrize("where", ["fsync", "write"])
+def test_disk_full_on_a_checkpoint_is_one_line_and_keeps_the_last_one(where, tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
-    monkeypatch.setattr(os, "fsync", _no_space(after=2))  # the first checkpoint (2 files) fits, the second not
+    if where == "fsync":
+        monkeypatch.setattr(os, "fsync", _no_space(after=2, only="checkpoint"))  # the first checkpoint fits
+    else:
+        monkeypatch.setattr(*_no_space_in_tensors(after=1))
     assert main(_train_cmd("ppo", out, 256 * 4)) == 2
     err = capsys.readouterr().err
     assert err.strip() in (f"hppo-uav: error: {out / name}: No space left on device"
@@ -145,6 +171,7 @@ def test_disk_full_on_a_checkpoint_is_one_line_and_keeps_the_last_one(tmp_path, 
     assert main(["train", "--resume", str(out), "--quiet"]) == 0  # space again: it goes on
 
 
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="names an open file from /proc")
 def test_disk_full_on_the_report_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
     out = tmp_path / "results"
     out.mkdir()
@@ -253,21 +280,36 @@ def _alive(pid: int) -> bool:
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="reads the process table from /proc")
 def test_reproduce_killed_with_sigkill_leaves_no_worker_running(tmp_path):
+    """The planner's runs are the slow ones (about a second per episode): a worker left behind
+    would go on for many seconds."""
     out = tmp_path / "results"
-    proc = _spawn(["reproduce", "--budget", "smoke", "--out", str(out), "--only", "hppo", "--workers", "2",
+    proc = _spawn(["reproduce", "--budget", "smoke", "--out", str(out), "--only", "planner", "--workers", "1",
                    "--quiet"])
     deadline = time.time() + 180
-    while not list((out / "runs").glob(f"*/{LOCK_NAME}")):  # a worker holds a run: training is under way
+    workers: list[int] = []
+    while not workers:
         assert proc.poll() is None, proc.stderr.read()
-        assert time.time() < deadline, "no run started"
+        assert time.time() < deadline, "no worker started"
         time.sleep(0.05)
-    workers = [pid for pid in _children(proc.pid) if "multiprocessing" in Path(f"/proc/{pid}/cmdline").read_text()]
-    assert workers
+        workers = [pid for pid in _children(proc.pid) if "spawn_main" in _cmdline(pid)]
+    time.sleep(3.0)  # imported, and planning its first scenarios
+    assert proc.poll() is None and all(_alive(pid) for pid in workers)
     proc.send_signal(signal.SIGKILL)
-    proc.communicate(timeout=60)
     t0 = time.time()
-    while any(_alive(pid) for pid in workers) and time.time() - t0 < 10:
+    proc.wait(timeout=60)  # not communicate(): a worker left running would hold the pipes open
+    while any(_alive(pid) for pid in workers) and time.time() - t0 < 20:
         time.sleep(0.05)
-    assert not any(_alive(pid) for pid in workers)
-    assert time.time() - t0 < 2.0, f"workers went on for {time.time() - t0:.1f} s after the kill"
-    assert all(holder_of(folder) is None for folder in (out / "runs").iterdir())
+    gone_after_s = time.time() - t0
+    for pid in workers:  # whatever the outcome, leave nothing running
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+    assert gone_after_s < 2.0, f"workers went on for {gone_after_s:.1f} s after the kill"
+    assert all(holder_of(folder) is None for folder in (out / "runs").iterdir()) if (out / "runs").exists() else True
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text()
+    except OSError:
+        return ""

@@ -352,10 +352,11 @@ def _train_config(args: argparse.Namespace):
     data: dict = {}
     if args.config is not None:
         path = Path(args.config)
+        size = path.stat().st_size if path.is_file() else 0
+        if size > CONFIG_MAX_BYTES:
+            raise UserError(f"--config {path}: {size:,} bytes, more than the {CONFIG_MAX_BYTES:,} a file of "
+                            "settings may take")
         try:
-            if path.stat().st_size > CONFIG_MAX_BYTES:
-                raise UserError(f"--config {path}: {path.stat().st_size:,} bytes, more than the "
-                                f"{CONFIG_MAX_BYTES:,} a file of settings may take")
             loaded = yaml.safe_load(path.read_text())
         except OSError as exc:
             raise UserError(f"--config {path}: {exc.strerror}") from None
@@ -368,7 +369,7 @@ def _train_config(args: argparse.Namespace):
         if not isinstance(loaded, dict):
             raise UserError(f"--config {path}: expected a mapping of settings")
         data = loaded
-    data.update(algo=args.algo, scenario=_resolved_scenario(args.scenario), seed=args.seed)
+    data.update(algo=args.algo, scenario=args.scenario, seed=args.seed)
     data["total_steps"] = args.steps if args.steps is not None else PAPER_BUDGETS.get(args.scenario, 300_000)
     for item in args.set:
         key, sep, value = item.partition("=")
@@ -381,6 +382,8 @@ def _train_config(args: argparse.Namespace):
             if not isinstance(node, dict):
                 raise UserError(f"--set {key}: {part} is not a group of settings")
         node[parts[-1]] = _parse_value(value)
+    if isinstance(data.get("scenario"), str):
+        data["scenario"] = _resolved_scenario(data["scenario"])
     if args.algo in SB3_ALGOS:
         from hppo_uav.learners.baselines import SB3Config
 

@@ -31,6 +31,7 @@ from gymnasium.vector import AutoresetMode
 
 from hppo_uav.envs.vector import ManeuverVectorEnv
 from hppo_uav.errors import UserError
+from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
@@ -255,7 +256,7 @@ class Trainer:
         saving a checkpoint if SIGINT/SIGTERM arrives, NonFiniteError (no checkpoint) on divergence."""
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
-        (self.out / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1) + "\n")
+        write_atomic(self.out / "config.json", json.dumps(cfg.to_dict(), indent=1) + "\n")
         # On resume TensorBoard hides the steps after the checkpoint's (its own point is kept).
         logger = MetricLogger(self.out, purge_step=self.global_step + 1 if self.iteration else None,
                               keep_iterations=self.iteration)
@@ -616,7 +617,7 @@ class MetricLogger:
             self.tb = None
 
     def _rewrite(self) -> None:
-        with open(self.path, "w", newline="") as f:
+        with atomic_path(self.path) as tmp, open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=self.fields)
             w.writeheader()
             w.writerows(self.rows)
