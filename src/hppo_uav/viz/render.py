@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -24,7 +25,6 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.transforms import ScaledTranslation
 from PIL import Image
 
-from hppo_uav.files import atomic_path
 from hppo_uav.world.flight import Flight
 
 __all__ = ["draw_flight", "frame_rgb", "save_gif", "save_png"]
@@ -240,10 +240,28 @@ def frame_rgb(flight: Flight, t: int | None = None, width_px: int = 640) -> np.n
 
 @contextlib.contextmanager
 def _atomic(path: str | os.PathLike[str]) -> Iterator[tuple[Path, IO[bytes]]]:
-    """Yield (final path, temp file in the same folder); on success the temp file replaces path."""
+    """Yield (final path, temp file in the same folder); on success the temp file replaces path.
+    (``hppo_uav.files.atomic_path`` is the project's writer; viz imports only the world, so the
+    pictures keep this copy.) An OSError names the picture, never the temporary file."""
     final = Path(path)
-    with atomic_path(final) as tmp, open(tmp, "wb") as fh:
-        yield final, fh
+    tmp = None
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            yield final, fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        mode = final.stat().st_mode & 0o777 if final.exists() else 0o644
+        os.chmod(tmp, mode)
+        os.replace(tmp, final)
+        tmp = None
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(final)) from None
+    finally:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
 
 
 def save_png(flight: Flight, path: str | os.PathLike[str], dpi: int = 120) -> Path:
