@@ -215,7 +215,9 @@ def test_two_trainings_started_on_one_folder(tmp_path):
     codes = sorted(code for code, _ in results)
     assert codes == [0, 2], results
     loser = next(err for code, err in results if code == 2)
-    assert "in use by another hppo-uav process" in loser and loser.count("\n") == 1
+    # Refused while the other trains, or (if it started late) because the other has finished there.
+    assert ("in use by another hppo-uav process" in loser or "holds a run already" in loser), loser
+    assert loser.count("\n") == 1
     winner_seed = 1 + [code for code, _ in results].index(0)
     assert json.loads((run / "config.json").read_text())["seed"] == winner_seed
     assert json.loads((run / "policy.json").read_text())["config"]["seed"] == winner_seed
