@@ -63,7 +63,19 @@ def policy_env(policy, scenario: str | None) -> ManeuverEnv:
     name = scenario or policy.scenario
     if name is None:
         raise UserError("the policy does not name its training scenario; pass --scenario")
-    env = ManeuverEnv(name, config=policy.world)
+    source = name
+    if scenario is None:
+        from pathlib import Path
+
+        from hppo_uav.world.scenario import PRESETS, scenario_from_dict
+
+        if name not in PRESETS and not Path(name).is_file():
+            kept = policy.meta.get("scenario_map")
+            if not isinstance(kept, dict):
+                raise UserError(f"the policy was trained on scenario file {name}, not found from {Path.cwd()}; "
+                                "pass --scenario")
+            source = scenario_from_dict(kept, where=f"the policy's copy of {name}", default_name=Path(name).stem)
+    env = ManeuverEnv(source, config=policy.world)
     arena = env.scenario.arena
     trained = policy.meta.get("arena_m")
     if trained is not None and [arena.length_m, arena.width_m] != list(trained):

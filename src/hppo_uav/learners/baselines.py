@@ -33,9 +33,12 @@ from hppo_uav.errors import UserError
 from hppo_uav.learners import SB3_ALGOS
 from hppo_uav.learners.checkpoint import save_pair
 from hppo_uav.learners.ppo import NonFiniteError
-from hppo_uav.learners.train import MetricLogger, _coerce, git_commit
+from hppo_uav.learners.train import MetricLogger, git_commit
+from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads
+from hppo_uav.world.config import world_overrides
 from hppo_uav.world.physics import EVENT_NAMES
+from hppo_uav.world.scenario import PRESETS, scenario_to_dict
 
 
 @dataclass
@@ -104,11 +107,15 @@ class SB3Config:
         if unknown:
             raise UserError(f"{where}: unknown setting {unknown[0]!r} for {algo} (known: {', '.join(sorted(fields))})")
         values = {name: _coerce(value, getattr(base, name), f"{where}.{name}") for name, value in data.items()}
+        if "world" in values:
+            values["world"] = world_overrides(values["world"], f"{where}.world")
         return dataclasses.replace(base, **values)
 
     def check(self) -> None:
         if self.seed < 0:
             raise UserError(f"seed must be >= 0, got {self.seed}")
+        if self.seed >= 2**32:
+            raise UserError(f"seed must be < 2**32, got {self.seed}")
         for name in ("total_steps", "num_envs", "batch_size", "buffer_size", "train_freq", "gradient_steps",
                      "n_steps", "n_epochs", "num_minibatches", "log_every_steps"):
             if int(getattr(self, name)) < 1:
@@ -207,6 +214,8 @@ def export_policy(base: Path, cfg: SB3Config, model, env, venv, global_step: int
             "commit": git_commit(), "world": dataclasses.asdict(venv.config),
             "arena_m": [arena.length_m, arena.width_m], "scenario": cfg.scenario, "scenario_name": venv.scenario.name,
             "actor": {"activation": "relu", "norm_obs": True, "squash": squash}}
+    if cfg.scenario not in PRESETS:  # the map itself, for evaluation where the file is not
+        meta["scenario_map"] = scenario_to_dict(venv.scenario)
     save_pair(base, tensors, meta)
 
 
