@@ -164,7 +164,10 @@ class ActorCritic(nn.Module):
         return self.obs_rms(obs) if self.norm_obs else obs
 
     def mean_and_log_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        out = self.actor(x)
+        return self.policy_head(self.actor(x))
+
+    def policy_head(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The Gaussian's mean and log standard deviation from the actor network's output."""
         if self.state_independent:
             return out, self.log_std.expand_as(out)
         mean, log_std = out.split(self.act_dim, dim=-1)
@@ -172,11 +175,80 @@ class ActorCritic(nn.Module):
 
     def dist(self, x: torch.Tensor) -> torch.distributions.Normal:
         mean, log_std = self.mean_and_log_std(x)
-        return torch.distributions.Normal(mean, log_std.exp())
+        return torch.distributions.Normal(mean, log_std.exp(), validate_args=False)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x).squeeze(-1)
 
+
+
+class MLPPass:
+    """Forward and backward of one :func:`mlp` in buffers allocated once, outside autograd.
+
+    The same torch kernels as autograd runs for ``nn.Sequential`` (``addmm`` forward; ``mm`` for
+    the weight and input gradients, a column sum for the bias, ``threshold_backward`` /
+    ``tanh_backward`` through the activation), so the gradients are bit for bit autograd's. What
+    it saves is the rest: a fresh allocation of every activation and gradient at each minibatch
+    (for 1,024 x 256 floats glibc maps fresh pages, which costs more than the ReLU itself),
+    autograd's graph, and out-of-place activations. ``forward`` keeps the activations of its last
+    call for ``backward``, which writes each parameter's ``.grad``.
+    """
+
+    def __init__(self, net: nn.Sequential, activation: str) -> None:
+        self.layers = [m for m in net if isinstance(m, nn.Linear)]
+        self.tanh = activation == "tanh"
+        self.rows = 0
+        self.h: list[torch.Tensor] = []
+        """Each layer's output (after the activation, but for the last layer)."""
+        self.g: list[torch.Tensor] = []
+        """The loss gradient at each hidden layer's output."""
+        self.grads: list[tuple[torch.Tensor, torch.Tensor]] = []
+        self.x = torch.empty(0)
+
+    def _buffers(self, rows: int) -> None:
+        if rows > self.rows:
+            self.rows = rows
+            self.h = [torch.empty(rows, m.out_features) for m in self.layers]
+            self.g = [torch.empty(rows, m.out_features) for m in self.layers[:-1]]
+
+    @torch.no_grad()
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The network's output for x (rows, inputs); a view of a buffer, valid until the next call."""
+        rows = x.shape[0]
+        self._buffers(rows)
+        self.x = x
+        h = x
+        last = len(self.layers) - 1
+        for j, m in enumerate(self.layers):
+            out = self.h[j][:rows]
+            torch.addmm(m.bias, h, m.weight.t(), out=out)
+            if j < last:
+                out.tanh_() if self.tanh else out.relu_()
+            h = out
+        return h
+
+    @torch.no_grad()
+    def backward(self, grad_out: torch.Tensor) -> None:
+        """Set each parameter's ``.grad`` from the loss gradient at the output of the last forward."""
+        rows = grad_out.shape[0]
+        if not self.grads:
+            self.grads = [(torch.empty_like(m.weight), torch.empty_like(m.bias)) for m in self.layers]
+        g = grad_out
+        for j in range(len(self.layers) - 1, -1, -1):
+            m = self.layers[j]
+            gw, gb = self.grads[j]
+            h_in = self.x if j == 0 else self.h[j - 1][:rows]
+            torch.mm(g.t(), h_in, out=gw)
+            torch.sum(g, 0, out=gb)
+            m.weight.grad, m.bias.grad = gw, gb
+            if j > 0:
+                g_in = self.g[j - 1][:rows]
+                torch.mm(g, m.weight, out=g_in)
+                if self.tanh:
+                    torch.ops.aten.tanh_backward.grad_input(g_in, h_in, grad_input=g_in)
+                else:
+                    torch.ops.aten.threshold_backward.grad_input(g_in, h_in, 0, grad_input=g_in)
+                g = g_in
 
 @dataclass
 class Buffer:
@@ -274,28 +346,41 @@ class PPO:
         # The fused kernel is bit-for-bit deterministic on CPU and ~30 % faster than the default here.
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=True)
         self.buffer = Buffer(capacity, num_envs, obs_dim, act_dim)
+        act = cfg.activation
+        self._act_actor, self._act_critic = MLPPass(self.model.actor, act), MLPPass(self.model.critic, act)
+        """Forward passes of the rollout (buffers of one batch of envs)."""
+        self._train_actor, self._train_critic = MLPPass(self.model.actor, act), MLPPass(self.model.critic, act)
+        """Forward and backward passes of the update (buffers of one minibatch)."""
 
     # -- collection ------------------------------------------------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray, update_stats: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sample actions for a batch of raw observations. Returns (normalised obs, actions,
-        log-probabilities, values); the normalised obs is what the buffer stores."""
+        log-probabilities, values); the normalised obs is what the buffer stores.
+
+        Inference mode and the preallocated :class:`MLPPass` keep autograd and allocations out of
+        the rollout; the numbers are those of ``model.dist(x).sample()`` and ``model.value(x)``."""
+        model = self.model
         x = torch.as_tensor(obs, dtype=torch.float32)
         if update_stats and self.cfg.norm_obs:
-            self.model.obs_rms.update(x)
-        xn = self.model.normalize(x)
-        dist = self.model.dist(xn)
+            model.obs_rms.update(x)
+        xn = model.normalize(x)
+        dist = self._dist(self._act_actor.forward(xn))
         action = dist.sample()
         logp = dist.log_prob(action).sum(-1)
-        value = self.model.value(xn)
+        value = self._act_critic.forward(xn)[:, 0].clone()
         return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def value(self, obs: np.ndarray) -> np.ndarray:
         if len(obs) == 0:
             return np.zeros(0, np.float32)
         xn = self.model.normalize(torch.as_tensor(obs, dtype=torch.float32))
-        return self.model.value(xn).numpy()
+        return self._act_critic.forward(xn)[:, 0].clone().numpy()
+
+    def _dist(self, actor_out: torch.Tensor) -> torch.distributions.Normal:
+        mean, log_std = self.model.policy_head(actor_out)
+        return torch.distributions.Normal(mean, log_std.exp(), validate_args=False)
 
     # -- learning --------------------------------------------------------------------------------
     def set_lr_fraction(self, frac: float) -> None:
@@ -306,7 +391,12 @@ class PPO:
     def update(self, bootstrap_values: np.ndarray, generator: torch.Generator,
                keep_open: np.ndarray | None = None) -> dict[str, float]:
         """PPO update on the closed cells of the buffer, then clear it (keeping the open cells of
-        ``keep_open``). Returns CleanRL's metrics."""
+        ``keep_open``). Returns CleanRL's metrics.
+
+        Each epoch gathers its shuffled copy of the rollout once, so a minibatch is a slice. The
+        two networks run forward and backward in :class:`MLPPass`; autograd differentiates only
+        the loss with respect to their outputs (and the log-std). The arithmetic is the plain
+        autograd update's, bit for bit (``tests/test_engine.py``)."""
         cfg, buf = self.cfg, self.buffer
         adv, ret = buf.advantages(bootstrap_values, cfg.gae_lambda)
         mask = buf.valid_mask()
@@ -321,41 +411,51 @@ class PPO:
         b_ret = torch.as_tensor(ret[mask])
         b_val = torch.as_tensor(buf.values[mask])
         _check_finite(f"{self.name}rollout returns", b_ret)
+        columns = (b_obs, b_act, b_logp, b_adv, b_ret, b_val)
+        shuffled = tuple(torch.empty_like(c) for c in columns)
         mb_size = max(1, math.ceil(n / cfg.num_minibatches))
         clipfracs, approx_kl, old_approx_kl = [], torch.tensor(0.0), torch.tensor(0.0)
         pg_loss = v_loss = entropy = torch.tensor(0.0)
+        params = list(self.model.parameters())
+        actor, critic = self._train_actor, self._train_critic
         for _epoch in range(cfg.update_epochs):
             perm = torch.randperm(n, generator=generator)
+            for column, out in zip(columns, shuffled, strict=True):
+                torch.index_select(column, 0, perm, out=out)
             for start in range(0, n, mb_size):
-                mb = perm[start:start + mb_size]
-                dist = self.model.dist(b_obs[mb])
-                new_logp = dist.log_prob(b_act[mb]).sum(-1)
+                mb_obs, mb_act, mb_logp, mb_adv, mb_ret, mb_val = (c[start:start + mb_size] for c in shuffled)
+                actor_out = actor.forward(mb_obs).detach().requires_grad_()
+                critic_out = critic.forward(mb_obs).detach().requires_grad_()
+                dist = self._dist(actor_out)
+                new_logp = dist.log_prob(mb_act).sum(-1)
                 entropy = dist.entropy().sum(-1).mean()
-                new_value = self.model.value(b_obs[mb])
-                log_ratio = new_logp - b_logp[mb]
+                new_value = critic_out.squeeze(-1)
+                log_ratio = new_logp - mb_logp
                 ratio = log_ratio.exp()
                 with torch.no_grad():
                     old_approx_kl = (-log_ratio).mean()
                     approx_kl = ((ratio - 1) - log_ratio).mean()
                     clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
-                mb_adv = b_adv[mb]
-                if cfg.norm_adv and len(mb) > 1:
+                if cfg.norm_adv and len(mb_adv) > 1:
                     mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
                 pg_loss = torch.max(-mb_adv * ratio,
                                     -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
                 if cfg.clip_vloss:
-                    v_clipped = b_val[mb] + (new_value - b_val[mb]).clamp(-cfg.clip_coef, cfg.clip_coef)
-                    v_loss = 0.5 * torch.max((new_value - b_ret[mb]).square(),
-                                             (v_clipped - b_ret[mb]).square()).mean()
+                    v_clipped = mb_val + (new_value - mb_val).clamp(-cfg.clip_coef, cfg.clip_coef)
+                    v_loss = 0.5 * torch.max((new_value - mb_ret).square(), (v_clipped - mb_ret).square()).mean()
                 else:
-                    v_loss = 0.5 * (new_value - b_ret[mb]).square().mean()
+                    v_loss = 0.5 * (new_value - mb_ret).square().mean()
                 loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-                for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
-                    _check_finite(f"{self.name}losses/{label}", value)
+                if not torch.isfinite(loss):  # then one of its terms is: name the first
+                    for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
+                        _check_finite(f"{self.name}losses/{label}", value)
+                    _check_finite(f"{self.name}loss", loss)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
+                actor.backward(actor_out.grad)
+                critic.backward(critic_out.grad)
                 if cfg.max_grad_norm > 0:
-                    norm = nn.utils.clip_grad_norm_(self.model.parameters(), cfg.max_grad_norm, foreach=True)
+                    norm = nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
                     _check_finite(f"{self.name}gradient norm", norm)
                 self.optimizer.step()
             if cfg.target_kl is not None and approx_kl.item() > cfg.target_kl:
