@@ -1,16 +1,28 @@
-"""Training throughput and decision latency, side by side in one run.
+"""Training throughput against Stable-Baselines3, the update against the matmul limit, decision latency.
 
-    python benchmarks/bench_train.py [--iterations 6] [--scenario paper-15] [--json]
+    python benchmarks/bench_train.py [--rounds 5] [--iterations 3] [--scenario paper-15] [--json OUT.json]
 
-1. Our flat PPO and H-PPO (default TrainConfig: the paper's 3 x 256 low level, 3 x 64 high level)
-   on the batched world: env-steps/s per iteration, median after one warm-up iteration.
-2. Stable-Baselines3 PPO with the same hyperparameters (rollout 256 steps per env, minibatch of the
-   same size, same epochs, 3 x 256 ReLU actor and critic, same learning rate, clip and GAE) on 8
-   single environments in a DummyVecEnv: env-steps/s per rollout-and-update cycle, median.
-3. Decision latency of one UAV (batch 1) with the trained-policy controller (numpy forward pass):
-   median of 20,000 calls, flat and hierarchical, and a bare numpy 3 x 256 forward pass for scale.
+Contenders, all with the default TrainConfig's settings on paper-15: 32 envs x 128 steps per
+iteration, 4 epochs x 4 minibatches of 1,024, 3 x 256 ReLU actor and critic, the same learning rate,
+clip (policy and value), GAE, gradient clipping, observation normalisation:
 
-Quote ratios and medians: the machine is shared and noisy.
+1. our flat PPO and our H-PPO (3 x 256 low level plus the 3 x 64 high level), through
+   ``Trainer.run``;
+2. SB3 PPO on the same batched world, ``hppo_uav.make_sb3_vec_env(32)`` (observations normalised by
+   SB3's ``VecNormalize``, as ours are by the learner);
+3. SB3 PPO on a ``DummyVecEnv`` of 32 single ``gymnasium.make`` envs (the usual SB3 set-up), as a
+   second comparison.
+
+The machine may be shared, so the contenders alternate: each round runs every contender for
+``--iterations`` iterations (its first iteration a warm-up), and each round also times a
+1024 x 256 x 256 fp32 matmul on the run's torch threads. Reported: medians over all measured
+iterations, the ratios to SB3 on the batched world (median over rounds of the per-round ratio),
+each phase's share of an iteration (collection, update, other: logging, learning-rate schedule,
+checkpoints), and the update's matmul work (forward and backward of the networks' linear layers)
+per second as a share of the matmul rate of the same rounds.
+
+Last, the decision latency of one UAV (batch 1) with the trained-policy controller (numpy forward
+pass), median of 20,000 calls, flat and hierarchical, and a bare numpy 3 x 256 forward pass.
 """
 
 from __future__ import annotations
@@ -30,47 +42,134 @@ from hppo_uav.learners.policy import TrainedPolicy
 from hppo_uav.learners.train import TrainConfig, Trainer
 
 
-def ours(algo: str, scenario: str, iterations: int) -> tuple[float, TrainConfig, str]:
-    cfg = TrainConfig(algo=algo, scenario=scenario, seed=0)
-    cfg.total_steps = cfg.batch_steps * iterations
-    out = tempfile.mkdtemp(prefix=f"bench-{algo}-")
-    sps: list[float] = []
-    Trainer(cfg, out).run(lambda step, row: sps.append(row["charts/SPS"]))
-    return statistics.median(sps[1:]), cfg, out
+class PhaseTimedTrainer(Trainer):
+    """The trainer with the wall time of each collection and each update recorded."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.collect_s: list[float] = []
+        self.update_s: list[float] = []
+
+    def _timed(self, store: list[float], fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        store.append(time.perf_counter() - t0)
+        return out
+
+    def _collect_flat(self) -> dict:
+        return self._timed(self.collect_s, super()._collect_flat)
+
+    def _collect_hier(self) -> dict:
+        return self._timed(self.collect_s, super()._collect_hier)
+
+    def _update(self, stats: dict) -> dict[str, float]:
+        return self._timed(self.update_s, super()._update, stats)
 
 
-def sb3(cfg: TrainConfig, scenario: str, cycles: int) -> float:
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv
+def mlp_flops_per_sample(n_in: int, hidden: tuple[int, ...], n_out: int) -> float:
+    """Matmul FLOPs of one sample through an MLP, forward and backward (weight and input
+    gradients; the first layer needs no input gradient)."""
+    widths = [n_in, *hidden, n_out]
+    macs = [a * b for a, b in zip(widths[:-1], widths[1:], strict=True)]
+    return 2.0 * (sum(macs) + sum(macs) + sum(macs[1:]))
 
-    n_envs = 8
-    venv = DummyVecEnv([lambda: gym.make(hppo_uav.ENV_ID, scenario=scenario) for _ in range(n_envs)])
-    low = cfg.low
-    batch = cfg.batch_steps // low.num_minibatches  # the same minibatch size as ours
-    model = PPO("MlpPolicy", venv, n_steps=cfg.num_steps, batch_size=batch, n_epochs=low.update_epochs,
-                learning_rate=low.learning_rate, gamma=low.gamma, gae_lambda=low.gae_lambda, clip_range=low.clip_coef,
-                ent_coef=low.ent_coef, vf_coef=low.vf_coef, max_grad_norm=low.max_grad_norm, seed=0, device="cpu",
-                policy_kwargs={"net_arch": {"pi": list(low.hidden), "vf": list(low.hidden)},
-                               "activation_fn": torch.nn.ReLU}, verbose=0)
 
-    class Timer(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.marks: list[float] = []
+def update_flops(trainer: Trainer) -> float:
+    """Matmul FLOPs of one flat-PPO update (every epoch runs, target_kl is off by default)."""
+    low, cfg = trainer.low, trainer.cfg.low
+    per_sample = sum(mlp_flops_per_sample(net[0].in_features, cfg.hidden, net[-1].out_features)
+                     for net in (low.model.actor, low.model.critic))
+    return per_sample * trainer.cfg.batch_steps * cfg.update_epochs
 
-        def _on_rollout_start(self) -> None:
-            self.marks.append(time.perf_counter())
 
-        def _on_step(self) -> bool:
-            return True
+class Ours:
+    def __init__(self, algo: str, scenario: str) -> None:
+        self.algo, self.scenario = algo, scenario
+        self.sps: list[float] = []
+        self.shares: list[tuple[float, float, float]] = []
+        self.update_s: list[float] = []
+        self.flops = 0.0
+        self.run_dir = ""
 
-    timer = Timer()
-    steps = n_envs * cfg.num_steps
-    model.learn(total_timesteps=steps * (cycles + 1), callback=timer)
-    timer.marks.append(time.perf_counter())
-    cycle_s = np.diff(timer.marks)[1:]
-    return statistics.median(steps / cycle_s)
+    def run(self, iterations: int) -> None:
+        cfg = TrainConfig(algo=self.algo, scenario=self.scenario, seed=0)
+        cfg.total_steps = cfg.batch_steps * iterations
+        cfg.checkpoint_every = iterations  # one checkpoint, after the timed iterations
+        self.run_dir = tempfile.mkdtemp(prefix=f"bench-{self.algo}-")
+        trainer = PhaseTimedTrainer(cfg, self.run_dir)
+        self.flops = update_flops(trainer)
+        marks: list[float] = []
+        trainer.run(lambda step, row: marks.append(time.perf_counter()))
+        for j in range(1, iterations):
+            # From one iteration's end to the next: the whole loop, logging and checkpoints included.
+            total = marks[j] - marks[j - 1]
+            c, u = trainer.collect_s[j], trainer.update_s[j]
+            self.sps.append(cfg.batch_steps / total)
+            self.update_s.append(u)
+            self.shares.append((c / total, u / total, max(0.0, 1.0 - (c + u) / total)))
+
+
+class SB3:
+    def __init__(self, batched: bool, scenario: str) -> None:
+        self.batched, self.scenario = batched, scenario
+        self.sps: list[float] = []
+        self.shares: list[tuple[float, float, float]] = []
+
+    def run(self, iterations: int) -> None:
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.callbacks import BaseCallback
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+        cfg = TrainConfig()
+        low = cfg.low
+        if self.batched:
+            venv = hppo_uav.make_sb3_vec_env(cfg.num_envs, self.scenario)
+        else:
+            venv = DummyVecEnv([lambda: gym.make(hppo_uav.ENV_ID, scenario=self.scenario)] * cfg.num_envs)
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=low.gamma)
+        model = PPO("MlpPolicy", venv, n_steps=cfg.num_steps, batch_size=cfg.batch_steps // low.num_minibatches,
+                    n_epochs=low.update_epochs, learning_rate=low.learning_rate, gamma=low.gamma,
+                    gae_lambda=low.gae_lambda, clip_range=low.clip_coef, clip_range_vf=low.clip_coef,
+                    ent_coef=low.ent_coef, vf_coef=low.vf_coef, max_grad_norm=low.max_grad_norm, seed=0,
+                    device="cpu", policy_kwargs={"net_arch": {"pi": list(low.hidden), "vf": list(low.hidden)},
+                                                 "activation_fn": torch.nn.ReLU}, verbose=0)
+
+        class Marks(BaseCallback):
+            def __init__(self) -> None:
+                super().__init__()
+                self.starts: list[float] = []
+                self.ends: list[float] = []
+
+            def _on_rollout_start(self) -> None:
+                self.starts.append(time.perf_counter())
+
+            def _on_rollout_end(self) -> None:
+                self.ends.append(time.perf_counter())
+
+            def _on_step(self) -> bool:
+                return True
+
+        marks = Marks()
+        model.learn(total_timesteps=cfg.batch_steps * iterations, callback=marks)
+        marks.starts.append(time.perf_counter())
+        for j in range(1, iterations):
+            total = marks.starts[j + 1] - marks.starts[j]
+            collect = marks.ends[j] - marks.starts[j]
+            self.sps.append(cfg.batch_steps / total)
+            self.shares.append((collect / total, 1.0 - collect / total, 0.0))
+        venv.close()
+
+
+def matmul_gflops(repeats: int = 50) -> float:
+    """Median fp32 rate of a 1024 x 256 x 256 matmul on the current torch threads."""
+    a, b = torch.randn(1024, 256), torch.randn(256, 256)
+    a @ b
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        a @ b
+        times.append(time.perf_counter() - t0)
+    return 2 * 1024 * 256 * 256 / statistics.median(times) / 1e9
 
 
 def latency(run_dir: str, scenario: str, calls: int = 20_000) -> float:
@@ -103,34 +202,82 @@ def numpy_forward_us(calls: int = 20_000) -> float:
     return float(np.median(times) * 1e6)
 
 
+def _median_shares(shares: list[tuple[float, float, float]]) -> list[float]:
+    return [statistics.median(s[k] for s in shares) for k in range(3)]
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--iterations", type=int, default=6, help="training iterations per learner (default 6)")
+    p.add_argument("--rounds", type=int, default=5, help="rounds of alternation (default 5)")
+    p.add_argument("--iterations", type=int, default=3,
+                   help="iterations per contender per round, the first a warm-up (default 3)")
     p.add_argument("--scenario", default="paper-15")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args()
-    ppo_sps, cfg, ppo_dir = ours("ppo", args.scenario, args.iterations)
-    hppo_sps, _, hppo_dir = ours("hppo", args.scenario, args.iterations)
-    sb3_sps = sb3(cfg, args.scenario, max(2, args.iterations // 2))
+    if args.iterations < 2:
+        p.error("--iterations must be >= 2 (the first of each round is a warm-up)")
+    contenders = {
+        "ours_ppo": Ours("ppo", args.scenario),
+        "ours_hppo": Ours("hppo", args.scenario),
+        "sb3_batched": SB3(True, args.scenario),
+        "sb3_dummyvec": SB3(False, args.scenario),
+    }
+    matmul: list[float] = []
+    per_round: dict[str, list[float]] = {name: [] for name in contenders}
+    for _ in range(args.rounds):
+        matmul.append(matmul_gflops())
+        for name, contender in contenders.items():
+            before = len(contender.sps)
+            contender.run(args.iterations)
+            per_round[name].append(statistics.median(contender.sps[before:]))
+    sps = {name: statistics.median(c.sps) for name, c in contenders.items()}
+    ratio = {name: statistics.median(a / b for a, b in zip(per_round[name], per_round["sb3_batched"], strict=True))
+             for name in contenders}
+    shares = {name: _median_shares(c.shares) for name, c in contenders.items()}
+    ppo = contenders["ours_ppo"]
+    assert isinstance(ppo, Ours)
+    matmul_rate = statistics.median(matmul)
+    update_rate = ppo.flops / statistics.median(ppo.update_s) / 1e9
+    hppo_dir = contenders["ours_hppo"].run_dir  # type: ignore[attr-defined]
     res = {
         "scenario": args.scenario,
         "torch_threads": torch.get_num_threads(),
-        "ours_ppo_sps": ppo_sps,
-        "ours_hppo_sps": hppo_sps,
-        "sb3_ppo_dummyvec8_sps": sb3_sps,
-        "ratio_ppo_vs_sb3": ppo_sps / sb3_sps,
-        "ratio_hppo_vs_sb3": hppo_sps / sb3_sps,
-        "decision_us_ppo": latency(ppo_dir, args.scenario),
+        "rounds": args.rounds,
+        "measured_iterations": len(ppo.sps),
+        "sps": sps,
+        "sps_per_round": per_round,
+        "ratio_vs_sb3_batched": ratio,
+        "phase_shares_collect_update_other": shares,
+        "matmul_gflops": matmul_rate,
+        "matmul_gflops_per_round": matmul,
+        "ppo_update_gflops": update_rate,
+        "ppo_update_share_of_matmul": update_rate / matmul_rate,
+        "hppo_cost_over_ppo": sps["ours_ppo"] / sps["ours_hppo"] - 1.0,
+        "decision_us_ppo": latency(ppo.run_dir, args.scenario),
         "decision_us_hppo": latency(hppo_dir, args.scenario),
         "numpy_3x256_forward_us": numpy_forward_us(),
     }
     if args.json:
-        print(json.dumps(res, indent=2))
-        return
-    print(f"training throughput on {args.scenario} (env-steps/s, median of {args.iterations - 1} iterations):")
-    print(f"  ours, flat PPO 3x256          {ppo_sps:10,.0f}   {res['ratio_ppo_vs_sb3']:.1f}x SB3")
-    print(f"  ours, H-PPO 3x256 + 3x64      {hppo_sps:10,.0f}   {res['ratio_hppo_vs_sb3']:.1f}x SB3")
-    print(f"  SB3 PPO, DummyVecEnv of 8     {sb3_sps:10,.0f}")
+        with open(args.json, "w") as f:
+            json.dump(res, f, indent=2)
+    labels = {
+        "ours_ppo": "ours, flat PPO 3x256",
+        "ours_hppo": "ours, H-PPO 3x256 + 3x64",
+        "sb3_batched": "SB3 PPO, make_sb3_vec_env(32)",
+        "sb3_dummyvec": "SB3 PPO, DummyVecEnv of 32",
+    }
+    print(f"training on {args.scenario}, {args.rounds} alternating rounds, {len(ppo.sps)} measured iterations each, "
+          f"{res['torch_threads']} torch threads")
+    print("| | env-steps/s (median) | vs SB3 on make_sb3_vec_env | collection | update | other |")
+    print("|---|---|---|---|---|---|")
+    for name, label in labels.items():
+        c, u, o = shares[name]
+        print(f"| {label} | {sps[name]:,.0f} | {ratio[name]:.2f}x | {c:.0%} | {u:.0%} | {o:.0%} |")
+    print(f"H-PPO's extra cost over flat PPO: {res['hppo_cost_over_ppo']:+.0%}")
+    print(f"fp32 matmul 1024x256x256: {matmul_rate:.0f} GFLOP/s (median of rounds: "
+          f"{', '.join(f'{m:.0f}' for m in matmul)})")
+    print(f"flat PPO update: {update_rate:.0f} GFLOP/s of matmul work = {res['ppo_update_share_of_matmul']:.0%} "
+          "of the matmul rate")
     print("decision latency, one UAV (median us per call):")
     print(f"  flat PPO policy   {res['decision_us_ppo']:6.1f}")
     print(f"  H-PPO policy      {res['decision_us_hppo']:6.1f}")

@@ -7,6 +7,9 @@ cores would otherwise keep four threads busy and each run slower (``benchmarks/b
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 def limit_threads(n: int) -> None:
     """Set torch's intra-op threads to ``n`` and numba's to ``min(n, cores)``."""
@@ -15,3 +18,23 @@ def limit_threads(n: int) -> None:
 
     torch.set_num_threads(n)
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run the block with ``n`` torch intra-op threads (``n`` <= 0: leave them as they are).
+
+    The rollout's forward passes are a batch of one row per env: on one thread they cost about as
+    much as on two, and they never stall at a barrier waiting for a core that another process holds
+    (``benchmarks/bench_train.py``). Same results: each row of a matrix product is computed alike on
+    any number of threads here (``tests/test_engine.py``)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if n > 0 and n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if torch.get_num_threads() != before:
+            torch.set_num_threads(before)

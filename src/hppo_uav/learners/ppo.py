@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh}
+_LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 
 @dataclass
@@ -111,14 +112,17 @@ class RunningMeanStd(nn.Module):
         n = x.shape[0]
         if n == 0:
             return
-        b_mean = x.mean(0)
-        b_var = x.var(0, unbiased=False)
-        delta = b_mean - self.mean
-        total = self.count + n
-        self.mean += delta * n / total
-        m2 = self.var * self.count + b_var * n + delta.square() * self.count * n / total
-        self.var.copy_(m2 / total)
-        self.count.copy_(total)
+        b_mean = x.mean(0).numpy()
+        b_var = x.var(0, unbiased=False).numpy()
+        # The rest is elementwise float64 arithmetic on a few numbers: numpy rounds it as torch
+        # does and costs a fraction of torch's per-call overhead (this runs at every rollout step).
+        mean, var, count = self.mean.numpy(), self.var.numpy(), float(self.count)
+        delta = b_mean - mean
+        total = count + n
+        mean += delta * n / total
+        m2 = var * count + b_var * n + np.square(delta) * count * n / total
+        var[:] = m2 / total
+        self.count.fill_(total)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = (x - self.mean.float()) / torch.sqrt(self.var.float() + 1e-8)
@@ -196,6 +200,8 @@ class MLPPass:
 
     def __init__(self, net: nn.Sequential, activation: str) -> None:
         self.layers = [m for m in net if isinstance(m, nn.Linear)]
+        self.params = [(m.bias, m.weight.t()) for m in self.layers]
+        """Each layer's bias and transposed weight (views: the optimiser updates them in place)."""
         self.tanh = activation == "tanh"
         self.rows = 0
         self.h: list[torch.Tensor] = []
@@ -219,9 +225,9 @@ class MLPPass:
         self.x = x
         h = x
         last = len(self.layers) - 1
-        for j, m in enumerate(self.layers):
-            out = self.h[j][:rows]
-            torch.addmm(m.bias, h, m.weight.t(), out=out)
+        for j, (bias, weight_t) in enumerate(self.params):
+            out = self.h[j] if rows == self.rows else self.h[j][:rows]
+            torch.addmm(bias, h, weight_t, out=out)
             if j < last:
                 out.tanh_() if self.tanh else out.relu_()
             h = out
@@ -365,9 +371,7 @@ class PPO:
         if update_stats and self.cfg.norm_obs:
             model.obs_rms.update(x)
         xn = model.normalize(x)
-        dist = self._dist(self._act_actor.forward(xn))
-        action = dist.sample()
-        logp = dist.log_prob(action).sum(-1)
+        action, logp = self._sample(self._act_actor.forward(xn))
         value = self._act_critic.forward(xn)[:, 0].clone()
         return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
 
@@ -381,6 +385,15 @@ class PPO:
     def _dist(self, actor_out: torch.Tensor) -> torch.distributions.Normal:
         mean, log_std = self.model.policy_head(actor_out)
         return torch.distributions.Normal(mean, log_std.exp(), validate_args=False)
+
+    def _sample(self, actor_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions and their log-probabilities: ``Normal.sample`` and ``Normal.log_prob`` written
+        out, the same operations in the same order, without the distribution object's overhead."""
+        mean, log_std = self.model.policy_head(actor_out)
+        std = log_std.exp()
+        action = torch.normal(mean, std)
+        logp = -((action - mean) ** 2) / (2 * std**2) - std.log() - _LOG_SQRT_2PI
+        return action, logp.sum(-1)
 
     # -- learning --------------------------------------------------------------------------------
     def set_lr_fraction(self, frac: float) -> None:

@@ -35,7 +35,7 @@ from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
-from hppo_uav.threads import limit_threads
+from hppo_uav.threads import limit_threads, torch_threads
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
 
 
@@ -83,6 +83,9 @@ class TrainConfig:
     """Write a checkpoint every this many iterations (and on SIGINT / SIGTERM, and at the end)."""
     torch_threads: int = 0
     """Threads of torch and of the world's numba kernels (hppo_uav.threads.limit_threads; 0: their defaults)."""
+    rollout_threads: int = 1
+    """Torch threads while collecting (0: as torch_threads). One row per env is a small batch: one
+    thread is about as fast as two and never waits for a core another process holds."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -95,6 +98,8 @@ class TrainConfig:
             raise UserError(f"reward_scale must be > 0, got {self.reward_scale}")
         if self.low_pretrain_steps < 0:
             raise UserError(f"low_pretrain_steps must be >= 0, got {self.low_pretrain_steps}")
+        if self.rollout_threads < 0:
+            raise UserError(f"rollout_threads must be >= 0, got {self.rollout_threads}")
         for name in ("total_steps", "num_envs", "num_steps", "checkpoint_every"):
             if int(getattr(self, name)) < 1:
                 raise UserError(f"{name} must be >= 1, got {getattr(self, name)}")
@@ -297,7 +302,8 @@ class Trainer:
                 self.low.set_lr_fraction(frac)
                 if self.high is not None:
                     self.high.set_lr_fraction(frac)
-                stats = self._collect_hier() if self.hier else self._collect_flat()
+                with torch_threads(cfg.rollout_threads):
+                    stats = self._collect_hier() if self.hier else self._collect_flat()
                 row = self._update(stats)
                 self.iteration += 1
                 row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
@@ -563,7 +569,7 @@ class Trainer:
         if self.cfg.env_id is not None:
             raise UserError("resume works for the UAV world only (a Gymnasium task's state cannot be saved)")
         # Settings that only shape how the run is executed may differ on resume.
-        free = ("torch_threads", "checkpoint_every")
+        free = ("torch_threads", "rollout_threads", "checkpoint_every")
         saved = {k: v for k, v in (meta.get("config") or {}).items() if k not in free}
         mine = {k: v for k, v in self.cfg.to_dict().items() if k not in free}
         if saved != mine:
