@@ -211,6 +211,12 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
     run_hi = np.empty(max_runs, dtype=np.int64)
     first = np.empty(nx + 1, dtype=np.int64)
     r = 0
+    # A path joins a cell next to the start (columns pi - 1 .. pi + 1) to one next to the target,
+    # moving one column at a time, so it crosses every column strictly between those ranges.
+    start_col = min(nx - 1, max(0, int(sx / cell)))
+    target_col = min(nx - 1, max(0, int(tx / cell)))
+    crossed_lo = min(start_col, target_col) + 2
+    crossed_hi = max(start_col, target_col) - 2
     for ci in range(nx):
         first[ci] = r
         row = 0
@@ -224,6 +230,8 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
             run_lo[r] = row
             run_hi[r] = ny - 1
             r += 1
+        if r == first[ci] and crossed_lo <= ci <= crossed_hi:
+            return False  # blocked from edge to edge, and every path crosses this column
     first[nx] = r
     parent = np.arange(r)
     for ci in range(nx - 1):
