@@ -1,6 +1,6 @@
 """Training throughput against Stable-Baselines3, the update against the matmul limit, decision latency.
 
-    python benchmarks/bench_train.py [--rounds 5] [--iterations 3] [--scenario paper-15] [--json OUT.json]
+    python benchmarks/bench_train.py [--rounds 5] [--iterations 3] [--threads N] [--scenario paper-15] [--json OUT.json]
 
 Contenders, all with the default TrainConfig's settings on paper-15: 32 envs x 128 steps per
 iteration, 4 epochs x 4 minibatches of 1,024, 3 x 256 ReLU actor and critic, the same learning rate,
@@ -28,6 +28,7 @@ pass), median of 20,000 calls, flat and hierarchical, and a bare numpy 3 x 256 f
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import statistics
 import tempfile
@@ -40,6 +41,7 @@ import torch
 import hppo_uav
 from hppo_uav.learners.policy import TrainedPolicy
 from hppo_uav.learners.train import TrainConfig, Trainer
+from hppo_uav.threads import limit_threads
 
 
 class PhaseTimedTrainer(Trainer):
@@ -70,7 +72,7 @@ def mlp_flops_per_sample(n_in: int, hidden: tuple[int, ...], n_out: int) -> floa
     """Matmul FLOPs of one sample through an MLP, forward and backward (weight and input
     gradients; the first layer needs no input gradient)."""
     widths = [n_in, *hidden, n_out]
-    macs = [a * b for a, b in zip(widths[:-1], widths[1:], strict=True)]
+    macs = [a * b for a, b in itertools.pairwise(widths)]
     return 2.0 * (sum(macs) + sum(macs) + sum(macs[1:]))
 
 
@@ -212,8 +214,12 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=3,
                    help="iterations per contender per round, the first a warm-up (default 3)")
     p.add_argument("--scenario", default="paper-15")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch and numba threads for every contender (default 0: torch's default)")
     p.add_argument("--json", help="also write the figures to this JSON file")
     args = p.parse_args()
+    if args.threads > 0:
+        limit_threads(args.threads)
     if args.iterations < 2:
         p.error("--iterations must be >= 2 (the first of each round is a warm-up)")
     contenders = {

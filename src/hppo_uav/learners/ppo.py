@@ -200,8 +200,8 @@ class MLPPass:
 
     def __init__(self, net: nn.Sequential, activation: str) -> None:
         self.layers = [m for m in net if isinstance(m, nn.Linear)]
-        self.params = [(m.bias, m.weight.t()) for m in self.layers]
-        """Each layer's bias and transposed weight (views: the optimiser updates them in place)."""
+        self.params = [(m.bias, m.weight) for m in self.layers]
+        """Each layer's bias and weight (the parameters themselves: the optimiser updates them in place)."""
         self.tanh = activation == "tanh"
         self.rows = 0
         self.h: list[torch.Tensor] = []
@@ -225,9 +225,9 @@ class MLPPass:
         self.x = x
         h = x
         last = len(self.layers) - 1
-        for j, (bias, weight_t) in enumerate(self.params):
+        for j, (bias, weight) in enumerate(self.params):
             out = self.h[j] if rows == self.rows else self.h[j][:rows]
-            torch.addmm(bias, h, weight_t, out=out)
+            torch.addmm(bias, h, weight.t(), out=out)
             if j < last:
                 out.tanh_() if self.tanh else out.relu_()
             h = out
