@@ -14,12 +14,13 @@ clip (policy and value), GAE, gradient clipping, observation normalisation:
    second comparison.
 
 The machine may be shared, so the contenders alternate: each round runs every contender for
-``--iterations`` iterations (its first iteration a warm-up), and each round also times a
-1024 x 256 x 256 fp32 matmul on the run's torch threads. Reported: medians over all measured
+``--iterations`` iterations (its first iteration a warm-up). Just before each of our updates a
+1024 x 256 x 256 fp32 matmul is timed on the run's torch threads (and left out of the iteration's
+time). Reported: medians over all measured
 iterations, the ratios to SB3 on the batched world (median over rounds of the per-round ratio),
 each phase's share of an iteration (collection, update, other: logging, learning-rate schedule,
-checkpoints), and the update's matmul work (forward and backward of the networks' linear layers)
-per second as a share of the matmul rate of the same rounds.
+checkpoints), and flat PPO's update as matmul work done (forward and backward of the networks'
+linear layers) per second, as a share of the matmul rate measured just before it.
 
 Last, the decision latency of one UAV (batch 1) with the trained-policy controller (numpy forward
 pass), median of 20,000 calls, flat and hierarchical, and a bare numpy 3 x 256 forward pass.
@@ -45,12 +46,16 @@ from hppo_uav.threads import limit_threads
 
 
 class PhaseTimedTrainer(Trainer):
-    """The trainer with the wall time of each collection and each update recorded."""
+    """The trainer with the wall time of each collection and each update recorded, and the matmul
+    rate measured just before each update (so a shared machine's load is the same for both)."""
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.collect_s: list[float] = []
         self.update_s: list[float] = []
+        self.probe_s: list[float] = []
+        self.matmul_gflops: list[tuple[float, float]] = []
+        self.update_cpu_s: list[float] = []
 
     def _timed(self, store: list[float], fn, *args):
         t0 = time.perf_counter()
@@ -65,7 +70,13 @@ class PhaseTimedTrainer(Trainer):
         return self._timed(self.collect_s, super()._collect_hier)
 
     def _update(self, stats: dict) -> dict[str, float]:
-        return self._timed(self.update_s, super()._update, stats)
+        t0 = time.perf_counter()
+        self.matmul_gflops.append(matmul_gflops(repeats=20))
+        self.probe_s.append(time.perf_counter() - t0)
+        cpu0 = time.process_time()
+        out = self._timed(self.update_s, super()._update, stats)
+        self.update_cpu_s.append(time.process_time() - cpu0)
+        return out
 
 
 def mlp_flops_per_sample(n_in: int, hidden: tuple[int, ...], n_out: int) -> float:
@@ -90,6 +101,10 @@ class Ours:
         self.sps: list[float] = []
         self.shares: list[tuple[float, float, float]] = []
         self.update_s: list[float] = []
+        self.update_share_of_matmul: list[float] = []
+        self.update_cpu_share_of_matmul: list[float] = []
+        """The same per second of CPU time: what a machine shared with other jobs still measures."""
+        self.matmul_gflops: list[float] = []
         self.flops = 0.0
         self.run_dir = ""
 
@@ -104,10 +119,14 @@ class Ours:
         trainer.run(lambda step, row: marks.append(time.perf_counter()))
         for j in range(1, iterations):
             # From one iteration's end to the next: the whole loop, logging and checkpoints included.
-            total = marks[j] - marks[j - 1]
+            total = marks[j] - marks[j - 1] - trainer.probe_s[j]
             c, u = trainer.collect_s[j], trainer.update_s[j]
             self.sps.append(cfg.batch_steps / total)
             self.update_s.append(u)
+            wall_rate, cpu_rate = trainer.matmul_gflops[j]
+            self.matmul_gflops.append(wall_rate)
+            self.update_share_of_matmul.append(self.flops / u / 1e9 / wall_rate)
+            self.update_cpu_share_of_matmul.append(self.flops / trainer.update_cpu_s[j] / 1e9 / cpu_rate)
             self.shares.append((c / total, u / total, max(0.0, 1.0 - (c + u) / total)))
 
 
@@ -162,16 +181,20 @@ class SB3:
         venv.close()
 
 
-def matmul_gflops(repeats: int = 50) -> float:
-    """Median fp32 rate of a 1024 x 256 x 256 matmul on the current torch threads."""
+def matmul_gflops(repeats: int = 50) -> tuple[float, float]:
+    """The fp32 rate of a 1024 x 256 x 256 matmul on the current torch threads: per second of wall
+    time (median of the repeats) and per second of this process's CPU time (over all repeats)."""
     a, b = torch.randn(1024, 256), torch.randn(256, 256)
     a @ b
     times = []
+    cpu0 = time.process_time()
     for _ in range(repeats):
         t0 = time.perf_counter()
         a @ b
         times.append(time.perf_counter() - t0)
-    return 2 * 1024 * 256 * 256 / statistics.median(times) / 1e9
+    cpu = time.process_time() - cpu0
+    flops = 2 * 1024 * 256 * 256
+    return flops / statistics.median(times) / 1e9, flops * repeats / cpu / 1e9
 
 
 def latency(run_dir: str, scenario: str, calls: int = 20_000) -> float:
@@ -228,10 +251,8 @@ def main() -> None:
         "sb3_batched": SB3(True, args.scenario),
         "sb3_dummyvec": SB3(False, args.scenario),
     }
-    matmul: list[float] = []
     per_round: dict[str, list[float]] = {name: [] for name in contenders}
     for _ in range(args.rounds):
-        matmul.append(matmul_gflops())
         for name, contender in contenders.items():
             before = len(contender.sps)
             contender.run(args.iterations)
@@ -242,8 +263,10 @@ def main() -> None:
     shares = {name: _median_shares(c.shares) for name, c in contenders.items()}
     ppo = contenders["ours_ppo"]
     assert isinstance(ppo, Ours)
-    matmul_rate = statistics.median(matmul)
+    matmul_rate = statistics.median(ppo.matmul_gflops)
     update_rate = ppo.flops / statistics.median(ppo.update_s) / 1e9
+    update_share = statistics.median(ppo.update_share_of_matmul)
+    update_cpu_share = statistics.median(ppo.update_cpu_share_of_matmul)
     hppo_dir = contenders["ours_hppo"].run_dir  # type: ignore[attr-defined]
     res = {
         "scenario": args.scenario,
@@ -255,9 +278,12 @@ def main() -> None:
         "ratio_vs_sb3_batched": ratio,
         "phase_shares_collect_update_other": shares,
         "matmul_gflops": matmul_rate,
-        "matmul_gflops_per_round": matmul,
+        "matmul_gflops_per_iteration": ppo.matmul_gflops,
         "ppo_update_gflops": update_rate,
-        "ppo_update_share_of_matmul": update_rate / matmul_rate,
+        "ppo_update_share_of_matmul": update_share,
+        "ppo_update_share_of_matmul_per_iteration": ppo.update_share_of_matmul,
+        "ppo_update_share_of_matmul_cpu_time": update_cpu_share,
+        "ppo_update_share_of_matmul_cpu_time_per_iteration": ppo.update_cpu_share_of_matmul,
         "hppo_cost_over_ppo": sps["ours_ppo"] / sps["ours_hppo"] - 1.0,
         "decision_us_ppo": latency(ppo.run_dir, args.scenario),
         "decision_us_hppo": latency(hppo_dir, args.scenario),
@@ -280,10 +306,10 @@ def main() -> None:
         c, u, o = shares[name]
         print(f"| {label} | {sps[name]:,.0f} | {ratio[name]:.2f}x | {c:.0%} | {u:.0%} | {o:.0%} |")
     print(f"H-PPO's extra cost over flat PPO: {res['hppo_cost_over_ppo']:+.0%}")
-    print(f"fp32 matmul 1024x256x256: {matmul_rate:.0f} GFLOP/s (median of rounds: "
-          f"{', '.join(f'{m:.0f}' for m in matmul)})")
-    print(f"flat PPO update: {update_rate:.0f} GFLOP/s of matmul work = {res['ppo_update_share_of_matmul']:.0%} "
-          "of the matmul rate")
+    print(f"fp32 matmul 1024x256x256, just before each flat-PPO update: {matmul_rate:.0f} GFLOP/s (median)")
+    print(f"flat PPO update: {update_rate:.0f} GFLOP/s of matmul work (median); median per iteration "
+          f"{update_share:.0%} of the matmul rate measured just before it; per second of CPU time "
+          f"(this process's share of a loaded machine): {update_cpu_share:.0%}")
     print("decision latency, one UAV (median us per call):")
     print(f"  flat PPO policy   {res['decision_us_ppo']:6.1f}")
     print(f"  H-PPO policy      {res['decision_us_hppo']:6.1f}")
