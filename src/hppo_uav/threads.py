@@ -25,9 +25,9 @@ def torch_threads(n: int) -> Iterator[None]:
     """Run the block with ``n`` torch intra-op threads (``n`` <= 0: leave them as they are).
 
     The rollout's forward passes are a batch of one row per env: on one thread they cost about as
-    much as on two, and they never stall at a barrier waiting for a core that another process holds
-    (``benchmarks/bench_train.py``). Same results: each row of a matrix product is computed alike on
-    any number of threads here (``tests/test_engine.py``)."""
+    much as on two, and they never stall at a barrier waiting for a core that another process
+    holds. Same results: each row of a matrix product is computed alike on any number of threads
+    (``tests/test_engine.py`` checks a short run)."""
     import torch
 
     before = torch.get_num_threads()

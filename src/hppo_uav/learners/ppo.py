@@ -459,7 +459,7 @@ class PPO:
                 else:
                     v_loss = 0.5 * (new_value - mb_ret).square().mean()
                 loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-                if not torch.isfinite(loss):  # then one of its terms is: name the first
+                if not math.isfinite(loss.item()):  # then one of its terms is: name the first
                     for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
                         _check_finite(f"{self.name}losses/{label}", value)
                     _check_finite(f"{self.name}loss", loss)
@@ -469,7 +469,8 @@ class PPO:
                 critic.backward(critic_out.grad)
                 if cfg.max_grad_norm > 0:
                     norm = nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
-                    _check_finite(f"{self.name}gradient norm", norm)
+                    if not math.isfinite(norm.item()):
+                        _check_finite(f"{self.name}gradient norm", norm)
                 self.optimizer.step()
             if cfg.target_kl is not None and approx_kl.item() > cfg.target_kl:
                 break
