@@ -195,7 +195,8 @@ class MLPPass:
     it saves is the rest: a fresh allocation of every activation and gradient at each minibatch
     (for 1,024 x 256 floats glibc maps fresh pages, which costs more than the ReLU itself),
     autograd's graph, and out-of-place activations. ``forward`` keeps the activations of its last
-    call for ``backward``, which writes each parameter's ``.grad``.
+    call for ``backward``, which writes each parameter's ``.grad``. Call both with autograd off
+    (``torch.no_grad`` or ``torch.inference_mode``).
     """
 
     def __init__(self, net: nn.Sequential, activation: str) -> None:
@@ -217,7 +218,6 @@ class MLPPass:
             self.h = [torch.empty(rows, m.out_features) for m in self.layers]
             self.g = [torch.empty(rows, m.out_features) for m in self.layers[:-1]]
 
-    @torch.no_grad()
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The network's output for x (rows, inputs); a view of a buffer, valid until the next call."""
         rows = x.shape[0]
@@ -233,7 +233,6 @@ class MLPPass:
             h = out
         return h
 
-    @torch.no_grad()
     def backward(self, grad_out: torch.Tensor) -> None:
         """Set each parameter's ``.grad`` from the loss gradient at the output of the last forward."""
         rows = grad_out.shape[0]
@@ -437,8 +436,9 @@ class PPO:
                 torch.index_select(column, 0, perm, out=out)
             for start in range(0, n, mb_size):
                 mb_obs, mb_act, mb_logp, mb_adv, mb_ret, mb_val = (c[start:start + mb_size] for c in shuffled)
-                actor_out = actor.forward(mb_obs).detach().requires_grad_()
-                critic_out = critic.forward(mb_obs).detach().requires_grad_()
+                with torch.no_grad():
+                    actor_out = actor.forward(mb_obs).detach().requires_grad_()
+                    critic_out = critic.forward(mb_obs).detach().requires_grad_()
                 dist = self._dist(actor_out)
                 new_logp = dist.log_prob(mb_act).sum(-1)
                 entropy = dist.entropy().sum(-1).mean()
@@ -465,8 +465,9 @@ class PPO:
                     _check_finite(f"{self.name}loss", loss)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                actor.backward(actor_out.grad)
-                critic.backward(critic_out.grad)
+                with torch.no_grad():
+                    actor.backward(actor_out.grad)
+                    critic.backward(critic_out.grad)
                 if cfg.max_grad_norm > 0:
                     norm = nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
                     if not math.isfinite(norm.item()):
