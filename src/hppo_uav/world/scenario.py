@@ -162,6 +162,7 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
     The grid is never drawn: each column's blocked rows are intervals (one per circle), their
     complement is a few free runs, and runs of neighbouring columns that share a row are joined
     in a union-find. That is the same answer as a flood fill of the cells, at a fraction of the cost.
+    A column blocked from edge to edge that every path must cross answers False at once.
     """
     n = radii.shape[0]
     for k in range(n):
