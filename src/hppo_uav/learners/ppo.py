@@ -185,7 +185,6 @@ class ActorCritic(nn.Module):
         return self.critic(x).squeeze(-1)
 
 
-
 class MLPPass:
     """Forward and backward of one :func:`mlp` in buffers allocated once, outside autograd.
 
@@ -193,7 +192,7 @@ class MLPPass:
     the weight and input gradients, a column sum for the bias, ``threshold_backward`` /
     ``tanh_backward`` through the activation), so the gradients are bit for bit autograd's. What
     it saves is the rest: a fresh allocation of every activation and gradient at each minibatch
-    (for 1,024 x 256 floats glibc maps fresh pages, which costs more than the ReLU itself),
+    (profiled here, a fresh 1,024 x 256 buffer cost more than the ReLU that fills it),
     autograd's graph, and out-of-place activations. ``forward`` keeps the activations of its last
     call for ``backward``, which writes each parameter's ``.grad``. Call both with autograd off
     (``torch.no_grad`` or ``torch.inference_mode``).
@@ -254,6 +253,7 @@ class MLPPass:
                 else:
                     torch.ops.aten.threshold_backward.grad_input(g_in, h_in, 0, grad_input=g_in)
                 g = g_in
+
 
 @dataclass
 class Buffer:
