@@ -180,6 +180,7 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
     The grid is never drawn: each column's blocked rows are intervals (one per circle), their
     complement is a few free runs, and runs of neighbouring columns that share a row are joined
     in a union-find. That is the same answer as a flood fill of the cells, at a fraction of the cost.
+    A column blocked from edge to edge that every path must cross answers False at once.
     """
     n = radii.shape[0]
     for k in range(n):
@@ -229,6 +230,12 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
     run_hi = np.empty(max_runs, dtype=np.int64)
     first = np.empty(nx + 1, dtype=np.int64)
     r = 0
+    # A path joins a cell next to the start (columns pi - 1 .. pi + 1) to one next to the target,
+    # moving one column at a time, so it crosses every column strictly between those ranges.
+    start_col = min(nx - 1, max(0, int(sx / cell)))
+    target_col = min(nx - 1, max(0, int(tx / cell)))
+    crossed_lo = min(start_col, target_col) + 2
+    crossed_hi = max(start_col, target_col) - 2
     for ci in range(nx):
         first[ci] = r
         row = 0
@@ -242,6 +249,8 @@ def path_exists(sx, sy, tx, ty, centres, radii, arena_x, arena_y, cell, margin) 
             run_lo[r] = row
             run_hi[r] = ny - 1
             r += 1
+        if r == first[ci] and crossed_lo <= ci <= crossed_hi:
+            return False  # blocked from edge to edge, and every path crosses this column
     first[nx] = r
     parent = np.arange(r)
     for ci in range(nx - 1):
