@@ -259,7 +259,14 @@ def test_overwrite_replaces_the_file(tmp_path: Path, flight: Flight) -> None:
 # -- layering ------------------------------------------------------------------------------------
 
 
+LEAF_MODULES = ("hppo_uav.files", "hppo_uav.errors", "hppo_uav.stats")
+
+
 def test_viz_imports_nothing_above_the_world() -> None:
+    for leaf in LEAF_MODULES:  # the leaves really import nothing of the project
+        source = Path(render.__file__).parents[1] / (leaf.split(".")[1] + ".py")
+        assert "hppo_uav" not in "".join(
+            line for line in source.read_text().splitlines() if line.startswith(("import", "from"))), leaf
     tree = ast.parse(Path(render.__file__).read_text())
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -270,4 +277,5 @@ def test_viz_imports_nothing_above_the_world() -> None:
             continue
         for name in names:
             if name.split(".")[0] == "hppo_uav":
-                assert name.startswith("hppo_uav.world"), name
+                # the world, or a leaf utility that imports nothing of the project (the atomic writer)
+                assert name.startswith("hppo_uav.world") or name in LEAF_MODULES, name

@@ -9,12 +9,9 @@ Files are written atomically: a failed write leaves any earlier file untouched a
 
 from __future__ import annotations
 
-import contextlib
 import os
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -25,6 +22,7 @@ from matplotlib.patches import Circle, Polygon, Rectangle
 from matplotlib.transforms import ScaledTranslation
 from PIL import Image
 
+from hppo_uav.files import atomic_path
 from hppo_uav.world.flight import Flight
 
 __all__ = ["draw_flight", "frame_rgb", "save_gif", "save_png"]
@@ -238,37 +236,12 @@ def frame_rgb(flight: Flight, t: int | None = None, width_px: int = 640) -> np.n
 # -- files ---------------------------------------------------------------------------------------
 
 
-@contextlib.contextmanager
-def _atomic(path: str | os.PathLike[str]) -> Iterator[tuple[Path, IO[bytes]]]:
-    """Yield (final path, temp file in the same folder); on success the temp file replaces path.
-    (``hppo_uav.files.atomic_path`` is the project's writer; viz imports only the world, so the
-    pictures keep this copy.) An OSError names the picture, never the temporary file."""
-    final = Path(path)
-    tmp = None
-    try:
-        final.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            yield final, fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        mode = final.stat().st_mode & 0o777 if final.exists() else 0o644
-        os.chmod(tmp, mode)
-        os.replace(tmp, final)
-        tmp = None
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror or str(exc), str(final)) from None
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-
-
 def save_png(flight: Flight, path: str | os.PathLike[str], dpi: int = 120) -> Path:
     """Draw the whole flight to a PNG at path (parent folders created, written atomically)."""
     _, canvas, scene = _figure(flight, dpi)
     scene.update(flight.steps)
-    with _atomic(path) as (final, fh):
+    final = Path(path)
+    with atomic_path(final) as tmp, open(tmp, "wb") as fh:
         canvas.print_png(fh)
     return final
 
@@ -314,7 +287,8 @@ def save_gif(flight: Flight, path: str | os.PathLike[str], fps: float = 10, max_
     # One palette for all frames (from the last, which has the whole path), so colours do not flicker.
     to_palette = _PaletteMap(frames[-1])
     images = [to_palette.image(rgb) for rgb in frames]
-    with _atomic(path) as (final, fh):
+    final = Path(path)
+    with atomic_path(final) as tmp, open(tmp, "wb") as fh:
         images[0].save(fh, format="GIF", save_all=True, append_images=images[1:],
                        duration=max(20, round(1000 / fps)), loop=0, optimize=False, disposal=1)
     return final
