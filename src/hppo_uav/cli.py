@@ -8,6 +8,7 @@
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav replay RUN_OR_POLICY|planner|reactive|shipped [--scenario S] [--seed K] [--compare A,B] --out flight.html
     hppo-uav scenario stats|sample|check ...
+    hppo-uav export RUN_OR_POLICY --out DIR   ONNX graphs and contract.json (needs the export extra)
     hppo-uav reproduce --budget smoke|paper|long --out DIR [--backend local|ray [--address HOST:PORT]]
 
 Bad input prints one line, ``hppo-uav: error: ...``, and exits with code 2; nothing is written.
@@ -106,6 +107,10 @@ def _build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--compare", default=None, metavar="A,B,...",
                     help="more flyers on the same scenario, comma-separated, named as RUN_OR_POLICY is")
     rl.add_argument("--out", required=True, help="HTML file to write")
+
+    x = sub.add_parser("export", help="write a policy as ONNX graphs plus contract.json, to fly without this package")
+    x.add_argument("policy", metavar="RUN_OR_POLICY", help="run folder, policy file, or a shipped name (paper-5)")
+    x.add_argument("--out", required=True, help="folder for model.onnx (high.onnx, low.onnx) and contract.json")
 
     s = sub.add_parser("scenario", help="generate, inspect and check scenarios")
     ssub = s.add_subparsers(dest="scenario_command", parser_class=_Parser, required=True)
@@ -598,6 +603,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from hppo_uav.export import export_policy
+
+    source = args.policy
+    if not Path(source).exists() and (SHIPPED / f"{source}.json").is_file():
+        source = str(SHIPPED / source)
+    written = export_policy(source, args.out)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from hppo_uav.replays import replay
 
@@ -627,7 +643,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     handlers = {"demo": _cmd_demo, "render": _cmd_render, "scenario": _cmd_scenario, "train": _cmd_train,
-                "evaluate": _cmd_evaluate, "reproduce": _cmd_reproduce, "replay": _cmd_replay}
+                "evaluate": _cmd_evaluate, "reproduce": _cmd_reproduce, "replay": _cmd_replay,
+                "export": _cmd_export}
     try:
         return handlers[args.command](args)
     except UserError as exc:

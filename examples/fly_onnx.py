@@ -1,0 +1,161 @@
+"""Fly a policy exported by ``hppo-uav export`` with onnxruntime and numpy only.
+
+    python examples/fly_onnx.py EXPORT_DIR STATES.json [--out ACTIONS.json]
+
+``STATES.json`` is a list of measured states, one per control period (contract.json's
+``control_period_s``), each a dict:
+
+    {"episode_start": true | false,            # true on the first state of a flight
+     "x_m": .., "y_m": .., "speed_mps": .., "heading_rad": ..,   # world frame, see the contract
+     "step": ..,                                # control periods since the flight began
+     "target_x_m": .., "target_y_m": ..,
+     "ray_ranges_m": [..],                      # in the contract's ray order; > max range: nothing seen
+     "ray_threat_velocity_mps": [[fwd, left], ..]}   # only for a "rich" observation
+
+and the output is one {"action": [u_accel, u_turn], "accel_mps2": .., "turn_rate_rad_s": ..} per
+state. For an autopilot, ``OnnxController(EXPORT_DIR).decide(state)`` is the one call per period.
+Nothing here imports torch or hppo_uav: it reads contract.json and the graphs only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import onnxruntime as ort
+
+
+def wrap(angle: float) -> float:
+    """Angle in (-pi, pi]."""
+    a = math.remainder(angle, 2.0 * math.pi)
+    return math.pi if a == -math.pi else a
+
+
+class OnnxController:
+    """The exported policy as a controller of one UAV: measured state -> command."""
+
+    def __init__(self, export_dir: str | Path) -> None:
+        folder = Path(export_dir)
+        self.contract = c = json.loads((folder / "contract.json").read_text())
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self.sessions = {name: ort.InferenceSession(str(folder / g["file"]), options,
+                                                    providers=["CPUExecutionProvider"])
+                         for name, g in c["graphs"].items()}
+        self.length_m, self.width_m = c["arena_m"]
+        names = [e["name"] for e in c["observation"]["entries"]]
+        self.rich = "target_distance" in names
+        self.n_rays = c["rays"]["count"]
+        self.range_m = c["rays"]["max_range_m"]
+        self.obs = np.zeros((1, c["observation"]["size"]), np.float32)
+        self.max_speed = c["observation"]["max_speed_mps"]
+        self.max_steps = c["observation"]["max_steps"]
+        self.sub = c.get("subgoals")
+        self.low_obs = np.zeros((1, self.obs.shape[1] + 4), np.float32)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new flight: H-PPO chooses a new sub-goal on the next decision."""
+        self.goal = (0.0, 0.0)
+        self.k = self.sub["interval_steps"] if self.sub else 0
+
+    def observation(self, s: dict) -> np.ndarray:
+        """The contract's observation vector of a measured state: a (1, D) float32 buffer, reused."""
+        x, y, b = s["x_m"], s["y_m"], s["heading_rad"]
+        tx, ty = s["target_x_m"], s["target_y_m"]
+        o, n = self.obs[0], self.n_rays
+        o[:5] = (x / self.length_m, y / self.width_m, s["speed_mps"] / self.max_speed, b / math.pi,
+                 s["step"] / self.max_steps)
+        o[5:5 + n] = np.minimum(np.asarray(s["ray_ranges_m"], np.float64), self.range_m) / self.range_m
+        j = 5 + n
+        if self.rich:
+            o[j:j + 2 * n] = np.asarray(s["ray_threat_velocity_mps"], np.float64).reshape(-1) / self.max_speed
+            j += 2 * n
+        o[j:j + 3] = (tx / self.length_m, ty / self.width_m, wrap(math.atan2(ty - y, tx - x) - b) / math.pi)
+        if self.rich:
+            o[j + 3] = math.hypot(tx - x, ty - y) / math.hypot(self.length_m, self.width_m)
+        return self.obs
+
+    def _from_observation(self, obs: np.ndarray) -> tuple[float, float, float, float, float]:
+        """(x, y, heading, target x, target y) as the graphs see them: read back from the float32
+        observation, so the sub-goal follows exactly what the policy was trained on."""
+        j = 5 + self.n_rays * (3 if self.rich else 1)
+        o = obs[0]
+        return (float(o[0]) * self.length_m, float(o[1]) * self.width_m, float(o[3]) * math.pi,
+                float(o[j]) * self.length_m, float(o[j + 1]) * self.width_m)
+
+    def _run(self, name: str, obs: np.ndarray) -> np.ndarray:
+        return self.sessions[name].run(None, {"observation": obs})[0][0]
+
+    def _choose_goal(self, obs: np.ndarray) -> None:
+        sub = self.sub
+        u = np.clip(self._run("high", obs).astype(np.float64), -1.0, 1.0)
+        x, y, _, tx, ty = self._from_observation(obs)
+        bearing = math.atan2(ty - y, tx - x)
+        angle = bearing + u[0] * math.radians(sub["max_angle_deg"])
+        dist = sub["min_range_m"] + 0.5 * (u[1] + 1.0) * (sub["max_range_m"] - sub["min_range_m"])
+        if sub["cap_at_target"]:
+            dist = min(dist, math.hypot(tx - x, ty - y))
+        gx, gy = x + dist * math.cos(angle), y + dist * math.sin(angle)
+        m = min(sub["edge_margin_m"], 0.5 * self.length_m, 0.5 * self.width_m)
+        self.goal = (min(max(gx, min(m, tx)), max(self.length_m - m, tx)),
+                     min(max(gy, min(m, ty)), max(self.width_m - m, ty)))
+        self.k = 0
+
+    def decide(self, state: dict) -> dict:
+        """One control period: the measured state in, the command out."""
+        if state.get("episode_start"):
+            self.reset()
+        obs = self.observation(state)
+        if self.sub is None:
+            u = self._run("policy", obs)
+        else:
+            # The contract's state machine: a new sub-goal when the interval is over or the goal reached.
+            sub = self.sub
+            x, y, b, _, _ = self._from_observation(obs)
+            gx, gy = self.goal
+            if self.k >= sub["interval_steps"] or math.hypot(gx - x, gy - y) <= sub["reach_radius_m"]:
+                self._choose_goal(obs)
+                gx, gy = self.goal
+            dx, dy = gx - x, gy - y
+            r = sub["max_range_m"]
+            c, sn = math.cos(b), math.sin(b)
+            low = self.low_obs
+            low[0, :-4] = obs[0]
+            low[0, -4:] = ((c * dx + sn * dy) / r, (-sn * dx + c * dy) / r, math.hypot(dx, dy) / r,
+                           1.0 - self.k / sub["interval_steps"])
+            u = self._run("low", low)
+            self.k += 1
+        u = np.clip(u.astype(np.float64), -1.0, 1.0)
+        return {"action": [float(u[0]), float(u[1])], **self.command(u, state["speed_mps"])}
+
+    def command(self, u: np.ndarray, speed_mps: float) -> dict:
+        """The action scaled to physical units as the contract's action entries say."""
+        act = self.contract["action"]
+        w_lim = act["max_lateral_accel_mps2"] / max(speed_mps, 1e-9)
+        w = min(w_lim, max(-w_lim, u[1] * act["max_turn_rate_rad_s"]))
+        return {"accel_mps2": float(u[0] * act["max_accel_mps2"]), "turn_rate_rad_s": float(w)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("export_dir")
+    parser.add_argument("states", help="JSON list of measured states")
+    parser.add_argument("--out", default=None, help="write the commands as JSON here (default: print)")
+    args = parser.parse_args()
+    controller = OnnxController(args.export_dir)
+    states = json.loads(Path(args.states).read_text())
+    commands = [controller.decide(s) for s in states]
+    text = json.dumps(commands)
+    if args.out:
+        Path(args.out).write_text(text)
+    else:
+        print(text)
+
+
+if __name__ == "__main__":
+    main()
