@@ -6,6 +6,7 @@ single environment) is this class with ``num_envs=1``.
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Any
 
@@ -139,6 +140,17 @@ class ManeuverVectorEnv(VectorEnv):
         self._started = False
         self._default_seed = seed
         self._rngs: list[np.random.Generator] | None = None
+        # Disturbances (all off by default): their settings, each env's random stream, the wind,
+        # the gusts, the delay line and the command applied after the delay.
+        self.disturbed = cfg.disturbances.active
+        self._dist_params = physics.pack_disturbances(cfg)
+        self._dist_rng = np.zeros(n, dtype=np.uint64)
+        self.wind_mps = np.zeros((n, 2))
+        """Constant wind of each sub-env's episode (m/s, world frame)."""
+        self.gust_mps = np.zeros((n, 2))
+        """Current gust of each sub-env (m/s, world frame); the wind felt is wind_mps + gust_mps."""
+        self._delay_buffer = np.zeros((n, max(1, cfg.disturbances.action_delay_steps), 2))
+        self._applied = np.zeros((n, 2))
         self.generator_stats = np.zeros(3, dtype=np.int64)
         """[accepted layouts, draws rejected by the path check, threat redraws]."""
         if isinstance(self.scenario, GeneratorSpec):
@@ -186,10 +198,19 @@ class ManeuverVectorEnv(VectorEnv):
         pending = np.flatnonzero(self._needs_reset) if mode == AutoresetMode.NEXT_STEP else np.zeros(0, np.int64)
         active = ~self._needs_reset if pending.size else self._all
         p = self
-        self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed, p.heading,
-                            p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
-                            p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
-                            p._terminated, p._truncated, p._event, p._clearance)
+        if self.disturbed:
+            kernel = (physics.step_disturbed_kernel if self.num_envs >= physics.PARALLEL_MIN_BATCH
+                      else physics.step_disturbed_kernel_serial)
+            kernel(active, actions, p._params, p._dist_params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
+                   p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
+                   p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
+                   p._terminated, p._truncated, p._event, p._clearance,
+                   p._dist_rng, p.wind_mps, p.gust_mps, p._delay_buffer, p._applied)
+        else:
+            self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
+                              p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
+                              p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
+                              p._terminated, p._truncated, p._event, p._clearance)
         if pending.size:
             self._reset_envs(pending)
             for arr in (self._reward, self._terms, self._cost, self._event, self._clearance):
@@ -219,14 +240,17 @@ class ManeuverVectorEnv(VectorEnv):
     def _seed(self, seed: int | list[int | None] | None) -> None:
         if seed is None:
             self._rngs = [np.random.default_rng(s) for s in np.random.SeedSequence().spawn(self.num_envs)]
-            return
-        if isinstance(seed, (int, np.integer)):
-            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
         else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
-        self._rngs = [np.random.default_rng(s) for s in seeds]
+            if isinstance(seed, (int, np.integer)):
+                seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
+            else:
+                seeds = list(seed)
+                if len(seeds) != self.num_envs:
+                    raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+            self._rngs = [np.random.default_rng(s) for s in seeds]
+        for i, rng in enumerate(self._rngs):
+            self._dist_rng[i] = _disturbance_seed(rng)
+
 
     _STATE_ARRAYS = ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel", "threat_radius",
                      "_engaged", "_avoided", "_obs", "_needs_reset", "generator_stats")
@@ -237,14 +261,21 @@ class ManeuverVectorEnv(VectorEnv):
         if self._rngs is None:
             self._seed(self._default_seed)
         assert self._rngs is not None
-        arrays = {name.lstrip("_"): getattr(self, name).copy() for name in self._STATE_ARRAYS}
+        arrays = {name.lstrip("_"): getattr(self, name).copy() for name in self._state_arrays()}
         return arrays, [rng.bit_generator.state for rng in self._rngs]
+
+    _DISTURBANCE_ARRAYS = ("_dist_rng", "wind_mps", "gust_mps", "_delay_buffer")
+
+    def _state_arrays(self) -> tuple[str, ...]:
+        return self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
 
     def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
         """Restore what ``get_state`` returned (shapes must match this env's)."""
         if len(rng_states) != self.num_envs:
             raise ValueError(f"state holds {len(rng_states)} sub-envs, this env has {self.num_envs}")
-        for name in self._STATE_ARRAYS:
+        for name in self._state_arrays():
+            if name.lstrip("_") not in arrays:
+                raise ValueError(f"state lacks array {name.lstrip('_')} (saved without disturbances?)")
             value = np.asarray(arrays[name.lstrip("_")])
             target = getattr(self, name)
             if value.shape != target.shape:
@@ -263,6 +294,8 @@ class ManeuverVectorEnv(VectorEnv):
         if self._rngs is None:
             self._seed(None)
         assert self._rngs is not None
+        if rng is not self._rngs[i]:
+            self._dist_rng[i] = _disturbance_seed(rng)
         self._rngs[i] = rng
 
     def _reset_envs(self, idx: np.ndarray) -> None:
@@ -285,6 +318,13 @@ class ManeuverVectorEnv(VectorEnv):
         self.steps[idx] = 0
         self._needs_reset[idx] = False
         small = idx.size < physics.PARALLEL_MIN_BATCH
+        if self.disturbed:
+            observe = physics.observe_disturbed_kernel_serial if small else physics.observe_disturbed_kernel
+            observe(idx.astype(np.int64), self._params, self._dist_params, self._ray_cos, self._ray_sin, self._front,
+                    self.pos, self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
+                    self.threat_radius, self._engaged, self._avoided, self._obs,
+                    self._dist_rng, self.wind_mps, self.gust_mps, self._delay_buffer)
+            return
         observe = physics.observe_kernel_serial if small else physics.observe_kernel
         observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
                 self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
@@ -307,6 +347,13 @@ class ManeuverVectorEnv(VectorEnv):
     def threats_avoided(self) -> np.ndarray:
         """Threats counted as avoided so far in each sub-env's episode."""
         return self._avoided.sum(axis=1)
+
+
+def _disturbance_seed(rng: np.random.Generator) -> np.uint64:
+    """The start of a sub-env's disturbance stream, derived from its layout stream's current state
+    without drawing from it (so the layouts stay those of the seed)."""
+    state = repr(rng.bit_generator.state).encode()
+    return np.uint64(int.from_bytes(hashlib.sha256(state).digest()[:8], "little"))
 
 
 def _with_masks(values: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:

@@ -45,6 +45,100 @@ class RewardConfig:
 
 
 @dataclass(frozen=True)
+class DisturbanceConfig:
+    """Disturbances of the world and its sensors (docs/robustness.md), all off by default.
+
+    Drawn per sub-env inside the batch kernels from a stream of their own (seeded with the env), so
+    the scenario layouts of a seed are the same at every level. The simulator's own quantities
+    (reward, R_safe, collisions) stay exact: noise is in what the agent observes, wind and delay in
+    how it flies."""
+
+    wind_mps: float = 0.0
+    """Constant wind speed, m/s: it carries the UAV over ground (ground velocity = air velocity + wind)."""
+    wind_direction_deg: float | None = None
+    """Direction the wind blows towards, degrees counter-clockwise from world x; None: drawn
+    uniformly per episode."""
+    gust_std_mps: float = 0.0
+    """Gusts on top of the constant wind: an Ornstein-Uhlenbeck process per axis with this
+    stationary standard deviation, m/s."""
+    gust_time_constant_s: float = 5.0
+    """Correlation time of the gusts, s."""
+    ray_noise_frac: float = 0.0
+    """Gaussian range noise on each ray that sees a threat: standard deviation as a fraction of the
+    true range (0.1: 10 %); the reading is clipped to [0, range]."""
+    ray_dropout_prob: float = 0.0
+    """Chance per ray and step that a reading is lost: it reads "nothing seen" (the full range)."""
+    ray_quantum_m: float = 0.0
+    """Quantisation step of the range readings, m (0: none); rounds to the nearest multiple."""
+    position_noise_m: float = 0.0
+    """Gaussian noise on the observed position, per axis, m (standard deviation). The target
+    bearing and distance in the observation are computed from the noisy position."""
+    heading_noise_deg: float = 0.0
+    """Gaussian noise on the observed heading, degrees (standard deviation)."""
+    action_delay_steps: int = 0
+    """Actuation delay: the command applied in a step is the one given this many steps earlier
+    (zero acceleration and turn until then)."""
+    threat_speed_jitter_frac: float = 0.0
+    """Moving threats' speed scaled by a factor drawn uniformly in [1 - f, 1 + f] per episode."""
+    threat_heading_jitter_deg: float = 0.0
+    """Moving threats' direction turned by an angle drawn uniformly in [-d, d] degrees per episode."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("wind_mps", self.wind_mps >= 0, "must be >= 0"),
+            ("gust_std_mps", self.gust_std_mps >= 0, "must be >= 0"),
+            ("gust_time_constant_s", self.gust_time_constant_s > 0, "must be > 0"),
+            ("ray_noise_frac", self.ray_noise_frac >= 0, "must be >= 0"),
+            ("ray_dropout_prob", 0 <= self.ray_dropout_prob <= 1, "must lie in [0, 1]"),
+            ("ray_quantum_m", self.ray_quantum_m >= 0, "must be >= 0"),
+            ("position_noise_m", self.position_noise_m >= 0, "must be >= 0"),
+            ("heading_noise_deg", self.heading_noise_deg >= 0, "must be >= 0"),
+            ("action_delay_steps", isinstance(self.action_delay_steps, int) and self.action_delay_steps >= 0,
+             "must be an integer >= 0"),
+            ("threat_speed_jitter_frac", 0 <= self.threat_speed_jitter_frac <= 1, "must lie in [0, 1]"),
+            ("threat_heading_jitter_deg", 0 <= self.threat_heading_jitter_deg <= 180, "must lie in [0, 180]"),
+        ]
+        for name, ok, why in checks:
+            if not ok:
+                raise UserError(f"world config: disturbances.{name} {why} (got {getattr(self, name)!r})")
+
+    @property
+    def active(self) -> bool:
+        """Whether any disturbance is on."""
+        return self != DisturbanceConfig(gust_time_constant_s=self.gust_time_constant_s,
+                                         wind_direction_deg=self.wind_direction_deg)
+
+    @classmethod
+    def from_dict(cls, values: Any, where: str = "world config: disturbances") -> DisturbanceConfig:
+        if isinstance(values, DisturbanceConfig):
+            return values
+        if not isinstance(values, dict):
+            raise UserError(f"{where}: expected a mapping of settings, got {values!r}")
+        known = {f.name for f in dataclasses.fields(cls)}
+        for key in values:
+            if key not in known:
+                raise UserError(f"{where}: unknown field {key} (known: {', '.join(sorted(known))})")
+        out = {}
+        for key, value in values.items():
+            if key == "action_delay_steps":
+                if isinstance(value, float) and value.is_integer():
+                    value = int(value)
+            elif value is not None and not isinstance(value, bool) and isinstance(value, (int, float)):
+                value = float(value)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise UserError(f"{where}: {key} must be a number, got {value!r}")
+            if value is None and key != "wind_direction_deg":
+                raise UserError(f"{where}: {key} must be a number, got null")
+            out[key] = value
+        return cls(**out)
+
+
+DISTURBANCES = tuple(f.name for f in dataclasses.fields(DisturbanceConfig)
+                     if f.name not in ("wind_direction_deg", "gust_time_constant_s"))
+"""The disturbance levels a robustness sweep can vary (``evaluate --sweep NAME=...``)."""
+
+
+@dataclass(frozen=True)
 class WorldConfig:
     """Physics, sensing and episode settings (paper Table 1 and section 2; gaps per SPEC 6)."""
 
@@ -82,6 +176,8 @@ class WorldConfig:
     """"paper": the 14 numbers of section 4.1. "rich": adds per-ray threat velocities and the
     target distance (use with more rays, e.g. n_rays=16)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    """Wind, sensor noise, actuation delay, threat randomisation; all off by default."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -177,11 +273,12 @@ class WorldConfig:
             if "weights" in reward_values:
                 reward_values = {**reward_values, "weights": tuple(float(w) for w in reward_values["weights"])}
             reward = RewardConfig(**reward_values)
+        disturbances = DisturbanceConfig.from_dict(values.pop("disturbances", None) or {})
         known = {f.name for f in dataclasses.fields(cls)}
         for key in values:
             if key not in known:
                 raise UserError(f"world config: unknown field {key}")
-        return cls(reward=reward, **values)
+        return cls(reward=reward, disturbances=disturbances, **values)
 
 
 def _get(cfg: WorldConfig, dotted: str) -> Any:

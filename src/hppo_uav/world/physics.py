@@ -264,6 +264,17 @@ def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, t
 def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
               threat_pos, threat_vel, threat_radius, engaged, avoided,
               obs, reward, terms, cost, terminated, truncated, event, clearance):
+    """One step of dt for env i in still air (``_step_flown`` with no wind)."""
+    _step_flown(i, actions, 0.0, 0.0, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                obs, reward, terms, cost, terminated, truncated, event, clearance)
+
+
+@_jit
+def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                obs, reward, terms, cost, terminated, truncated, event, clearance):
+    """One step of dt for env i with the wind (wind_x, wind_y) m/s carrying it over ground."""
     dt = P[P_DT]
     ax = P[P_ARENA_X]
     ay = P[P_ARENA_Y]
@@ -279,6 +290,9 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
     y0 = pos[i, 1]
     dx = v * dt * math.cos(b)
     dy = v * dt * math.sin(b)
+    if wind_x != 0.0 or wind_y != 0.0:
+        dx += wind_x * dt
+        dy += wind_y * dt
     v1 = min(P[P_VMAX], max(P[P_VMIN], v + a * dt))
     b1 = wrap_angle(b + w * dt)
 
@@ -438,3 +452,215 @@ def step_kernel_serial(active, actions, P, ray_cos, ray_sin, front_mask, pos, sp
             _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                       threat_pos, threat_vel, threat_radius, engaged, avoided,
                       obs, reward, terms, cost, terminated, truncated, event, clearance)
+
+
+# ---------------------------------------------------------------------------------------------
+# Disturbances (WorldConfig.disturbances, docs/robustness.md). Separate kernels, used only when a
+# disturbance is on, so the still world runs the code above unchanged. Each env draws from its own
+# random stream (splitmix64 on one uint64 of state), so the draws do not depend on how the batch
+# is spread over threads, and do not touch the layout streams: a seed gives the same scenarios at
+# every disturbance level.
+
+(D_WIND, D_WIND_DIR, D_GUST_STD, D_GUST_TAU, D_RAY_NOISE, D_RAY_DROP, D_RAY_QUANT, D_POS_NOISE,
+ D_HEAD_NOISE, D_DELAY, D_THREAT_SPEED, D_THREAT_HEADING, D_SIZE) = range(13)
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
+_MIX2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
+
+
+def pack_disturbances(cfg: WorldConfig) -> np.ndarray:
+    """The disturbance settings as the float vector the disturbed kernels read (indices D_*);
+    angles in radians, an unset wind direction as NaN (drawn per episode)."""
+    d = cfg.disturbances
+    p = np.zeros(D_SIZE)
+    p[D_WIND] = d.wind_mps
+    p[D_WIND_DIR] = math.nan if d.wind_direction_deg is None else math.radians(d.wind_direction_deg)
+    p[D_GUST_STD] = d.gust_std_mps
+    p[D_GUST_TAU] = d.gust_time_constant_s
+    p[D_RAY_NOISE] = d.ray_noise_frac
+    p[D_RAY_DROP] = d.ray_dropout_prob
+    p[D_RAY_QUANT] = d.ray_quantum_m
+    p[D_POS_NOISE] = d.position_noise_m
+    p[D_HEAD_NOISE] = math.radians(d.heading_noise_deg)
+    p[D_DELAY] = d.action_delay_steps
+    p[D_THREAT_SPEED] = d.threat_speed_jitter_frac
+    p[D_THREAT_HEADING] = math.radians(d.threat_heading_jitter_deg)
+    return p
+
+
+@_jit
+def _uniform(rng, i) -> float:
+    """Next draw in [0, 1) of env i's stream (splitmix64, Steele et al. 2014)."""
+    z = rng[i] + _GOLDEN
+    rng[i] = z
+    z = (z ^ (z >> _S30)) * _MIX1
+    z = (z ^ (z >> _S27)) * _MIX2
+    z = z ^ (z >> _S31)
+    return (z >> _S11) * (1.0 / 9007199254740992.0)
+
+
+@_jit
+def _normal(rng, i) -> float:
+    """A standard normal draw of env i's stream (Box-Muller)."""
+    u = 1.0 - _uniform(rng, i)  # in (0, 1]
+    return math.sqrt(-2.0 * math.log(u)) * math.cos(2.0 * math.pi * _uniform(rng, i))
+
+
+@_jit
+def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
+    """Sensor disturbances on env i's fresh observation row: range noise, quantisation and
+    dropout of the rays, noise on the observed position and heading."""
+    big_l = P[P_RANGE]
+    rich = P[P_RICH] > 0.5
+    vel0 = 5 + n_rays
+    noise, drop, quantum = D[D_RAY_NOISE], D[D_RAY_DROP], D[D_RAY_QUANT]
+    if noise > 0.0 or drop > 0.0 or quantum > 0.0:
+        for r in range(n_rays):
+            f = obs[i, 5 + r]
+            lost = drop > 0.0 and _uniform(rng, i) < drop
+            if not lost and f < 1.0:
+                d = f * big_l
+                if noise > 0.0:
+                    d = max(0.0, d + noise * d * _normal(rng, i))
+                if quantum > 0.0:
+                    d = quantum * math.floor(d / quantum + 0.5)
+                f = min(d, big_l) / big_l
+                lost = f >= 1.0
+            if lost:
+                f = 1.0
+                if rich:
+                    obs[i, vel0 + 2 * r] = 0.0
+                    obs[i, vel0 + 2 * r + 1] = 0.0
+            obs[i, 5 + r] = f
+    if D[D_POS_NOISE] > 0.0 or D[D_HEAD_NOISE] > 0.0:
+        ax = P[P_ARENA_X]
+        ay = P[P_ARENA_Y]
+        x = pos[i, 0] + D[D_POS_NOISE] * _normal(rng, i)
+        y = pos[i, 1] + D[D_POS_NOISE] * _normal(rng, i)
+        b = wrap_angle(heading[i] + D[D_HEAD_NOISE] * _normal(rng, i))
+        tx = target[i, 0]
+        ty = target[i, 1]
+        obs[i, 0] = x / ax
+        obs[i, 1] = y / ay
+        obs[i, 3] = b / math.pi
+        j = 5 + n_rays * (3 if rich else 1)
+        obs[i, j + 2] = wrap_angle(math.atan2(ty - y, tx - x) - b) / math.pi
+        if rich:
+            obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+
+
+@_jit
+def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                         threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                         rng, wind, gust, delay_buffer):
+    """``_start_one`` with the episode's disturbances drawn first: the wind, the gusts' first
+    value (from their stationary distribution), an empty delay line, the threats' speeds and
+    headings; the first observation is disturbed like every later one."""
+    direction = D[D_WIND_DIR]
+    if D[D_WIND] > 0.0:
+        if math.isnan(direction):
+            direction = 2.0 * math.pi * _uniform(rng, i)
+        wind[i, 0] = D[D_WIND] * math.cos(direction)
+        wind[i, 1] = D[D_WIND] * math.sin(direction)
+    else:
+        wind[i, 0] = 0.0
+        wind[i, 1] = 0.0
+    for a in range(2):
+        gust[i, a] = D[D_GUST_STD] * _normal(rng, i) if D[D_GUST_STD] > 0.0 else 0.0
+    delay_buffer[i, :, :] = 0.0
+    if D[D_THREAT_SPEED] > 0.0 or D[D_THREAT_HEADING] > 0.0:
+        for k in range(threat_radius.shape[1]):
+            ux = threat_vel[i, k, 0]
+            uy = threat_vel[i, k, 1]
+            if threat_radius[i, k] <= 0.0 or (ux == 0.0 and uy == 0.0):
+                continue
+            scale = 1.0 + D[D_THREAT_SPEED] * (2.0 * _uniform(rng, i) - 1.0)
+            turn = D[D_THREAT_HEADING] * (2.0 * _uniform(rng, i) - 1.0)
+            c = math.cos(turn)
+            s = math.sin(turn)
+            threat_vel[i, k, 0] = scale * (c * ux - s * uy)
+            threat_vel[i, k, 1] = scale * (s * ux + c * uy)
+    _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+               threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+
+
+@_jit
+def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                        threat_pos, threat_vel, threat_radius, engaged, avoided,
+                        obs, reward, terms, cost, terminated, truncated, event, clearance,
+                        rng, wind, gust, delay_buffer, applied):
+    """``_step_one`` with the actuation delay, the wind and its gusts, and the sensor disturbances."""
+    delay = int(D[D_DELAY])
+    if delay > 0:
+        slot = steps[i] % delay  # holds the command given `delay` steps ago (zero at first)
+        applied[i, 0] = delay_buffer[i, slot, 0]
+        applied[i, 1] = delay_buffer[i, slot, 1]
+        delay_buffer[i, slot, 0] = actions[i, 0]
+        delay_buffer[i, slot, 1] = actions[i, 1]
+    else:
+        applied[i, 0] = actions[i, 0]
+        applied[i, 1] = actions[i, 1]
+    sigma = D[D_GUST_STD]
+    if sigma > 0.0:
+        # Exact discretisation of the Ornstein-Uhlenbeck process over dt.
+        decay = math.exp(-P[P_DT] / D[D_GUST_TAU])
+        kick = sigma * math.sqrt(1.0 - decay * decay)
+        gust[i, 0] = decay * gust[i, 0] + kick * _normal(rng, i)
+        gust[i, 1] = decay * gust[i, 1] + kick * _normal(rng, i)
+    _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, ray_cos, ray_sin, front_mask,
+                pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided,
+                obs, reward, terms, cost, terminated, truncated, event, clearance)
+    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+
+
+@nb.njit(cache=True, parallel=True)
+def observe_disturbed_kernel(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             rng, wind, gust, delay_buffer):
+    """``observe_kernel`` with disturbances (``_start_disturbed_one``), on all cores."""
+    for j in nb.prange(idx.shape[0]):
+        _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             rng, wind, gust, delay_buffer)
+
+
+@nb.njit(cache=True)
+def observe_disturbed_kernel_serial(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                                    threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                                    rng, wind, gust, delay_buffer):
+    """``observe_disturbed_kernel`` on one core."""
+    for j in range(idx.shape[0]):
+        _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             rng, wind, gust, delay_buffer)
+
+
+@nb.njit(cache=True, parallel=True)
+def step_disturbed_kernel(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                          threat_pos, threat_vel, threat_radius, engaged, avoided,
+                          obs, reward, terms, cost, terminated, truncated, event, clearance,
+                          rng, wind, gust, delay_buffer, applied):
+    """``step_kernel`` with disturbances (``_step_disturbed_one``), on all cores."""
+    for i in nb.prange(active.shape[0]):
+        if active[i]:
+            _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                obs, reward, terms, cost, terminated, truncated, event, clearance,
+                                rng, wind, gust, delay_buffer, applied)
+
+
+@nb.njit(cache=True)
+def step_disturbed_kernel_serial(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
+                                 target, threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                 obs, reward, terms, cost, terminated, truncated, event, clearance,
+                                 rng, wind, gust, delay_buffer, applied):
+    """``step_disturbed_kernel`` on one core."""
+    for i in range(active.shape[0]):
+        if active[i]:
+            _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
+                                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                obs, reward, terms, cost, terminated, truncated, event, clearance,
+                                rng, wind, gust, delay_buffer, applied)
