@@ -42,8 +42,8 @@ def main() -> None:
     import hppo_uav
     from hppo_uav.world.scenario import sample_map
 
-    budget = 100_000 if args.quick else 1_000_000
-    rounds = 3 if args.quick else 5
+    budget = 60_000 if args.quick else 400_000
+    rounds = 3 if args.quick else 11
     scenarios = {"paper-15 generator": "paper-15", "paper-15 fixed map": sample_map(hppo_uav.PRESETS["paper-15"], 0)}
     rows = {}
     print(f"# env-steps/s, median of {rounds} alternating rounds; {os.cpu_count()} CPUs")

@@ -5,6 +5,7 @@
     hppo-uav evaluate RUN_OR_CHECKPOINT --scenario paper-5 --episodes N [--json] [--reference PLANNER.json]
     hppo-uav evaluate --algo planner|reactive --scenario paper-5 --episodes N [--json]
     hppo-uav evaluate ... --replay DIR  also a replay page of the first failure of each kind
+    hppo-uav evaluate ... --sweep wind_mps=0,2,4,6 [--disturb ray_noise_frac=0.1]   robustness sweep
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav replay RUN_OR_POLICY|planner|reactive|shipped [--scenario S] [--seed K] [--compare A,B] --out flight.html
     hppo-uav scenario stats|sample|check ...
@@ -81,6 +82,14 @@ def _build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="print the metrics as JSON")
     e.add_argument("--png", default=None, help="also draw the first test flight to this PNG")
     e.add_argument("--gif", default=None, help="also animate the first test flight to this GIF")
+    e.add_argument("--disturb", action="append", default=[], metavar="NAME=VALUE",
+                   help="a disturbance for every test episode, e.g. ray_noise_frac=0.1 "
+                        "(repeatable; docs/robustness.md)")
+    e.add_argument("--sweep", default=None, metavar="NAME=V1,V2,...",
+                   help="a robustness sweep: the same test episodes at each level of one disturbance, e.g. "
+                        "wind_mps=0,2,4,6; prints a table and writes a PNG of success against the level")
+    e.add_argument("--sweep-png", default=None, metavar="PNG",
+                   help="where the sweep's PNG goes (default sweep-NAME.png)")
     e.add_argument("--replay", default=None, metavar="DIR",
                    help="also write a replay page (HTML) of the first test flight ending in each failure "
                         "(collision, out of bounds, timeout) to DIR")
@@ -552,17 +561,24 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if (args.policy is None) == (args.algo is None):
         raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
     reference = _load_reference(args.reference, args.seed) if args.reference else None
+    fixed = _disturb_values(args.disturb)
+    if args.sweep is not None:
+        return _sweep(args, episodes, fixed)
     if args.algo is not None:
         from hppo_uav.controllers import baseline_controller
         from hppo_uav.envs.single import ManeuverEnv
 
         env = ManeuverEnv(args.scenario or "paper-5")
+        if fixed:
+            env = _with_disturbances(env, fixed)
         ctl = baseline_controller(args.algo, env)
         algo, title = args.algo, ("planner (full knowledge)" if args.algo == "planner"
                                   else "reactive controller (potential field)")
     else:
         ctl = TrainedPolicy.load(args.policy)
         env = _policy_env(ctl, args.scenario)
+        if fixed:
+            env = _with_disturbances(env, fixed)
         algo, title = ctl.algo, ctl.describe()
     result = _evaluate_with_bar(env, ctl, episodes, TEST_SEED_BASE + args.seed)
     extra: dict = {}
@@ -611,6 +627,98 @@ def _cmd_export(args: argparse.Namespace) -> int:
         source = str(SHIPPED / source)
     written = export_policy(source, args.out)
     print("wrote " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def _disturb_values(items: list[str]) -> dict[str, float]:
+    from hppo_uav.world.config import DISTURBANCES
+
+    out: dict[str, float] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in DISTURBANCES:
+            raise UserError(f"--disturb {item!r}: expected NAME=VALUE with NAME one of {', '.join(DISTURBANCES)}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise UserError(f"--disturb {item!r}: the value must be a number") from None
+    return out
+
+
+def _with_disturbances(env, values: dict[str, float]):
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.robustness import with_disturbances
+
+    return ManeuverEnv(env.scenario, config=with_disturbances(env.config, values))
+
+
+def _sweep(args: argparse.Namespace, episodes: int, fixed: dict[str, float]) -> int:
+    """``evaluate --sweep NAME=V1,V2,...``: a table with 95 % CIs and a PNG of success against the level."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+    from rich.table import Table
+
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE
+    from hppo_uav.robustness import parse_levels, sweep, sweep_png, sweep_rows, with_disturbances
+
+    name, levels = parse_levels(args.sweep)
+    if name in fixed:
+        raise UserError(f"--disturb {name}: is the swept disturbance")
+    png = Path(args.sweep_png or f"sweep-{name}.png")
+    if png.suffix.lower() != ".png":
+        raise UserError(f"--sweep-png {png}: must end in .png")
+    if args.png or args.gif or args.replay or args.reference:
+        raise UserError("--sweep does not combine with --png, --gif, --replay or --reference")
+    if args.algo is not None:
+        from hppo_uav.controllers import baseline_controller
+
+        base_env = ManeuverEnv(args.scenario or "paper-5")
+        algo, title = args.algo, args.algo
+
+        def controller(env):
+            return baseline_controller(args.algo, env)
+    else:
+        from hppo_uav.learners.policy import TrainedPolicy
+
+        policy = TrainedPolicy.load(args.policy)
+        base_env = _policy_env(policy, args.scenario)
+        algo, title = policy.algo, policy.describe()
+
+        def controller(env):
+            return policy
+    base = with_disturbances(base_env.config, fixed)
+    for level in levels:  # every level checked before any episode flies
+        with_disturbances(base, {name: level})
+    scenario = base_env.scenario
+    with Progress("[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+                  TimeRemainingColumn(), console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(f"{name} sweep on {scenario.name}", total=episodes * len(levels))
+        results = sweep(lambda world: ManeuverEnv(scenario, config=world), base, controller, name, levels,
+                        episodes, TEST_SEED_BASE + args.seed,
+                        progress=lambda n, j: bar.update(task, completed=n * episodes + j))
+    _writable_dir(png.parent, "--sweep-png")
+    fixed_text = ", ".join(f"{k}={v:g}" for k, v in fixed.items())
+    caption = (f"{title}: {episodes} test episodes per level on {scenario.name}"
+               + (f", with {fixed_text}" if fixed_text else ""))
+    sweep_png(results, name, caption, png)
+    rows = sweep_rows(results)
+    if args.json:
+        print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
+                          "scenario": scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],
+                          "sweep": name, "fixed_disturbances": fixed, "levels": rows, "png": str(png)}, indent=2))
+        return 0
+    table = Table(title=caption)
+    for col in (name, "success rate (95% CI)", "mean range (m)", "collision", "out of bounds", "timeout"):
+        table.add_column(col, justify="right")
+    for r in rows:
+        lo, hi = r["success_ci95"]
+        ev = r["events"]
+        table.add_row(f"{r['level']:g}", f"{100 * r['success_rate']:.1f} % ({100 * lo:.1f}-{100 * hi:.1f})",
+                      f"{r['mean_range_m']:.0f}", str(ev.get("collision", 0)), str(ev.get("out_of_bounds", 0)),
+                      str(ev.get("timeout", 0)))
+    Console().print(table)
+    print(f"wrote {png}")
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass, field
@@ -11,6 +12,7 @@ import numpy as np
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.rollout import Controller, fly
 from hppo_uav.stats import wilson_interval
+from hppo_uav.world.config import DisturbanceConfig
 from hppo_uav.world.physics import EVENT_NAMES
 
 
@@ -63,7 +65,10 @@ def policy_env(policy, scenario: str | None) -> ManeuverEnv:
     name = scenario or policy.scenario
     if name is None:
         raise UserError("the policy does not name its training scenario; pass --scenario")
-    env = ManeuverEnv(name, config=policy.world)
+    # The test world is still: a policy trained under disturbances is tested without them unless
+    # they are asked for (evaluate --disturb / --sweep), so its numbers compare with any other's.
+    still = dataclasses.replace(policy.world, disturbances=DisturbanceConfig())
+    env = ManeuverEnv(name, config=still)
     arena = env.scenario.arena
     trained = policy.meta.get("arena_m")
     if trained is not None and [arena.length_m, arena.width_m] != list(trained):

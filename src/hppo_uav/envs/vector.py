@@ -6,6 +6,7 @@ single environment) is this class with ``num_envs=1``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from typing import Any
@@ -96,6 +97,8 @@ class ManeuverVectorEnv(VectorEnv):
             raise UserError("the vector env does not render; use ManeuverEnv(render_mode='rgb_array')")
         self.scenario: Scenario = load_scenario(scenario)
         self.config = resolve_config(config, overrides)
+        if self.scenario.disturbances is not None and not self.config.disturbances.active:
+            self.config = dataclasses.replace(self.config, disturbances=self.scenario.disturbances)
         self.num_envs = int(num_envs)
         self.copy = copy
         self.autoreset_mode = AutoresetMode(autoreset_mode)

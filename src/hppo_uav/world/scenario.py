@@ -12,6 +12,7 @@ the field of any malformed entry.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ import yaml
 
 from hppo_uav.errors import UserError
 from hppo_uav.stats import wilson_interval
+from hppo_uav.world.config import DisturbanceConfig
 from hppo_uav.world.physics import segment_min_distance, wrap_angle
 
 
@@ -59,6 +61,8 @@ class FixedMap:
     moving_threats: tuple[Threat, ...] = ()
     arena: Arena = field(default_factory=Arena)
     name: str = "map"
+    disturbances: DisturbanceConfig | None = None
+    """The file's ``disturbances:`` section: used unless the world config sets disturbances."""
 
     @property
     def n_threats(self) -> int:
@@ -91,6 +95,8 @@ class GeneratorSpec:
     max_draws: int = 10_000
     arena: Arena = field(default_factory=Arena)
     name: str = "generator"
+    disturbances: DisturbanceConfig | None = None
+    """The file's ``disturbances:`` section: used unless the world config sets disturbances."""
 
     @property
     def n_threats(self) -> int:
@@ -497,6 +503,12 @@ def scenario_from_dict(data: Any, where: str = "scenario", default_name: str = "
     """Validate plain data (as read from YAML) into a scenario, naming the first bad field."""
     r = _Reader(where)
     r.mapping(data, "")
+    if "disturbances" in data:  # the world's disturbances for this scenario (docs/robustness.md)
+        data = dict(data)
+        section = data.pop("disturbances")
+        scenario = scenario_from_dict(data, where, default_name)
+        disturbances = DisturbanceConfig.from_dict(section or {}, where=f"{where}: disturbances")
+        return dataclasses.replace(scenario, disturbances=disturbances)
     kind = data.get("kind")
     if kind == "map":
         return _read_map(r, data, default_name)
@@ -510,6 +522,13 @@ def scenario_from_dict(data: Any, where: str = "scenario", default_name: str = "
 
 def scenario_to_dict(scenario: Scenario) -> dict[str, Any]:
     """The YAML-ready form of a scenario; ``scenario_from_dict`` reads it back unchanged."""
+    out = _layout_to_dict(scenario)
+    if scenario.disturbances is not None:
+        out["disturbances"] = dataclasses.asdict(scenario.disturbances)
+    return out
+
+
+def _layout_to_dict(scenario: Scenario) -> dict[str, Any]:
     arena = {"length_m": scenario.arena.length_m, "width_m": scenario.arena.width_m}
     if isinstance(scenario, FixedMap):
         out: dict[str, Any] = {
