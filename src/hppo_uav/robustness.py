@@ -8,6 +8,7 @@ test seeds, hence the same layouts (the disturbance draws have streams of their 
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,7 +89,7 @@ def sweep_png(levels: list[SweepLevel], name: str, title: str, path: Path) -> Pa
     ax.set_ylabel("success rate (%), 95 % CI")
     ax.set_ylim(0, 102)
     ax.grid(alpha=0.3)
-    ax.set_title(title, fontsize=9)
+    ax.set_title(textwrap.fill(title, 70), fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
