@@ -83,12 +83,12 @@ def test_ray_noise_is_proportional_to_the_true_range_and_leaves_the_flight_alone
 
 
 def test_ray_dropout_reads_nothing_seen_and_quantisation_rounds():
-    still, noisy, o1, o2 = _twins(CROWDED, 256, 4, ray_dropout_prob=0.3)
+    still, _, o1, o2 = _twins(CROWDED, 256, 4, ray_dropout_prob=0.3)
     rays = still.config.observation_layout()["rays"]
     hit = o1[:, rays] < 1.0
-    lost = noisy._obs[:, rays][hit] == 1.0
+    lost = o2[:, rays][hit] == 1.0
     assert lost.mean() == pytest.approx(0.3, abs=0.05)
-    np.testing.assert_array_equal(noisy._obs[:, rays][hit][~lost], o1[:, rays][hit][~lost])
+    np.testing.assert_array_equal(o2[:, rays][hit][~lost], o1[:, rays][hit][~lost])
     _, quant, _, oq = _twins(CROWDED, 64, 4, ray_quantum_m=5.0)
     metres = oq[:, rays].astype(np.float64) * quant.config.detection_range_m
     np.testing.assert_allclose(metres, 5.0 * np.round(metres / 5.0), atol=1e-3)
@@ -162,7 +162,7 @@ def test_settings_from_yaml_and_set_and_bad_values(tmp_path, capsys):
     env = ManeuverVectorEnv(2, str(path))
     assert env.disturbed and env.config.disturbances.wind_mps == 4.0
     assert WorldConfig.from_dict({"disturbances": {"action_delay_steps": 2}}).disturbances.action_delay_steps == 2
-    with pytest.raises(UserError, match="disturbances.ray_dropout_prob must lie in"):
+    with pytest.raises(UserError, match=r"disturbances\.ray_dropout_prob must lie in"):
         WorldConfig.from_dict({"disturbances": {"ray_dropout_prob": 2}})
     with pytest.raises(UserError, match="unknown field windy"):
         WorldConfig.from_dict({"disturbances": {"windy": 2}})
