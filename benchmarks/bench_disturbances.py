@@ -6,9 +6,9 @@ For batches of 1, 256 and 1024 envs of paper-15 (8 static + 7 moving threats, si
 ``ManeuverVectorEnv.step`` (NEXT_STEP autoreset, random actions): "still" (the default world) and
 "all on" (wind 3 m/s with 1 m/s gusts, 10 % ray noise, 10 % dropout, 1 m quantisation, 2 m position
 and 2 degree heading noise, a 2-step actuation delay, threat speed +-20 % and heading +-20 degrees),
-rounds alternating between the two so both see the same machine; each figure is the median of the
-rounds. Rows: the fresh-layout generator (each reset draws and checks a layout) and one frozen
-layout (the cost of the world itself).
+rounds alternating between the two so both see the same machine; each rate is the median over the
+rounds, the ratio the median of the rounds' ratios (all on / still). Rows: the fresh-layout
+generator (each reset draws and checks a layout) and one frozen layout (the cost of the world itself).
 """
 
 from __future__ import annotations
@@ -43,11 +43,11 @@ def main() -> None:
     from hppo_uav.world.scenario import sample_map
 
     budget = 60_000 if args.quick else 400_000
-    rounds = 3 if args.quick else 11
+    rounds = 3 if args.quick else 21
     scenarios = {"paper-15 generator": "paper-15", "paper-15 fixed map": sample_map(hppo_uav.PRESETS["paper-15"], 0)}
     rows = {}
     print(f"# env-steps/s, median of {rounds} alternating rounds; {os.cpu_count()} CPUs")
-    print("| scenario | batch | still | all disturbances on | ratio |")
+    print("| scenario | batch | still | all disturbances on | ratio (median of rounds) |")
     print("|---|---|---|---|---|")
     for name, scenario in scenarios.items():
         for n in BATCHES:
@@ -63,8 +63,10 @@ def main() -> None:
                 for key, env in envs.items():
                     rates[key].append(_rate(env, actions, steps))
             still, on = statistics.median(rates["still"]), statistics.median(rates["all on"])
-            rows[f"{name} / {n}"] = {"still": still, "all_on": on, "ratio": on / still}
-            print(f"| {name} | {n} | {still / 1e6:.3f} M | {on / 1e6:.3f} M | {on / still:.2f} |")
+            # each round's ratio compares two runs made moments apart: robust to a machine whose load drifts
+            ratio = statistics.median(b / a for a, b in zip(rates["still"], rates["all on"], strict=True))
+            rows[f"{name} / {n}"] = {"still": still, "all_on": on, "ratio": ratio}
+            print(f"| {name} | {n} | {still / 1e6:.3f} M | {on / 1e6:.3f} M | {ratio:.2f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"all_on": ALL_ON, "rows": rows}, f, indent=2)
