@@ -17,6 +17,7 @@ extra (``pip install hppo-uav[export]``): this module imports it only when a gra
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -176,6 +177,8 @@ def contract(policy: TrainedPolicy, graphs: dict[str, str]) -> dict[str, Any]:
                           "then speed = clip(speed + a dt, v_min, v_max), heading = wrap(heading + omega dt)",
         },
     }
+    if w.disturbances.active:
+        out["trained_under_disturbances"] = dataclasses.asdict(w.disturbances)
     if policy.hier:
         sg = policy.subgoals
         out["subgoals"] = {
