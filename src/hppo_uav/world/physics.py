@@ -270,7 +270,7 @@ def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, 
                 obs, reward, terms, cost, terminated, truncated, event, clearance)
 
 
-@_jit
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: the still step pays no call
 def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                 threat_pos, threat_vel, threat_radius, engaged, avoided,
                 obs, reward, terms, cost, terminated, truncated, event, clearance):
