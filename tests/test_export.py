@@ -43,7 +43,7 @@ def policies(tmp_path_factory) -> dict[str, Path]:
                           checkpoint_every=1, torch_threads=1)
         Trainer(cfg, root / algo).run()
         out[algo] = root / algo
-    for algo in ("sac", "sb3-ppo"):  # tanh squash (SAC, DDPG) and clip (SB3's PPO)
+    for algo in ("sac", "ddpg", "sb3-ppo"):  # tanh squash (SAC, DDPG) and clip (SB3's PPO)
         cfg = SB3Config.from_dict({"algo": algo, "total_steps": 200, "num_envs": 4, "learning_starts": 100,
                                    "n_steps": 32, "batch_size": 64, "buffer_size": 1000})
         env, venv = make_env(cfg)
@@ -68,7 +68,7 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "sac", "sb3-ppo", "paper-5"])
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "sac", "ddpg", "sb3-ppo", "paper-5"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
     written = export_policy(policies[kind], tmp_path)
