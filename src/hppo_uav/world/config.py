@@ -7,6 +7,7 @@ threats are not here: they belong to a scenario (``hppo_uav.world.scenario``).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -42,6 +43,88 @@ class RewardConfig:
     and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
     paper; 50 m is 3 s of flight at V_max. (At the full 200 m detection range most threats would pay
     merely for being flown past at a distance.)"""
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Disturbances of the world and its sensors (docs/robustness.md), all off by default.
+
+    Drawn per sub-env inside the batch kernels from a stream of their own (seeded with the env), so
+    the scenario layouts of a seed are the same at every level. The simulator's own quantities
+    (reward, R_safe, collisions) stay exact: noise is in what the agent observes, wind and delay in
+    how it flies."""
+
+    wind_mps: float = 0.0
+    """Constant wind speed, m/s: it carries the UAV over ground (ground velocity = air velocity + wind)."""
+    wind_direction_deg: float | None = None
+    """Direction the wind blows towards, degrees counter-clockwise from world x; None: drawn
+    uniformly per episode."""
+    gust_std_mps: float = 0.0
+    """Gusts on top of the constant wind: an Ornstein-Uhlenbeck process per axis with this
+    stationary standard deviation, m/s."""
+    gust_time_constant_s: float = 5.0
+    """Correlation time of the gusts, s."""
+    ray_noise_frac: float = 0.0
+    """Gaussian range noise on each ray that sees a threat: standard deviation as a fraction of the
+    true range (0.1: 10 %); the reading is clipped to [0, range]."""
+    ray_dropout_prob: float = 0.0
+    """Chance per ray and step that a reading is lost: it reads "nothing seen" (the full range)."""
+    ray_quantum_m: float = 0.0
+    """Quantisation step of the range readings, m (0: none); rounds to the nearest multiple."""
+    position_noise_m: float = 0.0
+    """Gaussian noise on the observed position, per axis, m (standard deviation). The target
+    bearing and distance in the observation are computed from the noisy position."""
+    heading_noise_deg: float = 0.0
+    """Gaussian noise on the observed heading, degrees (standard deviation)."""
+    action_delay_steps: int = 0
+    """Actuation delay: the command applied in a step is the one given this many steps earlier
+    (zero acceleration and turn until then)."""
+    threat_speed_jitter_frac: float = 0.0
+    """Moving threats' speed scaled by a factor drawn uniformly in [1 - f, 1 + f] per episode."""
+    threat_heading_jitter_deg: float = 0.0
+    """Moving threats' direction turned by an angle drawn uniformly in [-d, d] degrees per episode."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("wind_mps", self.wind_mps >= 0, "must be >= 0"),
+            ("gust_std_mps", self.gust_std_mps >= 0, "must be >= 0"),
+            ("gust_time_constant_s", self.gust_time_constant_s > 0, "must be > 0"),
+            ("ray_noise_frac", self.ray_noise_frac >= 0, "must be >= 0"),
+            ("ray_dropout_prob", 0 <= self.ray_dropout_prob <= 1, "must lie in [0, 1]"),
+            ("ray_quantum_m", self.ray_quantum_m >= 0, "must be >= 0"),
+            ("position_noise_m", self.position_noise_m >= 0, "must be >= 0"),
+            ("heading_noise_deg", self.heading_noise_deg >= 0, "must be >= 0"),
+            ("action_delay_steps", isinstance(self.action_delay_steps, int) and self.action_delay_steps >= 0,
+             "must be an integer >= 0"),
+            ("threat_speed_jitter_frac", 0 <= self.threat_speed_jitter_frac <= 1, "must lie in [0, 1]"),
+            ("threat_heading_jitter_deg", 0 <= self.threat_heading_jitter_deg <= 180, "must lie in [0, 180]"),
+        ]
+        for name, ok, why in checks:
+            if not ok:
+                raise UserError(f"world config: disturbances.{name} {why} (got {getattr(self, name)!r})")
+
+    @property
+    def active(self) -> bool:
+        """Whether any disturbance is on."""
+        return self != DisturbanceConfig(gust_time_constant_s=self.gust_time_constant_s,
+                                         wind_direction_deg=self.wind_direction_deg)
+
+    @classmethod
+    def from_dict(cls, values: Any, where: str = "world config: disturbances") -> DisturbanceConfig:
+        if isinstance(values, DisturbanceConfig):
+            return values
+        if not isinstance(values, dict):
+            raise UserError(f"{where}: expected a mapping of settings, got {values!r}")
+        out = coerce_fields(cls, values, where)
+        direction = out.get("wind_direction_deg")
+        if direction is not None and not isinstance(direction, float):
+            raise UserError(f"{where}.wind_direction_deg: expected a number or null, got {direction!r}")
+        return cls(**out)
+
+
+DISTURBANCES = tuple(f.name for f in dataclasses.fields(DisturbanceConfig)
+                     if f.name not in ("wind_direction_deg", "gust_time_constant_s"))
+"""The disturbance levels a robustness sweep can vary (``evaluate --sweep NAME=...``)."""
 
 
 @dataclass(frozen=True)
@@ -82,6 +165,8 @@ class WorldConfig:
     """"paper": the 14 numbers of section 4.1. "rich": adds per-ray threat velocities and the
     target distance (use with more rays, e.g. n_rays=16)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
+    disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    """Wind, sensor noise, actuation delay, threat randomisation; all off by default."""
 
     def __post_init__(self) -> None:
         checks = [
@@ -166,13 +251,14 @@ class WorldConfig:
     def from_dict(cls, values: dict[str, Any], where: str = "world") -> WorldConfig:
         """Build from plain values (keyword overrides, YAML, --set text such as "2e1"), each coerced
         to its field's type (``hppo_uav.settings``), naming any unknown or malformed field."""
-        values = coerce_fields(cls, values, where, skip=("reward",))
+        values = coerce_fields(cls, values, where, skip=("reward", "disturbances"))
         reward_values = values.pop("reward", {}) or {}
         if isinstance(reward_values, RewardConfig):
             reward = reward_values
         else:
             reward = RewardConfig(**coerce_fields(RewardConfig, reward_values, f"{where}.reward"))
-        return cls(reward=reward, **values)
+        disturbances = DisturbanceConfig.from_dict(values.pop("disturbances", None) or {}, f"{where}.disturbances")
+        return cls(reward=reward, disturbances=disturbances, **values)
 
 
 def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
@@ -184,7 +270,9 @@ def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
     variant = values.pop("variant", None)
     if variant is not None and not isinstance(variant, str):
         raise UserError(f"{where}.variant: expected text, got {variant!r}")
-    out = coerce_fields(WorldConfig, values, where, skip=("reward",))
+    out = coerce_fields(WorldConfig, values, where, skip=("reward", "disturbances"))
+    if "disturbances" in out:
+        out["disturbances"] = coerce_fields(DisturbanceConfig, out["disturbances"] or {}, f"{where}.disturbances")
     if "reward" in out:
         out["reward"] = coerce_fields(RewardConfig, out["reward"] or {}, f"{where}.reward")
         if "weights" in out["reward"]:
