@@ -91,6 +91,12 @@ class PlannerConfig:
     near-optimal search gives up on."""
     shot_every: int = 4
     """After a failed analytic expansion, the next is tried at least this many expansions later."""
+    wait_every_steps: int = 6
+    """Waiting shots (time-keyed searches only): after a failed analytic expansion, loiter at V_min
+    from the node and try the shot again every this many steps, so a plan can wait until a moving
+    threat has left the target or the way to it (0: none)."""
+    wait_shot_every: int = 32
+    """After a round of waiting shots, the next is tried at least this many expansions later."""
     time_limit_s: float = 1.6
     """Wall-clock limit of all searches together (checked every 256 expansions)."""
 
@@ -303,7 +309,7 @@ def _segment_clear(x, y, tx, ty, static_pos, static_radius):
 @nb.njit(cache=True)
 def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
-            shot_every, time_left_s):
+            shot_every, wait_every_steps, wait_shot_every, time_left_s):
     """Hybrid A* from (x0, y0, v0, b0) at step t0 (``field`` on cells of ``cell`` m; the state key
     on cells of ``key_cell`` m and time bins of ``t_bin`` steps, 0: time-free). Returns (found, goal node, nodes'
     parent, primitive and steps used, the analytic shot's actions, expansions, cost, seconds spent). The clock starts
@@ -397,6 +403,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     heap = [(weight * h(x0, y0, b0), 0.0, 0)]
     expansions = 0
     next_shot = 0
+    next_wait = 0
     while len(heap) > 0:
         # 1. Pop the node of least f; a goal node ends the search.
         _, _, i = heapq.heappop(heap)
@@ -429,6 +436,70 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             if event[0] == physics.EV_ARRIVAL:
                 return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
             next_shot = expansions + shot_every
+            # 2b. Waiting shots (time-keyed searches): the shot failed, so loiter at V_min from the
+            # node, left or right, and try the shot again every ``wait_every_steps`` steps until the
+            # loiter itself ends (a threat, the border, the time): it arrives in a window after a
+            # moving threat has left the way or the target.
+            if wait_every_steps > 0 and expansions >= next_wait:
+                next_wait = expansions + wait_shot_every
+                for side in (1.0, -1.0):
+                    load(i)
+                    g = ngs[i]
+                    s = 0
+                    alive = True
+                    while alive:
+                        for _ in range(wait_every_steps):
+                            px = pos[0, 0]
+                            py = pos[0, 1]
+                            act[0, 0] = -1.0
+                            act[0, 1] = side
+                            shot[s, 0] = -1.0
+                            shot[s, 1] = side
+                            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
+                                              tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term,
+                                              trunc, event, clear)
+                            s += 1
+                            g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+                            if event[0] != physics.EV_NONE:
+                                alive = False
+                                break
+                        if event[0] == physics.EV_ARRIVAL:
+                            return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
+                        if not alive:
+                            break
+                        # the loiter's state, to go on from after the shot
+                        wx = pos[0, 0]
+                        wy = pos[0, 1]
+                        wv = speed[0]
+                        wb = heading[0]
+                        wt = steps[0]
+                        s2 = s
+                        g2 = g
+                        while True:
+                            px = pos[0, 0]
+                            py = pos[0, 1]
+                            err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
+                            act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
+                            act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+                            shot[s2, 0] = act[0, 0]
+                            shot[s2, 1] = act[0, 1]
+                            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
+                                              tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term,
+                                              trunc, event, clear)
+                            s2 += 1
+                            g2 += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+                            if event[0] != physics.EV_NONE:
+                                break
+                        if event[0] == physics.EV_ARRIVAL:
+                            return True, i, parent[:n], prim_of[:n], used[:n], shot[:s2], expansions, g2, _now() - start
+                        pos[0, 0] = wx
+                        pos[0, 1] = wy
+                        speed[0] = wv
+                        heading[0] = wb
+                        steps[0] = wt
+                        tpos[0] = tp[wt - t0]
+                        tvel[0] = tv[wt - t0]
+                        event[0] = physics.EV_NONE
         # 3. Fly every primitive from the node through the world's step; keep the valid children.
         for p in range(prims.shape[0]):
             load(i)
@@ -564,7 +635,8 @@ class Planner:
                 self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
                 int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
                 self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight,
-                budget, s.shot_every, s.time_limit_s - searched_s)
+                budget, s.shot_every, s.wait_every_steps if time_keyed else 0, s.wait_shot_every,
+                s.time_limit_s - searched_s)
             searched_s += spent_s
             total += expansions
             if found or searched_s >= s.time_limit_s:
