@@ -40,6 +40,8 @@ def _planner(env: ManeuverEnv) -> Planner:
 
 
 def _line(name: str, times: list[float], outcomes: Counter) -> str:
+    """Wall times, then the outcome counts (the expansion budgets decide them, so they are the same
+    on any machine; "clock stopped" counts the plans the wall-clock safety net ended)."""
     ms = [1e3 * t for t in times]
     return (f"{name}: n = {len(ms)}, median {statistics.median(ms):.1f} ms, mean {statistics.fmean(ms):.1f} ms, "
             f"max {max(ms):.0f} ms; " + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())))
@@ -56,6 +58,7 @@ def from_start(preset: str, n: int) -> tuple[list[float], Counter]:
         plan = planner.plan_env(env)
         times.append(plan.compute_s)
         outcomes[plan.status] += 1
+        outcomes["clock stopped"] += plan.clock_stopped
     return times, outcomes
 
 
@@ -83,6 +86,7 @@ def mid_flight(preset: str, n: int) -> tuple[list[float], Counter]:
         plan = planner.plan_env(env)
         times.append(time.perf_counter() - t0)
         outcomes[plan.status] += 1
+        outcomes["clock stopped"] += plan.clock_stopped
     return times, outcomes
 
 

@@ -14,7 +14,7 @@ from shapely.geometry import Point, box
 
 from hppo_uav.cli import shipped_policy
 from hppo_uav.controllers.greedy import GreedyAvoidController
-from hppo_uav.controllers.planner import Planner, PlannerController, _blocked_cells
+from hppo_uav.controllers.planner import Planner, PlannerConfig, PlannerController, _blocked_cells
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.evaluation import TEST_SEED_BASE
 from hppo_uav.learners.policy import TrainedPolicy
@@ -77,6 +77,23 @@ def test_the_planner_solves_every_fixed_map_and_flies_it(path):
     ctl = PlannerController(env)
     flight = fly(env, ctl)
     assert ctl.plans[0].status == "solved" and flight.event == "arrival"
+
+
+def test_the_planner_waits_while_a_moving_threat_covers_the_target():
+    """scenarios/moving-threat-covers-target.yaml: a moving threat drifts across the target for its
+    first 185 steps. The time-free search alone finds no plan (its keys prune loitering in place);
+    the planner's plan loiters far longer than the 400 m straight flight takes (27 s at V_max) and
+    flies through the simulator to the target, its outcome set by the expansion budgets, not the
+    clock."""
+    env = ManeuverEnv(str(SCENARIOS / "moving-threat-covers-target.yaml"))
+    time_free = PlannerController(env, PlannerConfig(searches=PlannerConfig().searches[:1]))
+    fly(env, time_free)
+    assert time_free.plans[0].status == "not found"
+    ctl = PlannerController(env)
+    flight = fly(env, ctl)
+    plan = ctl.plans[0]
+    assert plan.status == "solved" and flight.event == "arrival" and not plan.clock_stopped
+    assert plan.time_s > 100.0 and len(flight.positions_m) - 1 == len(plan.actions)
 
 
 def test_where_the_reactive_controller_or_the_shipped_policy_arrives_the_planner_does():

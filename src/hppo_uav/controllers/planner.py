@@ -26,12 +26,21 @@ arena border, as the world moves them). Split as OMPL splits a planner:
 - **Analytic expansion.** When the straight line from a popped node to the target clears every
   static threat, a pursuit shot (turn at the target, full speed) is flown by the step function up
   to arrival; if it arrives, the plan is the path to the node plus the shot.
+- **Waiting shots** (the time-keyed searches). When the shot from a popped node fails (a moving
+  threat on the way or on the target), the node loiters at V_min, left and right, and tries the
+  shot again every ``wait_every_steps`` steps until the loiter itself ends: the plan waits and
+  arrives in a window after the moving threat has gone, the part of a safe-interval search
+  (Phillips and Likhachev 2011, SIPP) that the fixed time bins of the keys miss.
 - **Searches** (``PlannerConfig.searches``), tried in turn until one finds a plan: a weighted A*
   (weight 1.5) whose duplicate-state key is time-free (cell, heading and speed bin: fast and
-  near-optimal), then a greedy one (weight 30) that also keys on the time bin, so plans may loiter
-  until a moving threat has passed. Each is bounded in expansions, and all together by
-  ``time_limit_s`` (checked every 256 expansions; the clock starts inside the compiled search, so
-  compiling never counts).
+  near-optimal), then two that also key on the time bin and try waiting shots, so plans may
+  loiter until a moving threat has passed: a weight-3 one with frequent waiting shots, then a
+  greedy one (weight 30). **Each is bounded by its expansion budget, which decides the outcome**,
+  so a scenario's outcome does not depend on the machine's load (5,000 + 20,000 + 20,000
+  expansions; the documented figures come from these budgets). A wall-clock safety net
+  (``time_limit_s``, 30 s, checked every 256 expansions; the clock starts inside the compiled
+  search, so compiling never counts) stops a search only on a machine slowed far beyond any
+  measured, and ``Plan.clock_stopped`` says so.
 
 Outcomes (``Plan.status``): "solved" (a plan: proof that the scenario is solvable; its length is an
 upper bound on the shortest feasible path), "unsolvable" (proved: the start lies inside a threat,
@@ -82,23 +91,26 @@ class PlannerConfig:
     so plans may loiter until a moving threat has passed (0: time-free there too)."""
     objective: str = "length"
     """length (shortest path, the paper's range) or time (quickest arrival)."""
-    searches: tuple[tuple[float, int, bool, float], ...] = ((1.5, 5_000, False, 10.0), (30.0, 20_000, True, 20.0))
+    searches: tuple[tuple[float, ...], ...] = ((1.5, 5_000, False, 10.0), (3.0, 20_000, True, 20.0, 8),
+                                               (30.0, 20_000, True, 20.0, 32))
     """The searches tried in turn until one finds a plan: (heuristic weight, expansion budget, keyed
-    on time, cell of the duplicate-state key in m). The first is near-optimal (its path is within
-    its weight of the lattice's shortest) and time-free (fast); the second also keys states on the
-    time bin, so plans may loiter until a moving threat has passed, and is greedy (weight 30, coarse
-    20 m cells): it looks for any plan, a proof of solvability, and finds the long waits that a
-    near-optimal search gives up on."""
+    on time, cell of the duplicate-state key in m[, expansions between rounds of waiting shots]).
+    The first is near-optimal (its path is within its weight of the lattice's shortest) and
+    time-free (fast); the time-keyed ones also key states on the time bin and try waiting shots
+    (see ``wait_every_steps``), so plans may loiter until a moving threat has passed: a moderately
+    weighted one (3) that tries waiting shots often, then a greedy one (30, coarse 20 m cells) that
+    looks for any plan, a proof of solvability. Their expansion budgets, not the clock, bound the
+    search, so a scenario's outcome does not depend on the machine's load."""
     shot_every: int = 4
     """After a failed analytic expansion, the next is tried at least this many expansions later."""
     wait_every_steps: int = 6
     """Waiting shots (time-keyed searches only): after a failed analytic expansion, loiter at V_min
     from the node and try the shot again every this many steps, so a plan can wait until a moving
     threat has left the target or the way to it (0: none)."""
-    wait_shot_every: int = 32
-    """After a round of waiting shots, the next is tried at least this many expansions later."""
-    time_limit_s: float = 1.6
-    """Wall-clock limit of all searches together (checked every 256 expansions)."""
+    time_limit_s: float = 30.0
+    """A wall-clock safety net over all searches together (checked every 256 expansions), far above
+    what the expansion budgets take: the budgets decide the outcome; a plan the clock stopped says
+    so (``Plan.clock_stopped``)."""
 
     def __post_init__(self) -> None:
         from hppo_uav.errors import UserError
@@ -107,8 +119,10 @@ class PlannerConfig:
             raise UserError(f"planner: objective must be length or time, got {self.objective!r}")
         if min(self.hold_steps, self.heading_bins, self.speed_bins, self.shot_every) < 1:
             raise UserError("planner: hold_steps, heading_bins, speed_bins and shot_every must be >= 1")
-        if not self.searches or any(len(x) != 4 or not x[0] >= 1.0 or x[1] < 1 or not x[3] > 0 for x in self.searches):
-            raise UserError("planner: searches must be (weight >= 1, expansions >= 1, time-keyed, cell_m > 0) tuples")
+        if not self.searches or any(len(x) not in (4, 5) or not x[0] >= 1.0 or x[1] < 1 or not x[3] > 0
+                                    or (len(x) == 5 and x[4] < 1) for x in self.searches):
+            raise UserError("planner: searches must be (weight >= 1, expansions >= 1, time-keyed, cell_m > 0"
+                            "[, waiting-shot spacing >= 1]) tuples")
         if self.loiter_steps < 0 or self.time_bin_steps < 0:
             raise UserError("planner: loiter_steps and time_bin_steps must be >= 0")
         if not self.cell_m > 0:
@@ -132,6 +146,9 @@ class Plan:
     lattice's shortest."""
     reason: str = ""
     """Why a scenario is unsolvable: "start inside a threat", "out of time", "disconnected"."""
+    clock_stopped: bool = False
+    """The wall-clock safety net (``PlannerConfig.time_limit_s``) ended the search before its
+    expansion budgets did: this outcome depends on the machine's speed."""
 
     @property
     def found(self) -> bool:
@@ -629,20 +646,25 @@ class Planner:
         total = 0
         found = False
         tgt = np.asarray(target, np.float64)
-        for weight, budget, time_keyed, key_cell in s.searches:
+        for search in s.searches:
+            weight, budget, time_keyed, key_cell = search[:4]
+            wait_every = int(search[4]) if len(search) == 5 else 32
             t_bin = s.time_bin_steps if time_keyed else 0
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
                 self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
                 int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
-                self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time", weight,
-                budget, s.shot_every, s.wait_every_steps if time_keyed else 0, s.wait_shot_every,
+                self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time",
+                float(weight), int(budget), s.shot_every, s.wait_every_steps if time_keyed else 0, wait_every,
                 s.time_limit_s - searched_s)
             searched_s += spent_s
             total += expansions
             if found or searched_s >= s.time_limit_s:
                 break
+        clock_stopped = searched_s >= s.time_limit_s
         if not found:
-            return done(NOT_FOUND, expansions=total)
+            plan = done(NOT_FOUND, expansions=total)
+            plan.clock_stopped = clock_stopped
+            return plan
         actions: list[np.ndarray] = []
         node = gi
         while parent[node] >= 0:
@@ -652,7 +674,8 @@ class Planner:
         acts = np.concatenate([np.array(actions, dtype=np.float64).reshape(-1, 2), shot])
         length = float(cost) if s.objective == "length" else math.nan
         return Plan(status=SOLVED, actions=acts, length_m=length, time_s=len(acts) * self.config.dt_s,
-                    expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight))
+                    expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight),
+                    clock_stopped=clock_stopped)
 
     def plan_env(self, env) -> Plan:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
@@ -694,6 +717,7 @@ class PlannerController:
                 "status": [p.status for p in plans],
                 "compute_s": [round(p.compute_s, 4) for p in plans],
                 "expansions": [p.expansions for p in plans],
+                "clock_stopped": sum(p.clock_stopped for p in plans),
                 "compute_ms_median": float(np.median(times) * 1e3), "compute_ms_mean": float(np.mean(times) * 1e3),
                 "compute_ms_max": float(np.max(times) * 1e3)}
 
