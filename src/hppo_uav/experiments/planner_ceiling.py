@@ -79,6 +79,7 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
                            "planner_flight": planner["per_episode"]["event"][j], "arrived": arrived})
     return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
             "arrival_flights": planner["events"]["arrival"],
+            "clock_stopped": planner["planner"]["clock_stopped"],
             "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
 
 
@@ -104,7 +105,8 @@ def gap_over_planner(planner_per_episode: dict[str, list], records: dict[str, di
 def diagnose(out: Path, preset: str) -> str:
     """What the scenarios without a plan have in common: planned again with the moving threats
     left out, and how long a moving threat covers the target (its edge within the arrival radius
-    of the target) during the 600 steps."""
+    of the target) during the 600 steps. Each is also planned again as it is, to check that the
+    expansion budgets, not the wall-clock safety net, ended its searches."""
     import numpy as np
 
     from hppo_uav.controllers.planner import Planner, _threat_track
@@ -116,12 +118,16 @@ def diagnose(out: Path, preset: str) -> str:
     env = ManeuverEnv(preset)
     arena = env.scenario.arena
     planner = Planner(env.config, (arena.length_m, arena.width_m))
-    static_solved, covered, largest = 0, [], []
+    static_solved, covered, largest, full_budget, clock_stopped = 0, [], [], 0, 0
+    budget = sum(int(x[1]) for x in planner.settings.searches)
     for j in unsolved:
         env.reset(seed=TEST_SEED_BASE + j)
         b = env.batch
         moving = b.threat_vel[0].any(axis=1)
         radius = np.where(moving, 0.0, b.threat_radius[0])
+        again = planner.plan_env(env)
+        full_budget += again.status == "not found" and again.expansions == budget
+        clock_stopped += again.clock_stopped
         static_solved += planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0],
                                       b.threat_vel[0], radius).found
         track, _ = _threat_track(b.threat_pos[0].copy(), b.threat_vel[0].copy(), b.threat_radius[0].copy(),
@@ -134,7 +140,8 @@ def diagnose(out: Path, preset: str) -> str:
     return (f"{preset}: {n} scenarios without a plan; {static_solved} of them solved with the moving threats left "
             f"out; in {len(hit)} a moving threat covers the target for {min(hit, default=0)}-{max(hit, default=0)} "
             f"of the {env.config.max_steps} steps; their largest moving threat: median radius "
-            f"{np.median(largest) if largest else math.nan:.0f} m")
+            f"{np.median(largest) if largest else math.nan:.0f} m; planned again as they are, {full_budget} ran "
+            f"their full budget of {budget} expansions without a plan, {clock_stopped} were stopped by the clock")
 
 
 def summarize(out: Path) -> str:
@@ -204,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
                  **compare(planner, _records(preset)),
                  "planner_per_episode": {"status": planner["planner"]["status"],
                                          "event": planner["per_episode"]["event"],
-                                         "length_m": planner["per_episode"]["length_m"]}}
+                                         "length_m": planner["per_episode"]["length_m"],
+                                         "expansions": planner["planner"]["expansions"]}}
             (out / f"ceiling_{preset}.json").write_text(json.dumps(c, indent=1) + "\n")
             (out / f"planner_{preset}.json").unlink(missing_ok=True)
             print(f"{preset}: solved {c['shares']['solved']['pct']:.1f} %, missed {len(c['missed'])}, "
