@@ -705,7 +705,8 @@ def _errorbar(ax, xs, rows, color: str, label: str, fmt: str = "o-") -> None:
     m = np.array([r["success_pct"] for r in rows], float)
     lo = np.array([r["success_ci95_lo"] for r in rows], float)
     hi = np.array([r["success_ci95_hi"] for r in rows], float)
-    err = np.vstack([np.nan_to_num(m - lo), np.nan_to_num(hi - m)])
+    # clipped at 0: at 100 % the Wilson bound can fall a rounding error below the mean
+    err = np.clip(np.vstack([np.nan_to_num(m - lo), np.nan_to_num(hi - m)]), 0.0, None)
     ax.errorbar(xs, m, yerr=err, fmt=fmt, color=color, capsize=3, label=label)
 
 
