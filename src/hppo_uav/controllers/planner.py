@@ -94,7 +94,8 @@ class PlannerConfig:
     searches: tuple[tuple[float, ...], ...] = ((1.5, 5_000, False, 10.0), (3.0, 20_000, True, 20.0, 8),
                                                (30.0, 20_000, True, 20.0, 32))
     """The searches tried in turn until one finds a plan: (heuristic weight, expansion budget, keyed
-    on time, cell of the duplicate-state key in m[, expansions between rounds of waiting shots]).
+    on time, cell of the duplicate-state key in m[, expansions between rounds of waiting shots,
+    32 when left out]).
     The first is near-optimal (its path is within its weight of the lattice's shortest) and
     time-free (fast); the time-keyed ones also key states on the time bin and try waiting shots
     (see ``wait_every_steps``), so plans may loiter until a moving threat has passed: a moderately
