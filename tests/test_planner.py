@@ -80,11 +80,11 @@ def test_the_planner_solves_every_fixed_map_and_flies_it(path):
 
 
 def test_the_planner_waits_while_a_moving_threat_covers_the_target():
-    """scenarios/moving-threat-covers-target.yaml: a moving threat drifts across the target for its
-    first 185 steps. The time-free search alone finds no plan (its keys prune loitering in place);
-    the planner's plan loiters far longer than the 400 m straight flight takes (27 s at V_max) and
-    flies through the simulator to the target, its outcome set by the expansion budgets, not the
-    clock."""
+    """scenarios/moving-threat-covers-target.yaml: a moving threat drifts across the target and
+    covers the whole arrival circle from step 25 to 125. The time-free search alone finds no plan
+    (its keys prune loitering in place); the planner's plan loiters far longer than the 460 m
+    straight flight takes (31 s at V_max) and flies through the simulator to the target, its
+    outcome set by the expansion budgets, not the clock."""
     env = ManeuverEnv(str(SCENARIOS / "moving-threat-covers-target.yaml"))
     time_free = PlannerController(env, PlannerConfig(searches=PlannerConfig().searches[:1]))
     fly(env, time_free)
