@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from hppo_uav.files import atomic_path
 from hppo_uav.viz.render import (
     MOVING_COLOR,
     MOVING_EDGE,
@@ -34,7 +35,6 @@ from hppo_uav.viz.render import (
     STATIC_COLOR,
     STATIC_EDGE,
     TARGET_COLOR,
-    _atomic,
 )
 from hppo_uav.world.flight import Flight
 from hppo_uav.world.physics import TERM_NAMES
@@ -170,6 +170,7 @@ def page_html(entries: list[ReplayFlight], title: str, subtitle: str = "") -> st
 def save_replay(entries: list[ReplayFlight], path: str | os.PathLike[str], title: str, subtitle: str = "") -> Path:
     """Write the page to path (parent folders created, written atomically)."""
     text = page_html(entries, title, subtitle)
-    with _atomic(path) as (final, fh):
-        fh.write(text.encode("utf-8"))
+    final = Path(path)
+    with atomic_path(final) as tmp:
+        tmp.write_bytes(text.encode("utf-8"))
     return final
