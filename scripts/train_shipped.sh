@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Make the shipped H-PPO policies (src/hppo_uav/policies/PRESET.{safetensors,json}) that the main job
 # flies: H-PPO with the rich observation (16 rays and threat velocities), seed 0, one torch thread,
-# 10M steps each (the shipped files; the same configuration as runs/long of scripts/issue3_results.sh).
+# 10M steps each (the shipped files; the same configuration as runs/long of scripts/hppo_ppo_results.sh).
 #   bash scripts/train_shipped.sh                # about 26 minutes per preset on a 2-core machine
 #   STEPS=paper bash scripts/train_shipped.sh    # the paper's budgets instead: 300k / 480k / 720k steps
 set -euo pipefail
