@@ -345,86 +345,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
     return 0
 
 
-PAPER_BUDGETS = {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000}
-"""Table 2's training rounds times T = 600 steps."""
-
-
-CONFIG_MAX_BYTES = 1 << 20
-"""Largest --config file read (a whole TrainConfig is about 2 kB)."""
-
-
-def _resolved_scenario(scenario: str) -> str:
-    """A preset name as given; a scenario file as its absolute path, so that the run finds it again
-    from any folder (the policy also keeps the map itself)."""
-    from hppo_uav.world.scenario import PRESETS
-
-    path = Path(scenario)
-    return str(path.resolve()) if scenario not in PRESETS and path.is_file() else scenario
-
-
-def _parse_value(text: str):
-    import yaml
-
-    from hppo_uav.settings import bracket_depth
-
-    if bracket_depth(text) > 16:  # no setting nests deeper; deep text would only slow the parser down
-        return text
-    try:
-        return yaml.safe_load(text)
-    except (yaml.YAMLError, RecursionError, ValueError):
-        return text
-
-
 def _train_config(args: argparse.Namespace):
     """The run's configuration from --config, --algo, --scenario, --seed, --steps and --set: a
-    TrainConfig (hppo, ppo) or an SB3Config (sac, ddpg, sb3-ppo)."""
-    import yaml
+    TrainConfig (hppo, ppo) or an SB3Config (sac, ddpg, sb3-ppo), built by learners.run_config."""
+    from hppo_uav.learners.run_config import train_config
 
-    data: dict = {}
-    if args.config is not None:
-        path = Path(args.config)
-        size = path.stat().st_size if path.is_file() else 0
-        if size > CONFIG_MAX_BYTES:
-            raise UserError(f"--config {path}: {size:,} bytes, more than the {CONFIG_MAX_BYTES:,} a file of "
-                            "settings may take")
-        try:
-            loaded = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise UserError(f"--config {path}: {exc.strerror}") from None
-        except UnicodeDecodeError:
-            raise UserError(f"--config {path}: not a text file") from None
-        except yaml.YAMLError as exc:
-            raise UserError(f"--config {path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-        except (RecursionError, ValueError):
-            raise UserError(f"--config {path}: not a readable file of settings") from None
-        if not isinstance(loaded, dict):
-            raise UserError(f"--config {path}: expected a mapping of settings")
-        data = loaded
-    data.update(algo=args.algo, scenario=args.scenario, seed=args.seed)
-    data["total_steps"] = args.steps if args.steps is not None else PAPER_BUDGETS.get(args.scenario, 300_000)
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UserError(f"--set {item!r}: expected KEY=VALUE")
-        node = data
-        parts = key.split(".")
-        for part in parts[:-1]:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise UserError(f"--set {key}: {part} is not a group of settings")
-        node[parts[-1]] = _parse_value(value)
-    if isinstance(data.get("scenario"), str):
-        data["scenario"] = _resolved_scenario(data["scenario"])
-    if args.algo in SB3_ALGOS:
-        from hppo_uav.learners.baselines import SB3Config
-
-        cfg = SB3Config.from_dict(data, "train config")
-    else:
-        from hppo_uav.learners.train import TrainConfig
-
-        cfg = TrainConfig.from_dict(data, "train config")
-    cfg.check()
-    return cfg
+    return train_config(args.algo, args.scenario, args.seed, args.steps, args.set, args.config)
 
 
 def _cmd_train(args: argparse.Namespace) -> int:

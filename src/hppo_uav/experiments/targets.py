@@ -25,11 +25,12 @@ from typing import Any
 from hppo_uav.controllers import BASELINES
 from hppo_uav.errors import UserError
 from hppo_uav.files import write_atomic
+from hppo_uav.learners.run_config import PAPER_BUDGETS
 from hppo_uav.stats import mean_ci95
 
 BUDGETS = {
     "smoke": {"paper-5": 20_480, "paper-10": 20_480, "paper-15": 20_480},
-    "paper": {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000},
+    "paper": dict(PAPER_BUDGETS),
     "long": {"paper-5": 10_000_000, "paper-10": 10_000_000, "paper-15": 10_000_000},
 }
 PAPER_SUCCESS = {"hppo": {"paper-5": 0.80, "paper-10": 0.67, "paper-15": 0.58},
@@ -58,11 +59,11 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
-    from hppo_uav.cli import _train_config  # one parser of --set for the CLI and the grid
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
     from hppo_uav.learners.baselines import SB3_ALGOS, train_sb3
     from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.learners.run_config import train_config  # one builder of a run's settings for the CLI and the grid
     from hppo_uav.learners.train import Trainer
     from hppo_uav.threads import limit_threads
 
@@ -71,9 +72,8 @@ def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
     done = folder / "eval.json"
     if job["algo"] in EVAL_ALGOS:
         return _evaluate_controller(job, done)
-    ns = argparse.Namespace(config=None, algo=job["algo"], scenario=job["scenario"], seed=job["seed"],
-                            steps=job["steps"], set=job["set"] + [f"torch_threads={job['threads']}"])
-    cfg = _train_config(ns)
+    cfg = train_config(job["algo"], job["scenario"], job["seed"], job["steps"],
+                       [*job["set"], f"torch_threads={job['threads']}"])
     t0 = time.perf_counter()
     if not (folder / "policy.json").exists():
         if cfg.algo in SB3_ALGOS:  # no resume: a killed SB3 run trains again

@@ -1,0 +1,67 @@
+"""The package's layering: nothing below the command line imports it, and the CLI and the experiment
+grids build a run's settings the same way, with one definition of the paper's budgets."""
+
+from __future__ import annotations
+
+import argparse
+import ast
+from pathlib import Path
+
+import hppo_uav
+
+PACKAGE = Path(hppo_uav.__file__).resolve().parent
+
+
+def _imported_modules(text: str, path: Path) -> set[str]:
+    """Every module that source ``text`` at ``path`` imports (absolute names, relative imports resolved),
+    including ``from pkg import name`` as ``pkg.name`` and ``importlib.import_module("...")`` strings."""
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    package = parts[:-1]  # the package a relative import starts from (a module's or an __init__'s own)
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(text, str(path))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = package[: len(package) - node.level + 1] if node.level else []
+            module = ".".join([*base, *([node.module] if node.module else [])])
+            found.add(module)
+            found.update(f"{module}.{alias.name}" for alias in node.names)
+        elif (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
+              and getattr(node.func, "attr", getattr(node.func, "id", None)) in ("import_module", "__import__")):
+            found.add(str(node.args[0].value))
+    return found
+
+
+def test_the_import_scan_sees_every_spelling_of_an_import_of_the_cli():
+    where = PACKAGE / "experiments" / "probe.py"  # only a location, for the relative imports
+    for text in ("import hppo_uav.cli", "from hppo_uav.cli import main", "from hppo_uav import cli",
+                 "from .. import cli", "from ..cli import main", "importlib.import_module('hppo_uav.cli')"):
+        assert "hppo_uav.cli" in _imported_modules(text, where), text
+    assert "hppo_uav.cli" not in _imported_modules("from hppo_uav.learners import run_config\nfrom . import targets",
+                                                   where)
+
+
+def test_no_module_below_the_command_line_imports_it():
+    offenders = sorted(str(path.relative_to(PACKAGE.parent)) for path in PACKAGE.rglob("*.py")
+                       if path != PACKAGE / "__main__.py"
+                       if "hppo_uav.cli" in _imported_modules(path.read_text(), path))
+    assert offenders == [], f"modules importing hppo_uav.cli (only hppo_uav/__main__.py may): {offenders}"
+    assert "hppo_uav.cli" in _imported_modules((PACKAGE / "__main__.py").read_text(), PACKAGE / "__main__.py")
+
+
+def test_the_cli_and_the_grids_build_the_same_run_settings():
+    from hppo_uav.cli import _train_config
+    from hppo_uav.experiments import reproduce, targets
+    from hppo_uav.learners.run_config import PAPER_BUDGETS, train_config
+
+    assert targets.BUDGETS["paper"] == PAPER_BUDGETS == {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000}
+    assert reproduce.GRID_BUDGETS["paper"].steps == PAPER_BUDGETS
+    sets = ["num_envs=4", "world.max_speed_mps=2e1", "subgoals.reach_bonus=0"]
+    for algo in ("hppo", "ppo", "sac"):
+        for scenario, steps in (("paper-10", None), ("paper-5", 4096)):
+            ns = argparse.Namespace(config=None, algo=algo, scenario=scenario, seed=3, steps=steps,
+                                    set=sets if algo == "hppo" else sets[:2])
+            from_cli = _train_config(ns)
+            direct = train_config(algo, scenario, 3, steps, ns.set)
+            assert from_cli == direct
+            assert direct.total_steps == (steps or PAPER_BUDGETS[scenario])
