@@ -179,7 +179,8 @@ def unique_runs(jobs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 # Rough cost of a run on one core (s), for the ETA and --dry-run: training steps per second and
-# test time per episode, from the issue-3 and issue-4 runs on a 2-core machine.
+# test time per episode, from the runs of scripts/hppo_ppo_results.sh and scripts/baselines_results.sh
+# on a 2-core machine.
 STEPS_PER_S = {"hppo": 6300.0, "ppo": 7000.0, "sac": 1200.0, "ddpg": 1800.0, "sb3-ppo": 3000.0}
 TEST_S_PER_EPISODE = {"planner": 1.0, "reactive": 0.02}
 START_S = 6.0

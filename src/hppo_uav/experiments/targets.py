@@ -1,4 +1,4 @@
-"""The learning targets of the learners issue: train a grid of runs, test each on the same 1,000
+"""Grids of runs against the learning targets: train each run, test it on the same 1,000
 held-out scenarios, and tabulate mean and 95% CI over seeds.
 
     python -m hppo_uav.experiments.targets --budget paper --algos hppo ppo --seeds 0 1 2 --out runs/targets
