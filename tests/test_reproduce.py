@@ -113,7 +113,8 @@ EXPECTED = ["REPORT.md", "runs.csv", "table3_paper-5.csv", "table4_paper-10.csv"
             "fig11_reward_paper-15.png", "fig09-11_reward_curves.csv", "fig12_success_vs_threats.png",
             "fig12_success_vs_threats.csv", "fig15_success_vs_speed.png", "fig15_success_vs_speed.csv",
             *(f"fig13_{s}.png" for s in rp.SCENARIOS), *(f"fig14_{s}.gif" for s in rp.SCENARIOS),
-            *(f"replay_{s}.html" for s in rp.SCENARIOS)]
+            *(f"replay_{s}.html" for s in rp.SCENARIOS),
+            *(f"robustness_{s}.{ext}" for s in rp.SCENARIOS for ext in ("csv", "png"))]
 
 
 def test_smoke_reproduce_makes_every_table_and_figure(smoke):
@@ -133,6 +134,25 @@ def test_smoke_reproduce_makes_every_table_and_figure(smoke):
     assert f"commit: {git_commit()}" in text
     assert f"`hppo-uav reproduce --budget smoke --out {out} --workers 2`" in text
     assert "## Where we differ from the paper" in text
+    assert "## Robustness: each method in wind and with noisy rays" in text
+    for s in rp.SCENARIOS:  # every method at every level, on the budget's number of test scenarios
+        import csv
+
+        with open(out / f"robustness_{s}.csv") as f:
+            rows = list(csv.DictReader(f))
+        levels = [("wind_mps", w) for w in rp.ROBUSTNESS_WIND_MPS] + [("ray_noise_frac", rp.ROBUSTNESS_RAY_NOISE_FRAC)]
+        assert [(r["algorithm"], r["disturbance"], float(r["level"])) for r in rows] == [
+            (a, d, v) for a in rp.REPLAY_METHODS for d, v in levels]
+        assert {int(r["episodes"]) for r in rows} == {rp.GRID_BUDGETS["smoke"].robustness_episodes}
+        assert all(float(r["success_ci95_lo"]) <= float(r["success_pct"]) <= float(r["success_ci95_hi"])
+                   for r in rows)
+        assert all(sum(float(r[k]) for k in r if k.endswith("_pct") and k != "success_pct") == pytest.approx(
+            100.0 - float(r["success_pct"])) for r in rows), "the failures add up to the rest"
+        for r in rows:  # in still air without noise it is the tables' test on their first scenarios
+            if r["disturbance"] == "wind_mps" and float(r["level"]) == 0.0:
+                events = json.loads((out / "runs" / r["run"] / "eval.json").read_text())["per_episode"]["event"]
+                first = events[:int(r["episodes"])]
+                assert float(r["success_pct"]) == pytest.approx(100 * first.count("arrival") / len(first)), r["run"]
     assert "points below" in text or "points above" in text
     for n, s in ((3, "paper-5"), (4, "paper-10"), (5, "paper-15")):
         assert f"### Table {n}: {s}" in text
@@ -152,10 +172,13 @@ def test_rerun_skips_finished_runs_and_redoes_only_a_lost_one(smoke, capsys):
     out, _ = smoke
     evals = sorted(out.glob("runs/*/eval.json"))
     before = {p: p.stat().st_mtime_ns for p in evals}
+    cached = {p: p.stat().st_mtime_ns for p in out.glob("robustness/*.json")}
+    assert len(cached) == len(rp.SCENARIOS) * len(rp.REPLAY_METHODS)
     capsys.readouterr()
     assert main(["reproduce", "--budget", "smoke", "--out", str(out), "--workers", "2", "--quiet"]) == 0
     assert "0 runs made now" in capsys.readouterr().out
     assert {p: p.stat().st_mtime_ns for p in evals} == before
+    assert {p: p.stat().st_mtime_ns for p in out.glob("robustness/*.json")} == cached, "a re-report flies nothing"
     # A run whose result was lost (killed before it finished) is the only one made again, with the same result.
     lost = out / "runs" / "reactive-paper-5-e10"
     kept = _measured(lost)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import itertools
 import json
 import math
@@ -111,13 +112,15 @@ class Budget:
     max_speeds_mps: tuple[float, ...] = MAX_SPEEDS_MPS
     sets: dict[str, tuple[str, ...]] = field(default_factory=dict)
     """Extra settings per algorithm (smoke: small batches, so that the curves have points)."""
+    robustness_episodes: int = 100
+    """Test episodes of each level of the report's robustness section (the first of the tables' test seeds)."""
 
 
 _SMOKE_ON = ("num_envs=8", "num_steps=64")
 _SMOKE_OFF = ("learning_starts=256", "log_every_steps=256", "buffer_size=10000")
 GRID_BUDGETS = {
     "smoke": Budget("smoke", dict.fromkeys(SCENARIOS, 2048), (0,), (0,), (0,), episodes=10,
-                    learning_rates=(0.01, 0.001), max_speeds_mps=(15.0, 25.0),
+                    learning_rates=(0.01, 0.001), max_speeds_mps=(15.0, 25.0), robustness_episodes=2,
                     sets={"hppo": _SMOKE_ON, "ppo": _SMOKE_ON, "sac": _SMOKE_OFF, "ddpg": _SMOKE_OFF}),
     "paper": Budget("paper", dict(BUDGETS["paper"]), (0, 1, 2, 3, 4), (0, 1, 2), (0, 1, 2), TEST_EPISODES),
     "long": Budget("long", dict(BUDGETS["long"]), (0, 1, 2, 3, 4), (0, 1, 2), (0, 1, 2), TEST_EPISODES),
@@ -883,6 +886,112 @@ def _replays(c: Collected, out: Path, files: list[Path]) -> list[list[str]]:
     return rows
 
 
+ROBUSTNESS_WIND_MPS = (0.0, 3.0, 6.0)
+"""The robustness section's wind levels (m/s; cruise is 15 m/s)."""
+ROBUSTNESS_RAY_NOISE_FRAC = 0.1
+"""Its one ray-noise level (Gaussian, as a fraction of the ray's range), in still air."""
+
+
+def _robustness_of(c: Collected, algo: str, scenario: str) -> tuple[str, str, str] | None:
+    """The run of a method that the robustness section flies: (its folder, its label, its world's
+    source: "policy" or "default"); the learners' best run as ``_best`` picks it."""
+    if algo in TABLE_ALGOS:
+        found = _best(c, algo, scenario)
+        return None if found is None else (found[1], f"{NAMES[algo]} (seed {found[0]['seed']})", "policy")
+    rs, folders, _ = c.of("tables", algo=algo, scenario=scenario)
+    return None if not rs else (folders[0], NAMES[algo], "default")
+
+
+def _robustness_levels(folder: str, algo: str, scenario: str, episodes: int, cache: Path) -> list[dict[str, Any]]:
+    """Success with its 95 % Wilson interval at each wind level and at the ray-noise level, for one run
+    on the first ``episodes`` test scenarios; read from ``cache`` when it holds this run's result
+    (same eval.json, episodes and levels), else flown and written there."""
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import TEST_SEED_BASE
+    from hppo_uav.robustness import sweep, sweep_rows
+
+    key = {"eval_sha256": hashlib.sha256((Path(folder) / "eval.json").read_bytes()).hexdigest(),
+           "episodes": episodes, "wind_mps": list(ROBUSTNESS_WIND_MPS), "ray_noise_frac": ROBUSTNESS_RAY_NOISE_FRAC}
+    if cache.is_file():
+        with contextlib.suppress(OSError, json.JSONDecodeError, KeyError):
+            old = json.loads(cache.read_text())
+            if old["key"] == key:
+                return old["rows"]
+    if algo in TABLE_ALGOS:
+        from hppo_uav.learners.policy import TrainedPolicy
+
+        policy = TrainedPolicy.load(folder)
+        base = policy.world
+
+        def controller(env):
+            return policy
+    else:
+        from hppo_uav.controllers import baseline_controller
+
+        base = ManeuverEnv(scenario).config
+
+        def controller(env):
+            return baseline_controller(algo, env)
+
+    def make_env(world):
+        return ManeuverEnv(scenario, config=world)
+
+    rows = [{"disturbance": "wind_mps", **r} for r in sweep_rows(
+        sweep(make_env, base, controller, "wind_mps", list(ROBUSTNESS_WIND_MPS), episodes, TEST_SEED_BASE))]
+    rows += [{"disturbance": "ray_noise_frac", **r} for r in sweep_rows(
+        sweep(make_env, base, controller, "ray_noise_frac", [ROBUSTNESS_RAY_NOISE_FRAC], episodes, TEST_SEED_BASE))]
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(cache, json.dumps({"key": key, "rows": rows}, indent=1).encode())
+    return rows
+
+
+def _robustness(c: Collected, out: Path, files: list[Path]) -> list[list[str]]:
+    """The robustness section: every method (the learners' best runs, the two controllers) on the
+    same first test scenarios at each wind level and at one ray-noise level; per preset a CSV
+    (``robustness_PRESET.csv``) and a PNG of success against wind. Each run's levels are kept in
+    ``OUT/robustness/NAME.json``, so a report again flies only new runs. Returns the table rows."""
+    episodes = c.budget.robustness_episodes
+    table = []
+    for s in SCENARIOS:
+        rows, lines = [], {}
+        for algo in REPLAY_METHODS:
+            found = _robustness_of(c, algo, s)
+            if found is None:
+                continue
+            folder, label, _ = found
+            levels = _robustness_levels(folder, algo, s, episodes, out / "robustness" / f"{Path(folder).name}.json")
+            for r in levels:
+                rows.append({"algorithm": algo, "run": Path(folder).name, "disturbance": r["disturbance"],
+                             "level": r["level"], "episodes": episodes, "success_pct": 100 * r["success_rate"],
+                             "success_ci95_lo": 100 * r["success_ci95"][0],
+                             "success_ci95_hi": 100 * r["success_ci95"][1],
+                             **{f"{e}_pct": 100 * n / episodes for e, n in sorted(r["events"].items())
+                                if e != "arrival"}})
+            lines[algo] = (label, [r for r in rows if r["algorithm"] == algo])
+            cell = {(r["disturbance"], r["level"]): fmt_ci(r["success_pct"], r["success_ci95_lo"],
+                                                           r["success_ci95_hi"]) for r in lines[algo][1]}
+            table.append([s, label, *(cell[("wind_mps", w)] for w in ROBUSTNESS_WIND_MPS),
+                          cell[("ray_noise_frac", ROBUSTNESS_RAY_NOISE_FRAC)]])
+        fig = _figure(6.4, 3.8)
+        ax = fig.add_subplot()
+        for k, (algo, (label, mine)) in enumerate(lines.items()):
+            wind = [r for r in mine if r["disturbance"] == "wind_mps"]
+            shift = 0.08 * (k - (len(lines) - 1) / 2)  # side by side, so that equal points do not hide each other
+            _errorbar(ax, [r["level"] + shift for r in wind], wind, COLORS[algo], label,
+                      "o-" if algo in TABLE_ALGOS else "s:")
+        if not lines:
+            _no_data(ax)
+        ax.set(title=f"{s}: success against wind, {episodes} test scenarios per level",
+               xlabel="wind m/s (the methods drawn a little apart)",
+               ylabel="success % (95% CI)", ylim=(0, 102), xticks=list(ROBUSTNESS_WIND_MPS))
+        ax.title.set_fontsize(9)
+        if lines:
+            ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        files.append(_save(fig, out / f"robustness_{s}.png"))
+        files.append(_write_csv(out / f"robustness_{s}.csv", rows))
+    return table
+
+
 def _git_state() -> str:
     from hppo_uav.learners.train import git_commit
 
@@ -990,6 +1099,7 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     _threats_figure(cells, out, files)
     flight_notes = _flights(c, out, files)
     replay_rows = _replays(c, out, files)
+    robustness_rows = _robustness(c, out, files)
     files.append(_write_csv(out / "runs.csv", _run_rows(c)))
     _copy_records(c, out)
     lines = _header(c, command, backend, workers, wall_s)
@@ -1022,6 +1132,20 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
               "report; one flight is made with `hppo-uav replay RUN --scenario PRESET --seed EPISODE "
               "--compare planner,reactive --out flight.html` (docs/replay.md).", ""]
     lines += _md_table(["preset", "test episode", *(NAMES[a] for a in REPLAY_METHODS)], replay_rows)
+    lines += ["## Robustness: each method in wind and with noisy rays", "",
+              f"The best run of each learner (by test success) and the two controllers, each on the same first "
+              f"{c.budget.robustness_episodes} test scenarios of the tables at each level; one disturbance at a time, "
+              "all others off (the runs were trained and tested without any). Wind: a constant wind of that speed, "
+              f"its direction drawn per episode (cruise is 15 m/s); ray noise: Gaussian, standard deviation "
+              f"{ROBUSTNESS_RAY_NOISE_FRAC:g} of the true range, on each ray that sees a threat, "
+              "in still air. Success % with its 95% Wilson interval over the episodes; what each disturbance "
+              "models: docs/robustness.md. One method's sweep is made with `hppo-uav evaluate RUN --sweep "
+              f"wind_mps={','.join(f'{w:g}' for w in ROBUSTNESS_WIND_MPS)} --episodes "
+              f"{c.budget.robustness_episodes}`.", ""]
+    lines += [f"![Robustness, {s}](robustness_{s}.png)\n" for s in SCENARIOS]
+    lines += ["CSV: " + ", ".join(f"[robustness_{s}.csv](robustness_{s}.csv)" for s in SCENARIOS), ""]
+    lines += _md_table(["preset", "method", *(f"wind {w:g} m/s" for w in ROBUSTNESS_WIND_MPS),
+                        f"ray noise {ROBUSTNESS_RAY_NOISE_FRAC:g}"], robustness_rows)
     lines += ["## Fig. 15: success against the maximum speed (H-PPO on paper-5)", "",
               "![Fig. 15](fig15_success_vs_speed.png)", "",
               "CSV: [fig15_success_vs_speed.csv](fig15_success_vs_speed.csv)", ""]
