@@ -13,7 +13,8 @@ Three parts, read top to bottom:
   either. Each finished run writes ``OUT/runs/NAME/eval.json`` at once; a finished run is never
   started again, so a kill loses at most the runs in flight (and those resume from their checkpoints);
 - the report: :func:`report` reads the runs of the grid and writes ``OUT/*.csv``, ``OUT/fig*.png``,
-  ``OUT/fig14_*.gif`` and ``OUT/REPORT.md``, with the paper's figures beside ours.
+  ``OUT/fig14_*.gif``, the replay pages, the robustness section (flown at report time, each run's
+  result kept in ``OUT/robustness/``) and ``OUT/REPORT.md``, with the paper's figures beside ours.
 """
 
 from __future__ import annotations
@@ -892,14 +893,14 @@ ROBUSTNESS_RAY_NOISE_FRAC = 0.1
 """Its one ray-noise level (Gaussian, as a fraction of the ray's range), in still air."""
 
 
-def _robustness_of(c: Collected, algo: str, scenario: str) -> tuple[str, str, str] | None:
-    """The run of a method that the robustness section flies: (its folder, its label, its world's
-    source: "policy" or "default"); the learners' best run as ``_best`` picks it."""
+def _robustness_of(c: Collected, algo: str, scenario: str) -> tuple[str, str] | None:
+    """The run of a method that the robustness section flies, (its folder, its label): for a learner
+    its best run as ``_best`` picks it; None if none finished."""
     if algo in TABLE_ALGOS:
         found = _best(c, algo, scenario)
-        return None if found is None else (found[1], f"{NAMES[algo]} (seed {found[0]['seed']})", "policy")
+        return None if found is None else (found[1], f"{NAMES[algo]} (seed {found[0]['seed']})")
     rs, folders, _ = c.of("tables", algo=algo, scenario=scenario)
-    return None if not rs else (folders[0], NAMES[algo], "default")
+    return None if not rs else (folders[0], NAMES[algo])
 
 
 def _robustness_levels(folder: str, algo: str, scenario: str, episodes: int, cache: Path) -> list[dict[str, Any]]:
@@ -958,7 +959,7 @@ def _robustness(c: Collected, out: Path, files: list[Path]) -> list[list[str]]:
             found = _robustness_of(c, algo, s)
             if found is None:
                 continue
-            folder, label, _ = found
+            folder, label = found
             levels = _robustness_levels(folder, algo, s, episodes, out / "robustness" / f"{Path(folder).name}.json")
             for r in levels:
                 rows.append({"algorithm": algo, "run": Path(folder).name, "disturbance": r["disturbance"],
