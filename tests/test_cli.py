@@ -38,6 +38,20 @@ def test_shipped_policies_load_and_fly(preset):
     assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
 
 
+def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
+    """`evaluate paper-5` flies the shipped paper-5 policy (as replay and export accept the name),
+    and gives the same episodes as naming its file."""
+    from hppo_uav.cli import shipped_policy
+
+    monkeypatch.chdir(tmp_path)  # no folder called paper-5 here
+    assert main(["evaluate", "paper-5", "--episodes", "3", "--json"]) == 0
+    by_name = json.loads(capsys.readouterr().out)
+    assert main(["evaluate", str(shipped_policy("paper-5").with_suffix(".json")), "--episodes", "3", "--json"]) == 0
+    by_file = json.loads(capsys.readouterr().out)
+    assert by_name["scenario"] == "paper-5" and by_name["algo"] == "hppo"
+    assert by_name["per_episode"]["event"] == by_file["per_episode"]["event"]
+
+
 def test_demo_without_a_shipped_policy_is_a_clear_error(tmp_path, capsys):
     crossing = Path(__file__).resolve().parents[1] / "scenarios" / "crossing.yaml"
     assert main(["demo", "--scenario", str(crossing), "--out", str(tmp_path)]) == 2

@@ -84,7 +84,8 @@ def _build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="test a policy, the planner or the reactive controller: success, range, "
                        "time, events, decision time, optimality gap")
     e.add_argument("policy", nargs="?", default=None,
-                   help="run folder, or a policy / checkpoint file (.safetensors or .json); or give --algo")
+                   help="run folder, a policy / checkpoint file (.safetensors or .json), or a shipped "
+                        "policy's name (paper-5, paper-10, paper-15); or give --algo")
     e.add_argument("--algo", choices=EVAL_ALGOS, default=None,
                    help="instead of a policy: planner (full knowledge, A*) or reactive (potential field, "
                         "the agent's sensors)")
@@ -622,7 +623,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         algo, title = args.algo, ("planner (full knowledge)" if args.algo == "planner"
                                   else "reactive controller (potential field)")
     else:
-        ctl = TrainedPolicy.load(args.policy)
+        ctl = TrainedPolicy.load(_policy_source(args.policy))
         env = _policy_env(ctl, args.scenario)
         if fixed:
             env = _with_disturbances(env, fixed)
@@ -674,13 +675,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _policy_source(policy: str) -> str:
+    """A run folder or policy file as given, or a shipped policy's name (paper-5) as its file."""
+    if not Path(policy).exists() and (SHIPPED / f"{policy}.json").is_file():
+        return str(SHIPPED / policy)
+    return policy
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from hppo_uav.export import export_policy
 
-    source = args.policy
-    if not Path(source).exists() and (SHIPPED / f"{source}.json").is_file():
-        source = str(SHIPPED / source)
-    written = export_policy(source, args.out)
+    written = export_policy(_policy_source(args.policy), args.out)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
 
