@@ -462,7 +462,7 @@ def step_kernel_serial(active, actions, P, ray_cos, ray_sin, front_mask, pos, sp
 # every disturbance level.
 
 (D_WIND, D_WIND_DIR, D_GUST_STD, D_GUST_TAU, D_RAY_NOISE, D_RAY_DROP, D_RAY_QUANT, D_POS_NOISE,
- D_HEAD_NOISE, D_DELAY, D_THREAT_SPEED, D_THREAT_HEADING, D_SIZE) = range(13)
+ D_HEAD_NOISE, D_DELAY, D_THREAT_SPEED, D_THREAT_HEADING, D_GUST_DECAY, D_GUST_KICK, D_SIZE) = range(15)
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -487,6 +487,9 @@ def pack_disturbances(cfg: WorldConfig) -> np.ndarray:
     p[D_DELAY] = d.action_delay_steps
     p[D_THREAT_SPEED] = d.threat_speed_jitter_frac
     p[D_THREAT_HEADING] = math.radians(d.threat_heading_jitter_deg)
+    if d.gust_std_mps > 0.0:  # the gusts' exact Ornstein-Uhlenbeck step over dt, worked out once
+        p[D_GUST_DECAY] = math.exp(-cfg.dt_s / d.gust_time_constant_s)
+        p[D_GUST_KICK] = d.gust_std_mps * math.sqrt(1.0 - p[D_GUST_DECAY] ** 2)
     return p
 
 
@@ -503,15 +506,25 @@ def _uniform(rng, i) -> float:
 
 @_jit
 def _normal(rng, i) -> float:
-    """A standard normal draw of env i's stream (Box-Muller)."""
+    """A standard normal draw of env i's stream (Box-Muller, one of its two normals)."""
     u = 1.0 - _uniform(rng, i)  # in (0, 1]
     return math.sqrt(-2.0 * math.log(u)) * math.cos(2.0 * math.pi * _uniform(rng, i))
 
 
 @_jit
+def _normal_pair(rng, i):
+    """Two independent standard normal draws of env i's stream (Box-Muller, both normals)."""
+    u = 1.0 - _uniform(rng, i)  # in (0, 1]
+    rho = math.sqrt(-2.0 * math.log(u))
+    theta = 2.0 * math.pi * _uniform(rng, i)
+    return rho * math.cos(theta), rho * math.sin(theta)
+
+
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
 def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
     """Sensor disturbances on env i's fresh observation row: range noise, quantisation and
-    dropout of the rays, noise on the observed position and heading."""
+    dropout of the rays, noise on the observed position and heading. A ray that sees nothing
+    reads full range whatever it draws, so it draws nothing."""
     big_l = P[P_RANGE]
     rich = P[P_RICH] > 0.5
     vel0 = 5 + n_rays
@@ -519,8 +532,10 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
     if noise > 0.0 or drop > 0.0 or quantum > 0.0:
         for r in range(n_rays):
             f = obs[i, 5 + r]
+            if f >= 1.0:
+                continue  # nothing seen (its velocity slots, if any, are already zero)
             lost = drop > 0.0 and _uniform(rng, i) < drop
-            if not lost and f < 1.0:
+            if not lost:
                 d = f * big_l
                 if noise > 0.0:
                     d = max(0.0, d + noise * d * _normal(rng, i))
@@ -537,8 +552,9 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
     if D[D_POS_NOISE] > 0.0 or D[D_HEAD_NOISE] > 0.0:
         ax = P[P_ARENA_X]
         ay = P[P_ARENA_Y]
-        x = pos[i, 0] + D[D_POS_NOISE] * _normal(rng, i)
-        y = pos[i, 1] + D[D_POS_NOISE] * _normal(rng, i)
+        nx, ny = _normal_pair(rng, i)
+        x = pos[i, 0] + D[D_POS_NOISE] * nx
+        y = pos[i, 1] + D[D_POS_NOISE] * ny
         b = wrap_angle(heading[i] + D[D_HEAD_NOISE] * _normal(rng, i))
         tx = target[i, 0]
         ty = target[i, 1]
@@ -551,7 +567,7 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
             obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
 
 
-@_jit
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
 def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                          threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
                          rng, wind, gust, delay_buffer):
@@ -567,8 +583,13 @@ def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, head
     else:
         wind[i, 0] = 0.0
         wind[i, 1] = 0.0
-    for a in range(2):
-        gust[i, a] = D[D_GUST_STD] * _normal(rng, i) if D[D_GUST_STD] > 0.0 else 0.0
+    if D[D_GUST_STD] > 0.0:
+        gx, gy = _normal_pair(rng, i)
+        gust[i, 0] = D[D_GUST_STD] * gx
+        gust[i, 1] = D[D_GUST_STD] * gy
+    else:
+        gust[i, 0] = 0.0
+        gust[i, 1] = 0.0
     delay_buffer[i, :, :] = 0.0
     if D[D_THREAT_SPEED] > 0.0 or D[D_THREAT_HEADING] > 0.0:
         for k in range(threat_radius.shape[1]):
@@ -587,7 +608,9 @@ def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, head
     _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
 
 
-@_jit
+# Inlined into the batch kernels: as a call, its thirty-odd array arguments (each several words)
+# are passed on every env step, which cost more than the disturbances themselves.
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
 def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                         threat_pos, threat_vel, threat_radius, engaged, avoided,
                         obs, reward, terms, cost, terminated, truncated, event, clearance,
@@ -603,13 +626,13 @@ def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, spe
     else:
         applied[i, 0] = actions[i, 0]
         applied[i, 1] = actions[i, 1]
-    sigma = D[D_GUST_STD]
-    if sigma > 0.0:
-        # Exact discretisation of the Ornstein-Uhlenbeck process over dt.
-        decay = math.exp(-P[P_DT] / D[D_GUST_TAU])
-        kick = sigma * math.sqrt(1.0 - decay * decay)
-        gust[i, 0] = decay * gust[i, 0] + kick * _normal(rng, i)
-        gust[i, 1] = decay * gust[i, 1] + kick * _normal(rng, i)
+    if D[D_GUST_STD] > 0.0:
+        # Exact discretisation of the Ornstein-Uhlenbeck process over dt (pack_disturbances).
+        decay = D[D_GUST_DECAY]
+        kick = D[D_GUST_KICK]
+        gx, gy = _normal_pair(rng, i)
+        gust[i, 0] = decay * gust[i, 0] + kick * gx
+        gust[i, 1] = decay * gust[i, 1] + kick * gy
     _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, ray_cos, ray_sin, front_mask,
                 pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided,
                 obs, reward, terms, cost, terminated, truncated, event, clearance)
