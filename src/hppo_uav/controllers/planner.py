@@ -325,6 +325,29 @@ def _segment_clear(x, y, tx, ty, static_pos, static_radius):
 
 
 @nb.njit(cache=True)
+def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos, speed, heading,
+                  steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear):
+    """The analytic expansion: from the one-row world's state, turn toward the target as hard as the
+    limits allow (slowing while it lies more than 0.6 rad off the nose) until the flight ends
+    (``event[0]``: arrival, or a collision, the border, the time). The actions go to ``shot`` from row
+    ``s``; returns the rows used and the cost ``g`` grown by the flight."""
+    while True:
+        px = pos[0, 0]
+        py = pos[0, 1]
+        err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
+        act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
+        act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+        shot[s, 0] = act[0, 0]
+        shot[s, 1] = act[0, 1]
+        physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
+                          trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+        s += 1
+        g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+        if event[0] != physics.EV_NONE:
+            return s, g
+
+
+@nb.njit(cache=True)
 def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, wait_every_steps, wait_shot_every, time_left_s):
@@ -435,22 +458,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
         # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
         if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius):
             load(i)
-            g = ngs[i]
-            s = 0
-            while True:
-                px = pos[0, 0]
-                py = pos[0, 1]
-                err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
-                act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
-                act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
-                shot[s, 0] = act[0, 0]
-                shot[s, 1] = act[0, 1]
-                physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                                  trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
-                s += 1
-                g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
-                if event[0] != physics.EV_NONE:
-                    break
+            s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos,
+                                 speed, heading, steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms,
+                                 cost, term, trunc, event, clear)
             if event[0] == physics.EV_ARRIVAL:
                 return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
             next_shot = expansions + shot_every
@@ -491,23 +501,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                         wv = speed[0]
                         wb = heading[0]
                         wt = steps[0]
-                        s2 = s
-                        g2 = g
-                        while True:
-                            px = pos[0, 0]
-                            py = pos[0, 1]
-                            err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
-                            act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
-                            act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
-                            shot[s2, 0] = act[0, 0]
-                            shot[s2, 1] = act[0, 1]
-                            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
-                                              tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term,
-                                              trunc, event, clear)
-                            s2 += 1
-                            g2 += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
-                            if event[0] != physics.EV_NONE:
-                                break
+                        s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin,
+                                               front, pos, speed, heading, steps, tgt, tpos, tvel, trad, engaged,
+                                               avoided, obs, reward, terms, cost, term, trunc, event, clear)
                         if event[0] == physics.EV_ARRIVAL:
                             return True, i, parent[:n], prim_of[:n], used[:n], shot[:s2], expansions, g2, _now() - start
                         pos[0, 0] = wx
