@@ -256,7 +256,6 @@ class ManeuverVectorEnv(VectorEnv):
         for i, rng in enumerate(self._rngs):
             self._dist_rng[i] = _disturbance_seed(rng)
 
-
     _STATE_ARRAYS = ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel", "threat_radius",
                      "_engaged", "_avoided", "_obs", "_needs_reset", "generator_stats")
 

@@ -178,7 +178,12 @@ class ActorCritic(nn.Module):
         return mean, log_std.clamp(-5.0, 2.0)
 
     def dist(self, x: torch.Tensor) -> torch.distributions.Normal:
-        mean, log_std = self.mean_and_log_std(x)
+        return self.dist_of(self.actor(x))
+
+    def dist_of(self, actor_out: torch.Tensor) -> torch.distributions.Normal:
+        """The action distribution from the actor network's output (the update's path, which runs
+        the network itself)."""
+        mean, log_std = self.policy_head(actor_out)
         return torch.distributions.Normal(mean, log_std.exp(), validate_args=False)
 
     def value(self, x: torch.Tensor) -> torch.Tensor:
@@ -381,10 +386,6 @@ class PPO:
         xn = self.model.normalize(torch.as_tensor(obs, dtype=torch.float32))
         return self._act_critic.forward(xn)[:, 0].clone().numpy()
 
-    def _dist(self, actor_out: torch.Tensor) -> torch.distributions.Normal:
-        mean, log_std = self.model.policy_head(actor_out)
-        return torch.distributions.Normal(mean, log_std.exp(), validate_args=False)
-
     def _sample(self, actor_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Actions and their log-probabilities: ``Normal.sample`` and ``Normal.log_prob`` written
         out, the same operations in the same order, without the distribution object's overhead."""
@@ -439,7 +440,7 @@ class PPO:
                 with torch.no_grad():
                     actor_out = actor.forward(mb_obs).detach().requires_grad_()
                     critic_out = critic.forward(mb_obs).detach().requires_grad_()
-                dist = self._dist(actor_out)
+                dist = self.model.dist_of(actor_out)
                 new_logp = dist.log_prob(mb_act).sum(-1)
                 entropy = dist.entropy().sum(-1).mean()
                 new_value = critic_out.squeeze(-1)
