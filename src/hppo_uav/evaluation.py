@@ -56,6 +56,13 @@ TEST_SEED_BASE = 2**32
 """Test episodes are seeded from here up: training layout streams are seeded by 32-bit numbers
 spawned from the run seed, so test scenarios are never ones a training run drew."""
 
+VALIDATION_SEED_BASE = 2**33
+"""Validation episodes (tuning sweeps) are seeded from here up: drawn like the training layouts
+but disjoint from them (32-bit seeds) and from the test scenarios (2^32 up to 2^32 + 999,999),
+so a sweep chooses settings without ever looking at the test set."""
+
+SEED_BASES = {"test": TEST_SEED_BASE, "validation": VALIDATION_SEED_BASE}
+
 
 def policy_env(policy, scenario: str | None) -> ManeuverEnv:
     """The single env a trained policy flies in: the scenario given (default: the one it was

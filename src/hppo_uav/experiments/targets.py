@@ -60,7 +60,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
 
 def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
     from hppo_uav.envs.single import ManeuverEnv
-    from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.evaluation import SEED_BASES, evaluate
     from hppo_uav.learners.baselines import SB3_ALGOS, train_sb3
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.learners.run_config import train_config  # one builder of a run's settings for the CLI and the grid
@@ -85,8 +85,10 @@ def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
         train_s = json.loads(done.read_text())["train_s"]
     policy = TrainedPolicy.load(folder)
     env = ManeuverEnv(job["scenario"], config=policy.world)
-    res = evaluate(env, policy, job["episodes"], seed=TEST_SEED_BASE)
+    split = job.get("split", "test")
+    res = evaluate(env, policy, job["episodes"], seed=SEED_BASES[split])
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
+           "split": split,
            "seed": job["seed"], "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
            "train_s": train_s, "commit": policy.meta.get("commit", "unknown"),  # the code that trained it
            "set": job["set"], **res.as_dict()}
@@ -101,15 +103,17 @@ EVAL_ALGOS = BASELINES
 def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
     from hppo_uav.controllers import baseline_controller
     from hppo_uav.envs.single import ManeuverEnv
-    from hppo_uav.evaluation import TEST_SEED_BASE, evaluate
+    from hppo_uav.evaluation import SEED_BASES, evaluate
     from hppo_uav.learners.train import git_commit
 
     env = ManeuverEnv(job["scenario"])
     ctl = baseline_controller(job["algo"], env)
     t0 = time.perf_counter()
-    res = evaluate(env, ctl, job["episodes"], seed=TEST_SEED_BASE)
+    split = job.get("split", "test")
+    res = evaluate(env, ctl, job["episodes"], seed=SEED_BASES[split])
     out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
-           "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0, "commit": git_commit(),
+           "split": split, "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0,
+           "commit": git_commit(),
            "set": [], **res.as_dict()}
     if job["algo"] == "planner":
         out["planner"] = ctl.summary()
@@ -211,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenarios", nargs="+", default=["paper-5", "paper-10", "paper-15"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--split", choices=["test", "validation"], default="test",
+                   help="test on the held-out test scenarios (default) or on validation scenarios drawn "
+                        "like the training layouts (tuning sweeps: never look at the test set)")
     p.add_argument("--workers", type=int, default=2, help="runs at once (default 2, one torch thread each)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--tag", default="", help="variant name in folder names and tables")
@@ -238,13 +245,13 @@ def main(argv: list[str] | None = None) -> int:
                 raise UserError(f"--variant {spec!r}: expected TAG:KEY=VALUE[,KEY=VALUE...]")
             variants.append((tag, list(args.set) + [x for x in sets.split(",") if x]))
         jobs = [{"algo": a, "scenario": s, "seed": seed, "budget": args.budget, "steps": BUDGETS[args.budget][s],
-                 "episodes": args.episodes, "set": sets, "tag": tag, "threads": threads,
+                 "episodes": args.episodes, "set": sets, "tag": tag, "threads": threads, "split": args.split,
                  "dir": str(run_dir(out, a, s, args.budget, seed, tag))}
                 for tag, sets in variants for s in args.scenarios for a in args.algos if a not in EVAL_ALGOS
                 for seed in args.seeds]
         # Controllers without training: once per scenario, first (the planner is the slowest job).
         jobs[:0] = [{"algo": a, "scenario": s, "seed": 0, "budget": args.budget, "steps": 0, "episodes": args.episodes,
-                     "set": [], "tag": "", "threads": threads, "dir": str(out / f"{a}-{s}")}
+                     "set": [], "tag": "", "threads": threads, "split": args.split, "dir": str(out / f"{a}-{s}")}
                     for a in args.algos if a in EVAL_ALGOS for s in args.scenarios]
         t0 = time.perf_counter()
         results = []
