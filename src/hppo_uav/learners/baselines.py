@@ -62,6 +62,8 @@ class SB3Config:
     """Rewards are multiplied by this before learning (as for our PPO)."""
     norm_obs: bool = True
     """SB3 ``VecNormalize`` on the observation (running mean and variance, clipped at 10)."""
+    norm_reward: bool = False
+    """SB3 ``VecNormalize`` on the reward: divided by the running deviation of the discounted return."""
     # Off-policy (SAC, DDPG).
     batch_size: int = 256
     buffer_size: int = 1_000_000
@@ -84,6 +86,8 @@ class SB3Config:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     anneal_lr: bool = True
+    log_std_init: float = 0.0
+    """sb3-ppo: initial log standard deviation of the Gaussian policy (SB3's ``log_std_init``)."""
     torch_threads: int = 0
     log_every_steps: int = 10_000
     """Write a metrics row every this many env steps."""
@@ -153,7 +157,7 @@ def make_env(cfg: SB3Config):
     env = SB3VecEnv(venv, reward_scale=cfg.reward_scale)
     # Layout streams as for our trainer: one 32-bit seed per env, spawned from the run seed.
     env.seed([int(s) for s in np.random.SeedSequence(cfg.seed).generate_state(cfg.num_envs)])
-    return VecNormalize(env, norm_obs=cfg.norm_obs, norm_reward=False, clip_obs=10.0, gamma=cfg.gamma), venv
+    return VecNormalize(env, norm_obs=cfg.norm_obs, norm_reward=cfg.norm_reward, clip_obs=10.0, gamma=cfg.gamma), venv
 
 
 def make_model(cfg: SB3Config, env):
@@ -169,7 +173,8 @@ def make_model(cfg: SB3Config, env):
         return PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.n_steps * cfg.num_envs // cfg.num_minibatches,
                    n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda, clip_range=cfg.clip_range,
                    ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, max_grad_norm=cfg.max_grad_norm,
-                   policy_kwargs={"net_arch": {"pi": net, "vf": net}, "activation_fn": torch.nn.ReLU},
+                   policy_kwargs={"net_arch": {"pi": net, "vf": net}, "activation_fn": torch.nn.ReLU,
+                                  "log_std_init": cfg.log_std_init},
                    **{**common, "learning_rate": schedule})
     off = {"batch_size": cfg.batch_size, "buffer_size": cfg.buffer_size, "learning_starts": cfg.learning_starts,
            "train_freq": (cfg.train_freq, "step"), "gradient_steps": cfg.gradient_steps, "tau": cfg.tau,

@@ -1,0 +1,146 @@
+"""Time to solution: wall-clock seconds of training until a learner first reaches a success rate.
+
+    python benchmarks/bench_time_to_success.py [--algos ppo hppo sac] [--scenario paper-5] [--target 0.8]
+        [--every 40960] [--episodes 200] [--max-steps 1500000] [--seed 0] [--threads 1] [--set KEY=VALUE]
+        [--json OUT.json]
+
+Each learner trains with its defaults (``--set`` changes a setting of every learner that has it,
+e.g. ``low.update_epochs=4``; ``--set-ALGO`` only of that one). Every ``--every`` env steps its current policy is
+written and flown on ``--episodes`` validation scenarios (seeds from
+hppo_uav.evaluation.VALIDATION_SEED_BASE: drawn like the training layouts, never the test set); the
+training clock stops while it is tested. The first evaluation at or above ``--target`` ends the
+learner's run: it reports the training seconds and env steps to that point, and then flies that
+policy on the 1,000 test scenarios as a check (a 200-episode estimate has a 95% interval of about
++-5.5 points at 80 %, and the first crossing of a noisy estimate is an optimistic read).
+
+SB3 learners (sac, ddpg, sb3-ppo) train with ``model.learn`` in chunks of ``--every`` steps on the
+project's batched world, exported by ``hppo_uav.learners.baselines.export_policy`` between chunks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+from hppo_uav.envs.single import ManeuverEnv
+from hppo_uav.evaluation import TEST_SEED_BASE, VALIDATION_SEED_BASE, evaluate
+from hppo_uav.learners import SB3_ALGOS
+from hppo_uav.learners.policy import TrainedPolicy
+from hppo_uav.learners.run_config import train_config
+from hppo_uav.threads import limit_threads
+
+
+def _score(policy_base: Path, scenario: str, episodes: int, seed: int) -> float:
+    policy = TrainedPolicy.load(policy_base)
+    return evaluate(ManeuverEnv(scenario, config=policy.world), policy, episodes, seed=seed).success_rate
+
+
+def _run_ours(cfg, folder: Path, args) -> dict:
+    from hppo_uav.learners.train import Trainer
+
+    trainer = Trainer(cfg, folder)
+    evals: list[dict] = []
+    state = {"train_s": 0.0, "t0": time.perf_counter(), "next": args.every, "hit": None}
+
+    class _Reached(Exception):
+        pass
+
+    def progress(step: int, row: dict) -> None:
+        if step < state["next"] and step < cfg.total_steps:
+            return
+        state["train_s"] += time.perf_counter() - state["t0"]
+        state["next"] += args.every
+        trainer.save_policy(folder / "snapshot")
+        rate = _score(folder / "snapshot", cfg.scenario, args.episodes, VALIDATION_SEED_BASE)
+        evals.append({"step": step, "train_s": round(state["train_s"], 2), "success": rate})
+        print(f"  {cfg.algo}: {step:>9,} steps, {state['train_s']:7.1f} s training: validation success "
+              f"{100 * rate:.1f} %", flush=True)
+        state["t0"] = time.perf_counter()
+        if rate >= args.target:
+            state["hit"] = evals[-1]
+            raise _Reached
+
+    try:
+        trainer.run(progress)
+    except _Reached:
+        pass
+    return {"evals": evals, "reached": state["hit"]}
+
+
+def _run_sb3(cfg, folder: Path, args) -> dict:
+    from hppo_uav.learners.baselines import export_policy, make_env, make_model
+
+    env, venv = make_env(cfg)
+    model = make_model(cfg, env)
+    evals: list[dict] = []
+    train_s, hit = 0.0, None
+    while model.num_timesteps < cfg.total_steps:
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=args.every, reset_num_timesteps=False)
+        train_s += time.perf_counter() - t0
+        export_policy(folder / "snapshot", cfg, model, env, venv, model.num_timesteps)
+        rate = _score(folder / "snapshot", cfg.scenario, args.episodes, VALIDATION_SEED_BASE)
+        evals.append({"step": int(model.num_timesteps), "train_s": round(train_s, 2), "success": rate})
+        print(f"  {cfg.algo}: {model.num_timesteps:>9,} steps, {train_s:7.1f} s training: validation success "
+              f"{100 * rate:.1f} %", flush=True)
+        if rate >= args.target:
+            hit = evals[-1]
+            break
+    env.close()
+    return {"evals": evals, "reached": hit}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algos", nargs="+", default=["ppo", "hppo"])
+    p.add_argument("--scenario", default="paper-5")
+    p.add_argument("--target", type=float, default=0.8)
+    p.add_argument("--every", type=int, default=40_960, help="env steps between evaluations")
+    p.add_argument("--episodes", type=int, default=200, help="validation scenarios per evaluation")
+    p.add_argument("--max-steps", type=int, default=1_500_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=1, help="torch and numba threads (default 1)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    for algo in ("ppo", "hppo", "sac", "ddpg", "sb3-ppo"):
+        p.add_argument(f"--set-{algo}", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--json", default=None, help="also write the results here")
+    args = p.parse_args()
+    limit_threads(args.threads)
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for algo in args.algos:
+            sets = [*args.set, *getattr(args, f"set_{algo.replace('-', '_')}"), f"torch_threads={args.threads}"]
+            cfg = train_config(algo, args.scenario, args.seed, args.max_steps, sets)
+            folder = Path(tmp) / algo
+            folder.mkdir()
+            print(f"{algo}: training on {args.scenario}, tested every {args.every:,} steps on {args.episodes} "
+                  f"validation scenarios", flush=True)
+            r = (_run_sb3 if algo in SB3_ALGOS else _run_ours)(cfg, folder, args)
+            if r["reached"] is not None:
+                r["test_success"] = _score(folder / "snapshot", args.scenario, 1000, TEST_SEED_BASE)
+            r["settings"] = sets
+            results[algo] = r
+    print(f"\n{platform.node()}, {args.scenario}, target {100 * args.target:.0f} % on {args.episodes} validation "
+          f"scenarios every {args.every:,} steps, {args.threads} thread(s)\n")
+    print("| learner | reached | env steps | training s | validation success % | that policy on the 1,000 test "
+          "scenarios % |")
+    print("|---|---|---|---|---|---|")
+    for algo, r in results.items():
+        hit = r["reached"]
+        if hit is None:
+            last = r["evals"][-1] if r["evals"] else {"step": 0, "train_s": 0.0, "success": float("nan")}
+            print(f"| {algo} | no (best {100 * max(e['success'] for e in r['evals']):.1f} %) | {last['step']:,} | "
+                  f"{last['train_s']:.0f} | | |")
+        else:
+            print(f"| {algo} | yes | {hit['step']:,} | {hit['train_s']:.0f} | {100 * hit['success']:.1f} | "
+                  f"{100 * r['test_success']:.1f} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
