@@ -41,10 +41,11 @@ class PPOConfig:
     """GAE lambda (paper Table 2)."""
     clip_coef: float = 0.2
     """Surrogate clipping epsilon (paper Table 2)."""
-    clip_vloss: bool = True
-    """Clip the value update around the old value estimate by clip_coef (CleanRL's default)."""
-    update_epochs: int = 4
-    """Passes over the rollout per update."""
+    clip_vloss: bool = False
+    """Clip the value update around the old value estimate by clip_coef (CleanRL's default; off here,
+    as in SB3: with unnormalised returns of 25-40 the clipped critic barely moves, docs/tuning.md)."""
+    update_epochs: int = 10
+    """Passes over the rollout per update (10: the tuning sweep's choice, docs/tuning.md; was 4)."""
     num_minibatches: int = 4
     """Minibatches per pass (4 x 1024 samples at the default rollout of 32 envs x 128 steps)."""
     norm_adv: bool = True
@@ -63,8 +64,9 @@ class PPOConfig:
     """Orthogonal initialisation: gain sqrt(2) hidden, 0.01 policy output, 1 value output."""
     state_independent_log_std: bool = True
     """The log standard deviation is a learned vector, not an output of the actor network."""
-    init_log_std: float = 0.0
-    """Initial log standard deviation of the Gaussian policy."""
+    init_log_std: float = -1.0
+    """Initial log standard deviation of the Gaussian policy (-1: std 0.37 on a [-1, 1] action, the
+    tuning sweep's choice, docs/tuning.md; was 0)."""
     bootstrap_truncation: bool = True
     """On a time-limit truncation add gamma * V(final observation) to the last reward instead of
     treating the end as terminal (Pardo et al. 2018)."""

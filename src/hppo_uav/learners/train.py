@@ -46,7 +46,8 @@ from hppo_uav.world.scenario import PRESETS, scenario_to_dict
 def _high_default() -> PPOConfig:
     # A quiet start: std 0.2 keeps the first sub-goals within about 25 degrees of the target bearing
     # (at -0.5 the high level's noise alone scatters sub-goals by +-70 degrees; see the ablation).
-    return PPOConfig(hidden=(64, 64, 64), learning_rate=3e-4, num_minibatches=4, init_log_std=-1.6)
+    return PPOConfig(hidden=(64, 64, 64), learning_rate=3e-4, num_minibatches=4, init_log_std=-1.6,
+                     clip_vloss=True, update_epochs=4)
 
 
 @dataclass
