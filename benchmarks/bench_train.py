@@ -3,8 +3,9 @@
     python benchmarks/bench_train.py [--rounds 5] [--iterations 3] [--threads N] [--scenario paper-15] [--json OUT.json]
 
 Contenders, all with the default TrainConfig's settings on paper-15: 32 envs x 128 steps per
-iteration, 4 epochs x 4 minibatches of 1,024, 3 x 256 ReLU actor and critic, the same learning rate,
-clip (policy and value), GAE, gradient clipping, observation normalisation:
+iteration, 10 epochs x 4 minibatches of 1,024, 3 x 256 ReLU actor and critic, the same learning rate,
+clip (policy; value clipping as the default, now off), the initial log-std, GAE, gradient clipping,
+observation normalisation:
 
 1. our flat PPO and our H-PPO (3 x 256 low level plus the 3 x 64 high level), through
    ``Trainer.run``;
@@ -150,10 +151,12 @@ class SB3:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=low.gamma)
         model = PPO("MlpPolicy", venv, n_steps=cfg.num_steps, batch_size=cfg.batch_steps // low.num_minibatches,
                     n_epochs=low.update_epochs, learning_rate=low.learning_rate, gamma=low.gamma,
-                    gae_lambda=low.gae_lambda, clip_range=low.clip_coef, clip_range_vf=low.clip_coef,
+                    gae_lambda=low.gae_lambda, clip_range=low.clip_coef,
+                    clip_range_vf=low.clip_coef if low.clip_vloss else None,
                     ent_coef=low.ent_coef, vf_coef=low.vf_coef, max_grad_norm=low.max_grad_norm, seed=0,
                     device="cpu", policy_kwargs={"net_arch": {"pi": list(low.hidden), "vf": list(low.hidden)},
-                                                 "activation_fn": torch.nn.ReLU}, verbose=0)
+                                                 "activation_fn": torch.nn.ReLU,
+                                                 "log_std_init": low.init_log_std}, verbose=0)
 
         class Marks(BaseCallback):
             def __init__(self) -> None:

@@ -190,6 +190,53 @@ def test_rerun_skips_finished_runs_and_redoes_only_a_lost_one(smoke, capsys):
         p: t for p, t in before.items() if p.parent != lost}
 
 
+
+def test_report_beside_another_grid_and_with_records_only(smoke, tmp_path, capsys):
+    """A report can set another grid's success beside its own, and a run carried over as a record
+    alone (no policy on disk) stays in the tables but is not flown again."""
+    import shutil
+
+    out, _ = smoke
+    here, there = tmp_path / "here", tmp_path / "there"
+    shutil.copytree(out, here)
+    shutil.copytree(out, there)
+    carried = here / "runs" / "sac-paper-5-smoke-s0"
+    for name in ("policy.json", "policy.safetensors"):
+        (carried / name).unlink()
+    record = json.loads((carried / "eval.json").read_text())
+    record.pop("commit", None)  # a record from before records named their commit
+    (carried / "eval.json").write_text(json.dumps(record))
+    capsys.readouterr()
+    assert main(["reproduce", "--budget", "smoke", "--out", str(here), "--report", "--quiet",
+                 "--beside", str(there)]) == 0
+    text = (here / "REPORT.md").read_text()
+    assert f"## This grid beside the grid in `{there}`" in text
+    assert f"--beside {there}" in text
+    assert "record only, no policy on disk" in text
+    assert "not recorded" in text and git_commit() in text
+    with open(here / "table3_paper-5.csv") as f:
+        import csv
+
+        sac = next(r for r in csv.DictReader(f) if r["algorithm"] == "sac")
+    assert sac["seeds"] == "1" and sac["trained_at_commits"] == "not recorded"
+    import csv
+
+    with open(here / "robustness_paper-5.csv") as f:
+        assert "sac" not in {r["algorithm"] for r in csv.DictReader(f)}
+    with open(here / "robustness_paper-10.csv") as f:
+        assert "sac" in {r["algorithm"] for r in csv.DictReader(f)}
+    beside_rows = [line for line in text.splitlines() if line.startswith("| paper-5 | SAC |")]
+    theirs = json.loads((there / "runs" / "sac-paper-5-smoke-s0" / "eval.json").read_text())
+    assert len(beside_rows) == 1 and f"{100 * theirs['success_rate']:.1f}" in beside_rows[0]
+
+
+def test_beside_a_missing_folder_is_one_line(tmp_path, capfd):
+    assert main(["reproduce", "--budget", "smoke", "--out", str(tmp_path / "r"), "--report",
+                 "--beside", str(tmp_path / "nowhere")]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--beside" in err[0] and "no such folder" in err[0]
+
+
 # -- the backends give the same results --------------------------------------------------------------
 
 def _tiny(runs: Path) -> list[dict]:

@@ -165,6 +165,9 @@ def _build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true", help="no progress display")
     rp.add_argument("--only", nargs="+", default=None, metavar="ALGO",
                     help="run only these methods' runs (e.g. hppo ppo); the report covers every finished run")
+    rp.add_argument("--beside", default=None, metavar="DIR",
+                    help="another grid's results folder (e.g. results/paper-first-defaults): its success per "
+                         "method and preset in a table beside this grid's")
     return p
 
 
@@ -796,7 +799,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from hppo_uav.experiments.reproduce import reproduce
 
     return reproduce(args.budget, args.out, args.backend, args.address, args.workers, quiet=args.quiet,
-                     report_only=args.report, dry_run=args.dry_run, only=args.only)
+                     report_only=args.report, dry_run=args.dry_run, only=args.only, beside=args.beside)
 
 
 def main(argv: list[str] | None = None) -> int:

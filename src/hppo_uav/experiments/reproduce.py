@@ -532,6 +532,7 @@ def cell(results: list[dict[str, Any]], planner: dict[str, Any] | None, folders:
     c = cell_stats(results, planner)
     fm, flo, fhi = mean_ci95([final_return(f) for f in folders])
     c.update(final_return=fm, final_return_lo=flo, final_return_hi=fhi)
+    c["commits"] = " ".join(sorted({str(r.get("commit") or "not recorded") for r in results}))
     return c
 
 
@@ -668,7 +669,8 @@ def _tables(c: Collected, out: Path, files: list[Path]) -> dict[str, dict[str, d
                          "final_return": x.get("final_return", math.nan),
                          "final_return_ci95_lo": x.get("final_return_lo", math.nan),
                          "final_return_ci95_hi": x.get("final_return_hi", math.nan),
-                         "paper_final_return": PAPER_FINAL_RETURN.get(s, {}).get(a, math.nan)})
+                         "paper_final_return": PAPER_FINAL_RETURN.get(s, {}).get(a, math.nan),
+                         "trained_at_commits": x.get("commits", "")})
         files.append(_write_csv(out / f"table{TABLE_NUMBER[s]}_{s}.csv", rows))
     return cells
 
@@ -809,10 +811,20 @@ def _threats_figure(cells: dict[str, dict[str, dict[str, Any]]], out: Path, file
     files.append(_write_csv(out / "fig12_success_vs_threats.csv", rows))
 
 
-def _best(c: Collected, algo: str, scenario: str) -> tuple[dict[str, Any], str, int] | None:
+def _has_policy(folder: str) -> bool:
+    """Whether a run's policy is on disk: a record carried from another grid (eval.json, config.json
+    and metrics.csv alone) has none, so it cannot be flown again."""
+    return (Path(folder) / "policy.json").is_file()
+
+
+def _best(c: Collected, algo: str, scenario: str, flown: bool = False) -> tuple[dict[str, Any], str, int] | None:
     """The best finished run of a method on a preset by test success (ties: the lowest seed): its
-    eval.json, its folder and how many runs it was chosen from; None if none finished."""
+    eval.json, its folder and how many runs it was chosen from; None if none finished (``flown``:
+    only runs whose policy is on disk count)."""
     rs, folders, _ = c.of("tables", algo=algo, scenario=scenario)
+    if flown:
+        keep = [j for j, f in enumerate(folders) if _has_policy(f)]
+        rs, folders = [rs[j] for j in keep], [folders[j] for j in keep]
     if not rs:
         return None
     best = max(range(len(rs)), key=lambda j: (rs[j]["success_rate"], -rs[j]["seed"]))
@@ -836,7 +848,7 @@ def _flights(c: Collected, out: Path, files: list[Path]) -> list[str]:
 
     notes = []
     for s in SCENARIOS:
-        found = _best(c, "hppo", s)
+        found = _best(c, "hppo", s, flown=True)
         png, gif = out / f"fig13_{s}.png", out / f"fig14_{s}.gif"
         if found is None:
             notes.append(f"{s}: no finished H-PPO run")
@@ -871,9 +883,9 @@ def _replays(c: Collected, out: Path, files: list[Path]) -> list[list[str]]:
         entries, cells = [], []
         for algo in REPLAY_METHODS:
             if algo in TABLE_ALGOS:
-                found = _best(c, algo, s)
+                found = _best(c, algo, s, flown=True)
                 if found is None:
-                    cells.append("no finished run")
+                    cells.append("record only, no policy on disk" if _best(c, algo, s) else "no finished run")
                     continue
                 flyer = Flyer(algo, f"{NAMES[algo]} (seed {found[0]['seed']})", TrainedPolicy.load(found[1]))
             else:
@@ -898,7 +910,7 @@ def _robustness_of(c: Collected, algo: str, scenario: str) -> tuple[str, str] | 
     """The run of a method that the robustness section flies, (its folder, its label): for a learner
     its best run as ``_best`` picks it; None if none finished."""
     if algo in TABLE_ALGOS:
-        found = _best(c, algo, scenario)
+        found = _best(c, algo, scenario, flown=True)
         return None if found is None else (found[1], f"{NAMES[algo]} (seed {found[0]['seed']})")
     rs, folders, _ = c.of("tables", algo=algo, scenario=scenario)
     return None if not rs else (folders[0], NAMES[algo])
@@ -1088,9 +1100,10 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def report(budget: str, out: str | Path, command: str, backend: str = "local", workers: int = 1,
-           wall_s: float | None = None) -> list[Path]:
+           wall_s: float | None = None, beside: str | Path | None = None) -> list[Path]:
     """Write the CSV files, figures and REPORT.md of the grid's finished runs into ``out``; returns
-    the files written (REPORT.md last)."""
+    the files written (REPORT.md last). ``beside``: another grid's folder, whose success per method
+    and preset gets a table beside this grid's."""
     out = Path(out)
     c = collect(budget, out)
     files: list[Path] = []
@@ -1106,6 +1119,8 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     _copy_records(c, out)
     lines = _header(c, command, backend, workers, wall_s)
     lines += _table_section(cells)
+    if beside is not None:
+        lines += _beside_section(cells, Path(beside))
     lines += ["## Fig. 8: learning rate (H-PPO, both levels, on paper-5)", "", "![Fig. 8](fig08_lr_sweep.png)", "",
               "CSV: [fig08_lr_sweep.csv](fig08_lr_sweep.csv)", ""]
     lines += _md_table(["learning rate", "seeds", "success % (95% CI)", "final training return (95% CI)"],
@@ -1171,6 +1186,34 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     return [*files, path]
 
 
+def _beside_section(cells: dict[str, dict[str, dict[str, Any]]], beside: Path) -> list[str]:
+    """Success per method and preset in this grid beside another grid's (its table CSVs), e.g. the
+    first grid, trained with the first (untuned) defaults."""
+    import csv
+
+    lines = [f"## This grid beside the grid in `{beside}`", ""]
+    header_lines = (beside / "REPORT.md").read_text().splitlines()[:8] if (beside / "REPORT.md").is_file() else []
+    made = next((x[2:] for x in header_lines if x.startswith("- commit: ")), "commit: not stated")
+    lines += [f"Its report says {made}. Success % on the same {TEST_EPISODES:,} test scenarios, mean over seeds "
+              "with the 95% interval; its figures are in its own REPORT.md.", ""]
+    rows = []
+    for s in SCENARIOS:
+        path = beside / f"table{TABLE_NUMBER[s]}_{s}.csv"
+        theirs = {}
+        if path.is_file():
+            with path.open(newline="") as f:
+                theirs = {r["algorithm"]: r for r in csv.DictReader(f)}
+        for a in (*TABLE_ALGOS, *EVAL_ALGOS):
+            x, t = cells[s][a], theirs.get(a)
+            now = fmt_ci(x["success_pct"], x["success_lo"], x["success_hi"]) if x["seeds"] else "not run"
+            then = "" if t is None or not t.get("success_pct") else fmt_ci(
+                float(t["success_pct"]), float(t["success_ci95_lo"] or "nan"), float(t["success_ci95_hi"] or "nan"))
+            seeds_then = t.get("seeds", "") if t else ""
+            rows.append([s, NAMES[a], _seeds(x["seeds"], x["failed"]) if x["seeds"] else "0", now, seeds_then, then])
+    lines += _md_table(["preset", "method", "seeds", "success % here", "seeds there", "success % there"], rows)
+    return lines
+
+
 def _seeds(n: int, failed: int) -> str:
     return str(n) + (f" (+{failed} diverged)" if failed else "")
 
@@ -1210,8 +1253,11 @@ def _table_section(cells: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
 
     header = ["method", "seeds", "steps", "success % (95% CI)", "paper %", "range m", "paper range (as printed)",
               "flight time s", "paper s", "decision ms / episode", "paper computation s",
-              "path over the planner's % (95% CI)", "final training return"]
-    lines = ["## Tables 3-5: every method on the same test scenarios", ""]
+              "path over the planner's % (95% CI)", "final training return", "made at commit"]
+    lines = ["## Tables 3-5: every method on the same test scenarios", "",
+             "The last column names the commit each row's records name (the commit that trained the runs; "
+             "for the planner and the reactive controller, the one that tested them). \"not recorded\": a record "
+             "carried over from an earlier grid, made before records named their commit.", ""]
     for s in SCENARIOS:
         spec = load_scenario(s)
         n = TABLE_NUMBER[s]
@@ -1234,6 +1280,7 @@ def _table_section(cells: dict[str, dict[str, dict[str, Any]]]) -> list[str]:
                 row[9] = _fmt(x["decision_ms_per_episode"], 1)
                 row[11] = fmt_ci(x["gap_pct"], x["gap_lo"], x["gap_hi"])
                 row[12] = _fmt(x["final_return"], 1)
+                row[13] = x.get("commits", "")
             if a in PAPER_FINAL_RETURN[s]:
                 row[12] += f" (paper {PAPER_FINAL_RETURN[s][a]})"
             rows.append(row)
@@ -1296,7 +1343,8 @@ def plan(budget: str, out: str | Path, workers: int) -> str:
 
 def reproduce(budget: str, out: str | None = None, backend: str = "local", address: str | None = None,
               workers: int | None = None, quiet: bool = False, report_only: bool = False, dry_run: bool = False,
-              echo: Callable[[str], None] = print, only: list[str] | None = None) -> int:
+              echo: Callable[[str], None] = print, only: list[str] | None = None,
+              beside: str | None = None) -> int:
     """The ``hppo-uav reproduce`` command: run the budget's grid into ``out`` (resumable), then write
     the report. Returns the exit code: 0, or 1 when a run failed (the report is written all the same)."""
     if budget not in GRID_BUDGETS:
@@ -1314,7 +1362,9 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
     for name in only or ():
         if name not in known:
             raise UserError(f"--only {name!r}: must be among {', '.join(known)}")
-    command = command_line(budget, out_text, backend, address, workers)
+    if beside is not None and not Path(beside).is_dir():
+        raise UserError(f"--beside {beside}: no such folder (expected another grid's results)")
+    command = command_line(budget, out_text, backend, address, workers) + (f" --beside {beside}" if beside else "")
     if dry_run:
         echo(plan(budget, out_dir, n_workers))
         return 0
@@ -1329,7 +1379,7 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
                 jobs = [j for j in grid(budget, out_dir.resolve()) if not only or j["algo"] in only]
                 outcomes = run_jobs(jobs, engine, quiet=quiet, workers=n_workers)
             files = report(budget, out_dir, command + (" --report" if report_only else ""), backend, n_workers,
-                           time.perf_counter() - t0)
+                           time.perf_counter() - t0, beside)
     finally:
         if engine is not None:
             engine.close()
