@@ -65,3 +65,34 @@ def test_the_cli_and_the_grids_build_the_same_run_settings():
             direct = train_config(algo, scenario, 3, steps, ns.set)
             assert from_cli == direct
             assert direct.total_steps == (steps or PAPER_BUDGETS[scenario])
+
+
+def _private_uses(text: str) -> list[str]:
+    """Another module's private names that source ``text`` uses: ``from hppo_uav.x import _name`` and
+    ``module._name`` where ``module`` was imported from the package."""
+    tree = ast.parse(text)
+    modules: set[str] = set()
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("hppo_uav"):
+            for alias in node.names:
+                if alias.name.startswith("_") and not alias.name.startswith("__"):
+                    found.append(f"{node.module}.{alias.name}")
+                modules.add(alias.asname or alias.name)
+        elif isinstance(node, ast.Import):
+            modules.update(alias.asname or alias.name.split(".")[0] for alias in node.names
+                           if alias.name.startswith("hppo_uav"))
+    for node in ast.walk(tree):
+        if (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")
+                and isinstance(node.value, ast.Name) and node.value.id in modules):
+            found.append(f"{node.value.id}.{node.attr}")
+    return found
+
+
+def test_no_module_uses_another_modules_private_names():
+    probe = ("from hppo_uav.world import physics\nfrom hppo_uav.controllers.planner import Planner, _threat_track\n"
+             "physics._step_one(0)\nphysics.step_one(0)\n")
+    assert _private_uses(probe) == ["hppo_uav.controllers.planner._threat_track", "physics._step_one"]
+    offenders = {str(path.relative_to(PACKAGE.parent)): uses for path in sorted(PACKAGE.rglob("*.py"))
+                 if (uses := _private_uses(path.read_text()))}
+    assert offenders == {}, f"private names used across modules: {offenders}"

@@ -415,11 +415,21 @@ def test_very_fast_threats_stay_in_the_arena():
 # 7. The multi-core kernels fly what the single env flies.
 
 
-def test_parallel_kernels_match_the_single_env():
+DISTURBED = {"wind_mps": 3.0, "gust_std_mps": 1.0, "ray_noise_frac": 0.1, "ray_dropout_prob": 0.1,
+             "position_noise_m": 2.0, "heading_noise_deg": 2.0, "action_delay_steps": 2,
+             "threat_speed_jitter_frac": 0.2, "threat_heading_jitter_deg": 20.0}
+
+
+@pytest.mark.parametrize("disturbances", [None, DISTURBED], ids=["still", "disturbed"])
+def test_parallel_kernels_match_the_single_env(disturbances):
+    """The single env runs the one-core kernels; a batch of 128 the multi-core ones (whose per-env
+    calls must write through the WorldState / StepOutputs fields exactly as the one-core loop does)."""
     assert physics.PARALLEL_MIN_BATCH == 64
     n, steps, seed = 128, 200, 5
-    venv = ManeuverVectorEnv(n, "paper-15", seed=seed)
+    kw = {} if disturbances is None else {"disturbances": disturbances}
+    venv = ManeuverVectorEnv(n, "paper-15", seed=seed, **kw)
     assert venv._step_kernel is physics.step_kernel  # the multi-core variant is the one under test
+    assert venv.disturbed == (disturbances is not None)
     rng = np.random.default_rng(1234)
     actions = rng.uniform(-1.0, 1.0, (steps, n, 2))
     obs0, _ = venv.reset()
@@ -427,7 +437,7 @@ def test_parallel_kernels_match_the_single_env():
     sample = [0, 1, 31, 63, 64, 90, 126, 127]
     ended_early = 0
     for i in sample:
-        env = ManeuverEnv("paper-15")
+        env = ManeuverEnv("paper-15", **kw)
         o, _ = env.reset(seed=seed + i)
         np.testing.assert_array_equal(o, obs0[i])
         for t in range(steps):

@@ -7,7 +7,7 @@ arena border, as the world moves them). Split as OMPL splits a planner:
 - **Motions and validity.** A node is a state (position, heading, speed, step) the world actually
   reaches. Its children are the primitives, an action (a, omega) held for ``hold_steps`` steps (and
   two loiters at V_min), each flown by the world's own step function
-  ``hppo_uav.world.physics._step_one`` against the threats' positions at that step: the speed,
+  ``hppo_uav.world.physics.step_one`` against the threats' positions at that step: the speed,
   turn-rate and overload limits, the swept collision test and the arena border are the
   simulator's, so a plan flies through the environment exactly as planned.
 - **Heuristic: the larger of two.** (a) The obstacle-aware distance: one Dijkstra distance field
@@ -56,6 +56,7 @@ of a layout is cached, so a replan costs only the search.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import time
@@ -157,7 +158,7 @@ class Plan:
 
 
 @nb.njit(cache=True)
-def _threat_track(threat_pos, threat_vel, threat_radius, P, steps):
+def threat_track(threat_pos, threat_vel, threat_radius, P, steps):
     """Threat centres and velocities at each step 0..steps, moved as the world moves them."""
     k = threat_radius.shape[0]
     tp = np.zeros((steps + 1, k, 2))
@@ -174,8 +175,8 @@ def _threat_track(threat_pos, threat_vel, threat_radius, P, steps):
             x = tp[t, j, 0]
             y = tp[t, j, 1]
             if threat_radius[j] > 0.0 and (ux != 0.0 or uy != 0.0):
-                x, ux = physics._fold(x + ux * dt, ux, ax)
-                y, uy = physics._fold(y + uy * dt, uy, ay)
+                x, ux = physics.fold(x + ux * dt, ux, ax)
+                y, uy = physics.fold(y + uy * dt, uy, ay)
             tp[t + 1, j, 0] = x
             tp[t + 1, j, 1] = y
             tv[t + 1, j, 0] = ux
@@ -325,12 +326,12 @@ def _segment_clear(x, y, tx, ty, static_pos, static_radius):
 
 
 @nb.njit(cache=True)
-def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos, speed, heading,
-                  steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear):
+def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out):
     """The analytic expansion: from the one-row world's state, turn toward the target as hard as the
     limits allow (slowing while it lies more than 0.6 rad off the nose) until the flight ends
     (``event[0]``: arrival, or a collision, the border, the time). The actions go to ``shot`` from row
     ``s``; returns the rows used and the cost ``g`` grown by the flight."""
+    pos, heading, event = row.pos, row.heading, out.event
     while True:
         px = pos[0, 0]
         py = pos[0, 1]
@@ -339,8 +340,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
         act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
         shot[s, 0] = act[0, 0]
         shot[s, 1] = act[0, 1]
-        physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                          trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+        physics.step_one(0, act, P, rays, row, out)
         s += 1
         g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
         if event[0] != physics.EV_NONE:
@@ -348,7 +348,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
 
 
 @nb.njit(cache=True)
-def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
+def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_radius,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, wait_every_steps, wait_shot_every, time_left_s):
     """Hybrid A* from (x0, y0, v0, b0) at step t0 (``field`` on cells of ``cell`` m; the state key
@@ -367,11 +367,10 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     # The tightest turn over all speeds: the radius v / min(omega_max, n g / v) grows with v, so it is
     # V_min's; a little tighter still, as the steps' polygon can turn inside the circle.
     r_turn = 0.9 * max(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
-    tx = target[0]
-    ty = target[1]
+    tx = row.target[0, 0]
+    ty = row.target[0, 1]
     horizon = max(0, max_steps - t0)
-    tp, tv = _threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
-    k = threat_radius.shape[0]
+    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
     nx = field.shape[0]
     ny = field.shape[1]
     n_time = 1 if t_bin <= 0 else max_steps // t_bin + 1
@@ -390,28 +389,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     used = np.empty(cap, np.int64)  # steps of the primitive flown (fewer on the arrival step)
     goal = np.zeros(cap, np.bool_)
     shot = np.zeros((horizon + 1, 2))
-    # One-row world arrays for the step function.
-    pos = np.zeros((1, 2))
-    speed = np.zeros(1)
-    heading = np.zeros(1)
-    steps = np.zeros(1, np.int64)
-    tgt = np.zeros((1, 2))
-    tgt[0, 0] = tx
-    tgt[0, 1] = ty
-    tpos = np.zeros((1, k, 2))
-    tvel = np.zeros((1, k, 2))
-    trad = np.zeros((1, k))
-    trad[0] = threat_radius
-    engaged = np.zeros((1, k), np.bool_)
-    avoided = np.ones((1, k), np.bool_)
-    obs = np.zeros((1, 5 + ray_cos.shape[0] * 3 + 4), np.float32)
-    reward = np.zeros(1, np.float32)
-    terms = np.zeros((1, 5), np.float32)
-    cost = np.zeros(1, np.float32)
-    term = np.zeros(1, np.bool_)
-    trunc = np.zeros(1, np.bool_)
-    event = np.zeros(1, np.int8)
-    clear = np.zeros(1)
+    # The one-row world the motions are flown in (``Planner.plan`` made it: the target, the radii).
+    pos, speed, heading, steps, tpos, tvel = row.pos, row.speed, row.heading, row.steps, row.threat_pos, row.threat_vel
+    event = out.event
     act = np.zeros((1, 2))
 
     def h(x, y, b):
@@ -458,9 +438,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
         # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
         if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius):
             load(i)
-            s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos,
-                                 speed, heading, steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms,
-                                 cost, term, trunc, event, clear)
+            s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out)
             if event[0] == physics.EV_ARRIVAL:
                 return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
             next_shot = expansions + shot_every
@@ -483,9 +461,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                             act[0, 1] = side
                             shot[s, 0] = -1.0
                             shot[s, 1] = side
-                            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
-                                              tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term,
-                                              trunc, event, clear)
+                            physics.step_one(0, act, P, rays, row, out)
                             s += 1
                             g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                             if event[0] != physics.EV_NONE:
@@ -501,9 +477,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                         wv = speed[0]
                         wb = heading[0]
                         wt = steps[0]
-                        s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin,
-                                               front, pos, speed, heading, steps, tgt, tpos, tvel, trad, engaged,
-                                               avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                        s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out)
                         if event[0] == physics.EV_ARRIVAL:
                             return True, i, parent[:n], prim_of[:n], used[:n], shot[:s2], expansions, g2, _now() - start
                         pos[0, 0] = wx
@@ -527,8 +501,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             while s < hold:
                 px = pos[0, 0]
                 py = pos[0, 1]
-                physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                                  trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                physics.step_one(0, act, P, rays, row, out)
                 s += 1
                 g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                 ev = event[0]
@@ -580,10 +553,10 @@ class Planner:
         # The planner needs no observation: a detection range of zero makes the step function skip
         # the ray casts (it never affects motion, collision or arrival).
         p[physics.P_RANGE] = 1e-9
-        self._params = p
-        self._ray_cos = np.ones(1)
-        self._ray_sin = np.zeros(1)
-        self._front = np.ones(1, np.bool_)
+        self.params = p
+        """The world's parameter vector (``physics.pack_params``) the motions are flown with."""
+        self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
+        self._obs_size = dataclasses.replace(config, n_rays=1).observation_size()
         prims = [(a, w, s.hold_steps) for a in s.accels for w in s.turns]
         if s.loiter_steps > 0:
             prims += [(-1.0, 1.0, s.loiter_steps), (-1.0, -1.0, s.loiter_steps)]
@@ -602,7 +575,7 @@ class Planner:
         if key != self._field_key:
             self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
                                           static_pos, static_radius, self.settings.cell_m, self._nx, self._ny,
-                                          self._params[physics.P_ARENA_X], self._params[physics.P_ARENA_Y])
+                                          self.params[physics.P_ARENA_X], self.params[physics.P_ARENA_Y])
             self._field_key = key
         assert self._field is not None
         return self._field
@@ -647,9 +620,10 @@ class Planner:
             weight, budget, time_keyed, key_cell = search[:4]
             wait_every = int(search[4]) if len(search) == 5 else 32
             t_bin = s.time_bin_steps if time_keyed else 0
+            row, out = self._one_row(tgt, threat_radius)
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
-                self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
-                int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
+                self.params, self._rays, row, out, x, y, float(speed), float(heading),
+                int(step), threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
                 self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time",
                 float(weight), int(budget), s.shot_every, s.wait_every_steps if time_keyed else 0, wait_every,
                 s.time_limit_s - searched_s)
@@ -673,6 +647,15 @@ class Planner:
         return Plan(status=SOLVED, actions=acts, length_m=length, time_s=len(acts) * self.config.dt_s,
                     expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight),
                     clock_stopped=clock_stopped)
+
+    def _one_row(self, target: np.ndarray, threat_radius: np.ndarray) -> tuple[physics.WorldState, physics.StepOutputs]:
+        """A one-env world with the layout's target and threat radii, every threat already avoided (the
+        planner scores no reward), and its outputs."""
+        row = physics.WorldState.zeros(1, threat_radius.shape[0])
+        row.target[0] = target
+        row.threat_radius[0] = threat_radius
+        row.avoided[:] = True
+        return row, physics.StepOutputs.zeros(1, self._obs_size)
 
     def plan_env(self, env) -> Plan:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""

@@ -117,29 +117,13 @@ class ManeuverVectorEnv(VectorEnv):
         self._params = physics.pack_params(cfg, arena.length_m, arena.width_m)
         parallel = self.num_envs >= physics.PARALLEL_MIN_BATCH
         self._step_kernel = physics.step_kernel if parallel else physics.step_kernel_serial
-        self._ray_cos = np.cos(cfg.ray_offsets_rad)
-        self._ray_sin = np.sin(cfg.ray_offsets_rad)
-        self._front = cfg.front_ray_mask
+        self._rays = physics.Rays.of(cfg)
         self._verifier = None
         """The planner that checks the layouts of a ``verified`` generator (made at its first use)."""
-        self.pos = np.zeros((n, 2))
-        self.speed = np.full(n, cfg.initial_speed_mps)
-        self.heading = np.zeros(n)
-        self.steps = np.zeros(n, dtype=np.int64)
-        self.target = np.zeros((n, 2))
-        self.threat_pos = np.zeros((n, k, 2))
-        self.threat_vel = np.zeros((n, k, 2))
-        self.threat_radius = np.zeros((n, k))
-        self._engaged = np.zeros((n, k), dtype=np.bool_)
-        self._avoided = np.zeros((n, k), dtype=np.bool_)
-        self._obs = np.zeros((n, cfg.observation_size()), dtype=np.float32)
-        self._reward = np.zeros(n, dtype=np.float32)
-        self._terms = np.zeros((n, len(TERM_NAMES)), dtype=np.float32)
-        self._cost = np.zeros(n, dtype=np.float32)
-        self._terminated = np.zeros(n, dtype=np.bool_)
-        self._truncated = np.zeros(n, dtype=np.bool_)
-        self._event = np.zeros(n, dtype=np.int8)
-        self._clearance = np.zeros(n)
+        self.state = physics.WorldState.zeros(n, k, cfg.initial_speed_mps)
+        """The world's arrays (``physics.WorldState``); ``pos``, ``speed`` and the others are its fields."""
+        self.outputs = physics.StepOutputs.zeros(n, cfg.observation_size())
+        """The last step's outputs (``physics.StepOutputs``), written in place."""
         self._needs_reset = np.zeros(n, dtype=np.bool_)
         self._all = np.ones(n, dtype=np.bool_)
         self._started = False
@@ -149,13 +133,12 @@ class ManeuverVectorEnv(VectorEnv):
         # the gusts, the delay line and the command applied after the delay.
         self.disturbed = cfg.disturbances.active
         self._dist_params = physics.pack_disturbances(cfg)
-        self._dist_rng = np.zeros(n, dtype=np.uint64)
-        self.wind_mps = np.zeros((n, 2))
-        """Constant wind of each sub-env's episode (m/s, world frame)."""
-        self.gust_mps = np.zeros((n, 2))
-        """Current gust of each sub-env (m/s, world frame); the wind felt is wind_mps + gust_mps."""
-        self._delay_buffer = np.zeros((n, max(1, cfg.disturbances.action_delay_steps), 2))
-        self._applied = np.zeros((n, 2))
+        self.disturbance_state = physics.DisturbanceState.zeros(n, cfg.disturbances.action_delay_steps)
+        """The disturbances' arrays (``physics.DisturbanceState``)."""
+        # The kernels' flat argument lists, made once (the arrays are only ever written in place).
+        extra = (self.disturbance_state,) if self.disturbed else ()
+        self._step_arrays = physics.kernel_arrays(self._rays, self.state, self.outputs, *extra)
+        self._start_arrays = physics.kernel_arrays(self._rays, self.state, self.outputs.obs, *extra)
         self.generator_stats = np.zeros(3, dtype=np.int64)
         """[accepted layouts, draws rejected by the path check, threat redraws]."""
         if isinstance(self.scenario, GeneratorSpec):
@@ -184,7 +167,7 @@ class ManeuverVectorEnv(VectorEnv):
             idx = np.flatnonzero(mask)
         self._reset_envs(idx)
         self._started = True
-        return self._out(self._obs), {}
+        return self._out(self.outputs.obs), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
@@ -202,30 +185,23 @@ class ManeuverVectorEnv(VectorEnv):
                 + " ended; reset them with reset(options={'reset_mask': ...})")
         pending = np.flatnonzero(self._needs_reset) if mode == AutoresetMode.NEXT_STEP else np.zeros(0, np.int64)
         active = ~self._needs_reset if pending.size else self._all
-        p = self
+        out = self.outputs
         if self.disturbed:
             kernel = (physics.step_disturbed_kernel if self.num_envs >= physics.PARALLEL_MIN_BATCH
                       else physics.step_disturbed_kernel_serial)
-            kernel(active, actions, p._params, p._dist_params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
-                   p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
-                   p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
-                   p._terminated, p._truncated, p._event, p._clearance,
-                   p._dist_rng, p.wind_mps, p.gust_mps, p._delay_buffer, p._applied)
+            kernel(active, actions, self._params, self._dist_params, *self._step_arrays)
         else:
-            self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
-                              p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
-                              p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
-                              p._terminated, p._truncated, p._event, p._clearance)
+            self._step_kernel(active, actions, self._params, *self._step_arrays)
         if pending.size:
             self._reset_envs(pending)
-            for arr in (self._reward, self._terms, self._cost, self._event, self._clearance):
+            for arr in (out.reward, out.terms, out.cost, out.event, out.clearance):
                 arr[pending] = 0
-            self._terminated[pending] = False
-            self._truncated[pending] = False
-        done = self._terminated | self._truncated
+            out.terminated[pending] = False
+            out.truncated[pending] = False
+        done = out.terminated | out.truncated
         values = self._info_values()
         info = _with_masks(values, active)
-        obs = self._out(self._obs)
+        obs = self._out(out.obs)
         if mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
@@ -234,11 +210,11 @@ class ManeuverVectorEnv(VectorEnv):
             info["final_info"], info["_final_info"] = _with_masks(values, done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             self._reset_envs(ended)
-            obs = self._out(self._obs)
+            obs = self._out(out.obs)
             self._needs_reset[:] = False
         else:
             self._needs_reset[:] = done
-        return obs, self._reward.copy(), self._terminated.copy(), self._truncated.copy(), info
+        return obs, out.reward.copy(), out.terminated.copy(), out.truncated.copy(), info
 
     # -- internals -----------------------------------------------------------------------------
 
@@ -254,10 +230,7 @@ class ManeuverVectorEnv(VectorEnv):
                     raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
             self._rngs = [np.random.default_rng(s) for s in seeds]
         for i, rng in enumerate(self._rngs):
-            self._dist_rng[i] = _disturbance_seed(rng)
-
-    _STATE_ARRAYS = ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel", "threat_radius",
-                     "_engaged", "_avoided", "_obs", "_needs_reset", "generator_stats")
+            self.disturbance_state.rng[i] = _disturbance_seed(rng)
 
     def get_state(self) -> tuple[dict[str, np.ndarray], list[dict]]:
         """Everything needed to continue exactly from here: the world arrays and the bit-generator
@@ -265,25 +238,28 @@ class ManeuverVectorEnv(VectorEnv):
         if self._rngs is None:
             self._seed(self._default_seed)
         assert self._rngs is not None
-        arrays = {name.lstrip("_"): getattr(self, name).copy() for name in self._state_arrays()}
+        arrays = {name: array.copy() for name, array in self._state_arrays().items()}
         return arrays, [rng.bit_generator.state for rng in self._rngs]
 
-    _DISTURBANCE_ARRAYS = ("_dist_rng", "wind_mps", "gust_mps", "_delay_buffer")
-
-    def _state_arrays(self) -> tuple[str, ...]:
-        return self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
+    def _state_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of ``get_state`` by their saved names (the names of the earlier checkpoints)."""
+        arrays = {**self.state._asdict(), "obs": self.outputs.obs, "needs_reset": self._needs_reset,
+                  "generator_stats": self.generator_stats}
+        if self.disturbed:
+            d = self.disturbance_state
+            arrays |= {"dist_rng": d.rng, "wind_mps": d.wind, "gust_mps": d.gust, "delay_buffer": d.delay_buffer}
+        return arrays
 
     def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
         """Restore what ``get_state`` returned (shapes must match this env's)."""
         if len(rng_states) != self.num_envs:
             raise ValueError(f"state holds {len(rng_states)} sub-envs, this env has {self.num_envs}")
-        for name in self._state_arrays():
-            if name.lstrip("_") not in arrays:
-                raise ValueError(f"state lacks array {name.lstrip('_')} (saved without disturbances?)")
-            value = np.asarray(arrays[name.lstrip("_")])
-            target = getattr(self, name)
+        for name, target in self._state_arrays().items():
+            if name not in arrays:
+                raise ValueError(f"state lacks array {name} (saved without disturbances?)")
+            value = np.asarray(arrays[name])
             if value.shape != target.shape:
-                raise ValueError(f"state array {name.lstrip('_')} has shape {value.shape}, expected {target.shape}")
+                raise ValueError(f"state array {name} has shape {value.shape}, expected {target.shape}")
             target[...] = value
         rngs = []
         for state in rng_states:
@@ -299,7 +275,7 @@ class ManeuverVectorEnv(VectorEnv):
             self._seed(None)
         assert self._rngs is not None
         if rng is not self._rngs[i]:
-            self._dist_rng[i] = _disturbance_seed(rng)
+            self.disturbance_state.rng[i] = _disturbance_seed(rng)
         self._rngs[i] = rng
 
     VERIFY_DRAWS = 100
@@ -349,24 +325,20 @@ class ManeuverVectorEnv(VectorEnv):
         small = idx.size < physics.PARALLEL_MIN_BATCH
         if self.disturbed:
             observe = physics.observe_disturbed_kernel_serial if small else physics.observe_disturbed_kernel
-            observe(idx.astype(np.int64), self._params, self._dist_params, self._ray_cos, self._ray_sin, self._front,
-                    self.pos, self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
-                    self.threat_radius, self._engaged, self._avoided, self._obs,
-                    self._dist_rng, self.wind_mps, self.gust_mps, self._delay_buffer)
+            observe(idx.astype(np.int64), self._params, self._dist_params, *self._start_arrays)
             return
         observe = physics.observe_kernel_serial if small else physics.observe_kernel
-        observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
-                self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
-                self.threat_radius, self._engaged, self._avoided, self._obs)
+        observe(idx.astype(np.int64), self._params, *self._start_arrays)
 
     def _info_values(self) -> dict[str, Any]:
         """This step's info values for every sub-env (copies of the output buffers)."""
+        out = self.outputs
         return {
-            "event": self._event.copy(),
-            "reward_terms": {name: self._terms[:, j].copy() for j, name in enumerate(TERM_NAMES)},
-            "cost": self._cost.copy(),
-            "clearance_m": self._clearance.copy(),
-            "is_success": self._event == physics.EV_ARRIVAL,
+            "event": out.event.copy(),
+            "reward_terms": {name: out.terms[:, j].copy() for j, name in enumerate(TERM_NAMES)},
+            "cost": out.cost.copy(),
+            "clearance_m": out.clearance.copy(),
+            "is_success": out.event == physics.EV_ARRIVAL,
         }
 
     def _out(self, arr: np.ndarray) -> np.ndarray:
@@ -375,7 +347,21 @@ class ManeuverVectorEnv(VectorEnv):
     @property
     def threats_avoided(self) -> np.ndarray:
         """Threats counted as avoided so far in each sub-env's episode."""
-        return self._avoided.sum(axis=1)
+        return self.state.avoided.sum(axis=1)
+
+    # The world's arrays by name (views of ``state``, written in place by the kernels).
+    pos = property(lambda self: self.state.pos, doc="(N, 2) positions, m.")
+    speed = property(lambda self: self.state.speed, doc="(N,) speeds, m/s.")
+    heading = property(lambda self: self.state.heading, doc="(N,) headings, rad in (-pi, pi].")
+    steps = property(lambda self: self.state.steps, doc="(N,) steps flown in the episode.")
+    target = property(lambda self: self.state.target, doc="(N, 2) targets, m.")
+    threat_pos = property(lambda self: self.state.threat_pos, doc="(N, K, 2) threat centres, m.")
+    threat_vel = property(lambda self: self.state.threat_vel, doc="(N, K, 2) threat velocities, m/s.")
+    threat_radius = property(lambda self: self.state.threat_radius, doc="(N, K) threat radii, m (0: empty slot).")
+    wind_mps = property(lambda self: self.disturbance_state.wind,
+                        doc="(N, 2) constant wind of each sub-env's episode (m/s, world frame).")
+    gust_mps = property(lambda self: self.disturbance_state.gust,
+                        doc="(N, 2) current gust of each sub-env (m/s); the wind felt is wind_mps + gust_mps.")
 
 
 def _disturbance_seed(rng: np.random.Generator) -> np.uint64:

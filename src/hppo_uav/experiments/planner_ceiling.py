@@ -109,7 +109,7 @@ def diagnose(out: Path, preset: str) -> str:
     expansion budgets, not the wall-clock safety net, ended its searches."""
     import numpy as np
 
-    from hppo_uav.controllers.planner import Planner, _threat_track
+    from hppo_uav.controllers.planner import Planner, threat_track
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE
 
@@ -130,8 +130,8 @@ def diagnose(out: Path, preset: str) -> str:
         clock_stopped += again.clock_stopped
         static_solved += planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0],
                                       b.threat_vel[0], radius).found
-        track, _ = _threat_track(b.threat_pos[0].copy(), b.threat_vel[0].copy(), b.threat_radius[0].copy(),
-                                 planner._params, env.config.max_steps)
+        track, _ = threat_track(b.threat_pos[0].copy(), b.threat_vel[0].copy(), b.threat_radius[0].copy(),
+                                 planner.params, env.config.max_steps)
         edge = np.hypot(track[:, :, 0] - b.target[0, 0], track[:, :, 1] - b.target[0, 1]) - b.threat_radius[0]
         covered.append(int((edge[:, moving] < env.config.arrival_radius_m).any(axis=1).sum()))
         largest.append(float(b.threat_radius[0][moving].max()) if moving.any() else 0.0)

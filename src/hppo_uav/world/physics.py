@@ -3,11 +3,12 @@
 Everything that moves, senses, collides or scores lives here, once. The Gymnasium environments
 (``hppo_uav.envs``) own the arrays and call these kernels; the single environment is a batch of one.
 
-State of a batch of N UAVs with up to K threat circles each (radius 0 marks an empty slot):
-
-    pos (N, 2) m, speed (N,) m/s, heading (N,) rad in (-pi, pi], steps (N,) int,
-    target (N, 2) m, threat_pos (N, K, 2) m, threat_vel (N, K, 2) m/s, threat_radius (N, K) m,
-    engaged (N, K) bool, avoided (N, K) bool  (bookkeeping of the avoidance reward R_p).
+The state of a batch of N UAVs with up to K threat circles each is one ``WorldState`` (a
+NamedTuple of arrays: pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius,
+and the bookkeeping of the avoidance reward R_p, engaged and avoided); a step writes one
+``StepOutputs`` (obs, reward, terms, cost, terminated, truncated, event, clearance). ``step_one``
+steps one env of a batch; the batch kernels loop it over the envs, the planner flies its motions
+with it.
 
 Geometry is exact: a step flies the straight segment of eq. (4); each threat moves linearly during
 the step, and contact is the first root of |relative segment| = R (swept test, so a 15 m step
@@ -19,6 +20,7 @@ With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (the benchmark's
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -36,6 +38,107 @@ TERM_NAMES = ("app", "safe", "mot", "p", "s")
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
  P_W1, P_W2, P_W3, P_W4, P_W5, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
  P_ENGAGE, P_RICH, P_ARENA_X, P_ARENA_Y, P_SIZE) = range(26)
+
+
+
+class WorldState(NamedTuple):
+    """The state of a batch of N UAVs with up to K threat slots each (radius 0 marks an empty slot),
+    as one tuple of arrays; the compiled kernels take it whole (numba types a NamedTuple of arrays).
+    The first axis of every array is the env."""
+
+    pos: np.ndarray
+    """(N, 2) float64: position, m."""
+    speed: np.ndarray
+    """(N,) float64: speed, m/s."""
+    heading: np.ndarray
+    """(N,) float64: heading, rad in (-pi, pi]."""
+    steps: np.ndarray
+    """(N,) int64: steps flown in the episode."""
+    target: np.ndarray
+    """(N, 2) float64: the target's position, m."""
+    threat_pos: np.ndarray
+    """(N, K, 2) float64: threat centres, m."""
+    threat_vel: np.ndarray
+    """(N, K, 2) float64: threat velocities, m/s."""
+    threat_radius: np.ndarray
+    """(N, K) float64: threat radii, m (0: an empty slot)."""
+    engaged: np.ndarray
+    """(N, K) bool: the UAV came within the engage range of the threat (bookkeeping of R_p)."""
+    avoided: np.ndarray
+    """(N, K) bool: the threat was left behind, or never counts (bookkeeping of R_p)."""
+
+    @classmethod
+    def zeros(cls, n: int, k: int, speed: float = 0.0) -> WorldState:
+        """A batch of n envs with k threat slots, all zero but the speed."""
+        return cls(np.zeros((n, 2)), np.full(n, float(speed)), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, 2)),
+                   np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k)), np.zeros((n, k), np.bool_),
+                   np.zeros((n, k), np.bool_))
+
+
+class StepOutputs(NamedTuple):
+    """What a step writes for each of N envs (row i of each array: env i)."""
+
+    obs: np.ndarray
+    """(N, observation size) float32: the observation (layout: ``WorldConfig.observation_layout``)."""
+    reward: np.ndarray
+    """(N,) float32: the weighted reward."""
+    terms: np.ndarray
+    """(N, len(TERM_NAMES)) float32: the unweighted reward terms, in the order of TERM_NAMES."""
+    cost: np.ndarray
+    """(N,) float32: 1 when the keep-out margin was violated or the arena left."""
+    terminated: np.ndarray
+    """(N,) bool: arrival, collision or out of bounds."""
+    truncated: np.ndarray
+    """(N,) bool: the step limit."""
+    event: np.ndarray
+    """(N,) int8: the EV_* code of the step."""
+    clearance: np.ndarray
+    """(N,) float64: closest approach to a threat's edge during the step, m (inf without threats)."""
+
+    @classmethod
+    def zeros(cls, n: int, obs_size: int) -> StepOutputs:
+        """Outputs of n envs with observations of obs_size numbers (``WorldConfig.observation_size``)."""
+        return cls(np.zeros((n, obs_size), np.float32), np.zeros(n, np.float32),
+                   np.zeros((n, len(TERM_NAMES)), np.float32), np.zeros(n, np.float32), np.zeros(n, np.bool_),
+                   np.zeros(n, np.bool_), np.zeros(n, np.int8), np.zeros(n))
+
+
+class Rays(NamedTuple):
+    """The range rays, relative to the heading."""
+
+    cos: np.ndarray
+    """(n_rays,) float64: cosine of each ray's offset."""
+    sin: np.ndarray
+    """(n_rays,) float64: sine of each ray's offset."""
+    front: np.ndarray
+    """(n_rays,) bool: the ray looks forward (the front rays of R_safe)."""
+
+    @classmethod
+    def of(cls, cfg: WorldConfig) -> Rays:
+        """The rays of a world configuration."""
+        offsets = cfg.ray_offsets_rad
+        return cls(np.cos(offsets), np.sin(offsets), cfg.front_ray_mask)
+
+
+class DisturbanceState(NamedTuple):
+    """The disturbances' state of N envs (used only by the disturbed kernels)."""
+
+    rng: np.ndarray
+    """(N,) uint64: each env's random stream (splitmix64)."""
+    wind: np.ndarray
+    """(N, 2) float64: the episode's constant wind, m/s."""
+    gust: np.ndarray
+    """(N, 2) float64: the current gust, m/s."""
+    delay_buffer: np.ndarray
+    """(N, max(1, delay steps), 2) float64: the commands in the actuation delay line."""
+    applied: np.ndarray
+    """(N, 2) float64: the command applied in the step, after the delay."""
+
+    @classmethod
+    def zeros(cls, n: int, delay_steps: int) -> DisturbanceState:
+        return cls(np.zeros(n, np.uint64), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, max(1, delay_steps), 2)),
+                   np.zeros((n, 2)))
+
 
 _NO_HIT = 2.0  # "no contact within this step" for the contact parameter s in [0, 1]
 _jit = nb.njit(cache=True, fastmath=False, nogil=True)
@@ -85,7 +188,7 @@ def wrap_angle(a: float) -> float:
 
 
 @_jit
-def _fold(x: float, u: float, size: float):
+def fold(x: float, u: float, size: float):
     """Reflect a coordinate x (moving at u) back into [0, size], however far it went: a triangle
     wave of period 2 size. Returns the folded coordinate and the velocity, its sign flipped when
     the number of reflections is odd."""
@@ -158,16 +261,18 @@ def ray_circle_distance(px: float, py: float, ux: float, uy: float,
 # Sensing and observation.
 
 
-@_jit
-def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                 threat_pos, threat_vel, threat_radius, obs) -> float:
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _observe_one(i, P, rays, state, obs) -> float:
     """Write env i's observation row and return R_safe (section 4.1 and 4.3).
 
     paper: [x/X, y/Y, v/Vmax, beta/pi, t/T | l_1/L .. l_n/L | xt/X, yt/Y, phi/pi]
     rich:  paper's, with n ray-hit threat velocities (body frame, /Vmax) after the rays, and
            the target distance / arena diagonal at the end.
-    ray_cos, ray_sin: cosine and sine of each ray's offset from the heading.
+    rays: cosine and sine of each ray's offset from the heading, and which rays look forward.
     """
+    ray_cos, ray_sin, front_mask = rays
+    pos, speed, heading, steps, target = state.pos, state.speed, state.heading, state.steps, state.target
+    threat_pos, threat_vel, threat_radius = state.threat_pos, state.threat_vel, state.threat_radius
     n_rays = ray_cos.shape[0]
     big_l = P[P_RANGE]
     ax = P[P_ARENA_X]
@@ -242,18 +347,18 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
 
 
 @_jit
-def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-               threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+def _start_one(i, P, rays, state, obs):
     """After a reset of env i: clear the avoidance bookkeeping and write the first observation.
     A threat whose edge is already within the engage range at the start never pays R_p: the UAV
     did not fly up to it (it is marked avoided without a reward)."""
+    pos, threat_pos, threat_radius = state.pos, state.threat_pos, state.threat_radius
+    engaged, avoided = state.engaged, state.avoided
     for k in range(threat_radius.shape[1]):
         rad = threat_radius[i, k]
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
-    _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                 threat_pos, threat_vel, threat_radius, obs)
+    _observe_one(i, P, rays, state, obs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -261,20 +366,22 @@ def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, t
 
 
 @_jit
-def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-              threat_pos, threat_vel, threat_radius, engaged, avoided,
-              obs, reward, terms, cost, terminated, truncated, event, clearance):
-    """One step of dt for env i in still air (``_step_flown`` with no wind)."""
-    _step_flown(i, actions, 0.0, 0.0, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
-                obs, reward, terms, cost, terminated, truncated, event, clearance)
+def step_one(i, actions, P, rays, state, out):
+    """One step of dt for env i of the batch ``state`` (a ``WorldState``) in still air, with the
+    command ``actions[i]`` in [-1, 1]^2: moves env i (and its threats) in place and writes row i of
+    every output (a ``StepOutputs``). ``P`` is ``pack_params``'s vector, ``rays`` the ``Rays``.
+    The envs' batch kernels and the planner's motions both fly this function."""
+    _step_flown(i, actions, 0.0, 0.0, P, rays, state, out)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: the still step pays no call
-def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
-                obs, reward, terms, cost, terminated, truncated, event, clearance):
+def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
     """One step of dt for env i with the wind (wind_x, wind_y) m/s carrying it over ground."""
+    pos, speed, heading, steps, target = state.pos, state.speed, state.heading, state.steps, state.target
+    threat_pos, threat_vel, threat_radius = state.threat_pos, state.threat_vel, state.threat_radius
+    engaged, avoided = state.engaged, state.avoided
+    obs, reward, terms, cost = out.obs, out.reward, out.terms, out.cost
+    terminated, truncated, event, clearance = out.terminated, out.truncated, out.event, out.clearance
     dt = P[P_DT]
     ax = P[P_ARENA_X]
     ay = P[P_ARENA_Y]
@@ -345,8 +452,8 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
             x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
             s_end * (dx - ux * dt), s_end * (dy - uy * dt)) - rad)
         if ux != 0.0 or uy != 0.0:
-            threat_pos[i, k, 0], threat_vel[i, k, 0] = _fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
-            threat_pos[i, k, 1], threat_vel[i, k, 1] = _fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
+            threat_pos[i, k, 0], threat_vel[i, k, 0] = fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
+            threat_pos[i, k, 1], threat_vel[i, k, 1] = fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
 
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
@@ -358,8 +465,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
     if ev == EV_NONE and steps[i] >= P[P_MAXSTEPS]:
         ev = EV_TIMEOUT
 
-    r_safe = _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, obs)
+    r_safe = _observe_one(i, P, rays, state, obs)
 
     # Reward terms of section 4.3 (unweighted).
     d0 = math.hypot(x0 - tx, y0 - ty)
@@ -407,51 +513,69 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
 # The batch kernels, each twice: spread over all cores for large batches, and on one core for small
 # ones, where waking the worker threads costs more than it saves. (Two functions, not one compiled
 # twice: numba's on-disk cache would hand one variant's machine code to the other.)
+#
+# They take the tuples' arrays flat, ``kernel(..., *rays, *state, *out)``, and rebuild the tuples
+# inside: numba's dispatcher types a flat array in C but a NamedTuple in Python, which doubled the
+# call overhead of a batch-of-one step (5 -> 10 us). The per-env functions are called, not inlined,
+# in the prange loops: numba (0.68) loses the writes that code inlined into a prange body makes
+# through the fields of a NamedTuple (tests/test_world_terms.py checks the batch against single envs).
 PARALLEL_MIN_BATCH = 64
 """Batches from this size use the multi-core kernels."""
 
+# numba slices a tuple by literal bounds only, so the kernels below spell them: 3 arrays of the rays,
+# then 10 of the state, then 8 outputs (or the observation alone), then the disturbances'. A field
+# added to one of the tuples moves these bounds.
+assert (len(Rays._fields), len(WorldState._fields), len(StepOutputs._fields)) == (3, 10, 8), \
+    "a tuple of the world gained a field: update the literal slice bounds of the batch kernels"
+
+
+def kernel_arrays(*tuples) -> tuple:
+    """The arrays of ``tuples`` (``Rays``, ``WorldState``, then ``StepOutputs`` or the observation, then
+    ``DisturbanceState``) as the flat argument list of a batch kernel."""
+    flat: list = []
+    for t in tuples:
+        if isinstance(t, tuple):
+            flat.extend(t)
+        else:
+            flat.append(t)
+    return tuple(flat)
+
 
 @nb.njit(cache=True, parallel=True)
-def observe_kernel(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
-    """Start the episodes of the envs in idx (see ``_start_one``), on all cores."""
+def observe_kernel(idx, P, *arrays):
+    """Start the episodes of the envs in idx (see ``_start_one``), on all cores; ``arrays``:
+    ``kernel_arrays(rays, state, obs)``."""
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
     for j in nb.prange(idx.shape[0]):
-        _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+        _start_one(idx[j], P, rays, state, obs)
 
 
 @nb.njit(cache=True)
-def observe_kernel_serial(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+def observe_kernel_serial(idx, P, *arrays):
     """``observe_kernel`` on one core."""
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
     for j in range(idx.shape[0]):
-        _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+        _start_one(idx[j], P, rays, state, obs)
 
 
 @nb.njit(cache=True, parallel=True)
-def step_kernel(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
-                obs, reward, terms, cost, terminated, truncated, event, clearance):
-    """Advance every env i with active[i] by one step of dt, writing all outputs in place, on all
-    cores. Inactive envs keep their state; their outputs are left for the caller to fill."""
+def step_kernel(active, actions, P, *arrays):
+    """Advance every env i with active[i] by one step of dt (``step_one``), writing all outputs in
+    place, on all cores; ``arrays``: ``kernel_arrays(rays, state, out)``. Inactive envs keep their
+    state; their outputs are left for the caller to fill."""
+    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:13]), StepOutputs(*arrays[13:])
     for i in nb.prange(active.shape[0]):
         if active[i]:
-            _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                      threat_pos, threat_vel, threat_radius, engaged, avoided,
-                      obs, reward, terms, cost, terminated, truncated, event, clearance)
+            step_one(i, actions, P, rays, state, out)
 
 
 @nb.njit(cache=True)
-def step_kernel_serial(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                       threat_pos, threat_vel, threat_radius, engaged, avoided,
-                       obs, reward, terms, cost, terminated, truncated, event, clearance):
+def step_kernel_serial(active, actions, P, *arrays):
     """``step_kernel`` on one core."""
+    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:13]), StepOutputs(*arrays[13:])
     for i in range(active.shape[0]):
         if active[i]:
-            _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                      threat_pos, threat_vel, threat_radius, engaged, avoided,
-                      obs, reward, terms, cost, terminated, truncated, event, clearance)
+            step_one(i, actions, P, rays, state, out)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -521,10 +645,11 @@ def _normal_pair(rng, i):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
-def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
+def _disturb_observation(i, P, D, rng, n_rays, state, obs):
     """Sensor disturbances on env i's fresh observation row: range noise, quantisation and
     dropout of the rays, noise on the observed position and heading. A ray that sees nothing
     reads full range whatever it draws, so it draws nothing."""
+    pos, heading, target = state.pos, state.heading, state.target
     big_l = P[P_RANGE]
     rich = P[P_RICH] > 0.5
     vel0 = 5 + n_rays
@@ -567,13 +692,13 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
             obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
-def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                         threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
-                         rng, wind, gust, delay_buffer):
+@_jit  # called, not inlined, by the batch kernels (see PARALLEL_MIN_BATCH)
+def _start_disturbed_one(i, P, D, rays, state, obs, dist):
     """``_start_one`` with the episode's disturbances drawn first: the wind, the gusts' first
     value (from their stationary distribution), an empty delay line, the threats' speeds and
     headings; the first observation is disturbed like every later one."""
+    rng, wind, gust, delay_buffer = dist.rng, dist.wind, dist.gust, dist.delay_buffer
+    threat_vel, threat_radius = state.threat_vel, state.threat_radius
     direction = D[D_WIND_DIR]
     if D[D_WIND] > 0.0:
         if math.isnan(direction):
@@ -603,19 +728,15 @@ def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, head
             s = math.sin(turn)
             threat_vel[i, k, 0] = scale * (c * ux - s * uy)
             threat_vel[i, k, 1] = scale * (s * ux + c * uy)
-    _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-               threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
-    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+    _start_one(i, P, rays, state, obs)
+    _disturb_observation(i, P, D, rng, rays.cos.shape[0], state, obs)
 
 
-# Inlined into the batch kernels: as a call, its thirty-odd array arguments (each several words)
-# are passed on every env step, which cost more than the disturbances themselves.
-@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
-def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                        threat_pos, threat_vel, threat_radius, engaged, avoided,
-                        obs, reward, terms, cost, terminated, truncated, event, clearance,
-                        rng, wind, gust, delay_buffer, applied):
-    """``_step_one`` with the actuation delay, the wind and its gusts, and the sensor disturbances."""
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined into _step_disturbed_envs
+def _step_disturbed_one(i, actions, P, D, rays, state, out, dist):
+    """``step_one`` with the actuation delay, the wind and its gusts, and the sensor disturbances."""
+    rng, wind, gust, delay_buffer, applied = dist.rng, dist.wind, dist.gust, dist.delay_buffer, dist.applied
+    steps = state.steps
     delay = int(D[D_DELAY])
     if delay > 0:
         slot = steps[i] % delay  # holds the command given `delay` steps ago (zero at first)
@@ -633,57 +754,57 @@ def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, spe
         gx, gy = _normal_pair(rng, i)
         gust[i, 0] = decay * gust[i, 0] + kick * gx
         gust[i, 1] = decay * gust[i, 1] + kick * gy
-    _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, ray_cos, ray_sin, front_mask,
-                pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided,
-                obs, reward, terms, cost, terminated, truncated, event, clearance)
-    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+    _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, rays, state, out)
+    _disturb_observation(i, P, D, rng, rays.cos.shape[0], state, out.obs)
 
 
 @nb.njit(cache=True, parallel=True)
-def observe_disturbed_kernel(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
-                             rng, wind, gust, delay_buffer):
-    """``observe_kernel`` with disturbances (``_start_disturbed_one``), on all cores."""
+def observe_disturbed_kernel(idx, P, D, *arrays):
+    """``observe_kernel`` with disturbances (``_start_disturbed_one``), on all cores; ``arrays``:
+    ``kernel_arrays(rays, state, obs, dist)``."""
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
+    dist = DisturbanceState(*arrays[14:])
     for j in nb.prange(idx.shape[0]):
-        _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
-                             rng, wind, gust, delay_buffer)
+        _start_disturbed_one(idx[j], P, D, rays, state, obs, dist)
 
 
 @nb.njit(cache=True)
-def observe_disturbed_kernel_serial(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                    threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
-                                    rng, wind, gust, delay_buffer):
+def observe_disturbed_kernel_serial(idx, P, D, *arrays):
     """``observe_disturbed_kernel`` on one core."""
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
+    dist = DisturbanceState(*arrays[14:])
     for j in range(idx.shape[0]):
-        _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
-                             rng, wind, gust, delay_buffer)
+        _start_disturbed_one(idx[j], P, D, rays, state, obs, dist)
+
+
+_CHUNK = 16
+"""Envs per call of ``_step_disturbed_envs`` in the multi-core disturbed step."""
+
+
+@_jit
+def _step_disturbed_envs(lo, hi, active, actions, P, D, rays, state, out, dist):
+    """``_step_disturbed_one`` for the active envs lo..hi-1. The step is inlined here and this loop
+    is called from the batch kernels, once per chunk of envs: a call per env cost a quarter of the
+    disturbed throughput, and inlining into the prange body loses writes (see PARALLEL_MIN_BATCH)."""
+    for i in range(lo, hi):
+        if active[i]:
+            _step_disturbed_one(i, actions, P, D, rays, state, out, dist)
 
 
 @nb.njit(cache=True, parallel=True)
-def step_disturbed_kernel(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, engaged, avoided,
-                          obs, reward, terms, cost, terminated, truncated, event, clearance,
-                          rng, wind, gust, delay_buffer, applied):
-    """``step_kernel`` with disturbances (``_step_disturbed_one``), on all cores."""
-    for i in nb.prange(active.shape[0]):
-        if active[i]:
-            _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                threat_pos, threat_vel, threat_radius, engaged, avoided,
-                                obs, reward, terms, cost, terminated, truncated, event, clearance,
-                                rng, wind, gust, delay_buffer, applied)
+def step_disturbed_kernel(active, actions, P, D, *arrays):
+    """``step_kernel`` with disturbances (``_step_disturbed_one``), on all cores, in chunks of
+    ``_CHUNK`` envs; ``arrays``: ``kernel_arrays(rays, state, out, dist)``."""
+    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:13])
+    out, dist = StepOutputs(*arrays[13:21]), DisturbanceState(*arrays[21:])
+    n = active.shape[0]
+    for c in nb.prange((n + _CHUNK - 1) // _CHUNK):
+        _step_disturbed_envs(c * _CHUNK, min(n, (c + 1) * _CHUNK), active, actions, P, D, rays, state, out, dist)
 
 
 @nb.njit(cache=True)
-def step_disturbed_kernel_serial(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
-                                 target, threat_pos, threat_vel, threat_radius, engaged, avoided,
-                                 obs, reward, terms, cost, terminated, truncated, event, clearance,
-                                 rng, wind, gust, delay_buffer, applied):
+def step_disturbed_kernel_serial(active, actions, P, D, *arrays):
     """``step_disturbed_kernel`` on one core."""
-    for i in range(active.shape[0]):
-        if active[i]:
-            _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                threat_pos, threat_vel, threat_radius, engaged, avoided,
-                                obs, reward, terms, cost, terminated, truncated, event, clearance,
-                                rng, wind, gust, delay_buffer, applied)
+    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:13])
+    out, dist = StepOutputs(*arrays[13:21]), DisturbanceState(*arrays[21:])
+    _step_disturbed_envs(0, active.shape[0], active, actions, P, D, rays, state, out, dist)
