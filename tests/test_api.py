@@ -246,12 +246,12 @@ def test_timeout_truncates_only():
     assert len(rows) == 5
     for k, (_, _, term, trunc, info) in enumerate(rows[:-1], start=1):
         assert not term and not trunc and info["event"] == "none"
-        assert info["reward_terms"]["s"] == pytest.approx(-REWARD.time_penalty_per_s * k * CFG.dt_s)
+        assert info["reward_terms"]["outcome"] == pytest.approx(-REWARD.time_penalty_per_s * k * CFG.dt_s)
     _, _, term, trunc, info = rows[-1]
     assert trunc and not term
     assert info["event"] == "timeout" and not info["is_success"]
-    assert info["reward_terms"]["s"] == REWARD.no_arrival_penalty == -5.0
-    assert info["reward_terms"]["p"] == 0.0
+    assert info["reward_terms"]["outcome"] == REWARD.no_arrival_penalty == -5.0
+    assert info["reward_terms"]["threats"] == 0.0
 
 
 def test_arrival_terminates_with_bonus():
@@ -265,7 +265,7 @@ def test_arrival_terminates_with_bonus():
     _, _, term, trunc, info = rows[-1]
     assert term and not trunc
     assert info["event"] == "arrival" and info["is_success"]
-    assert info["reward_terms"]["s"] == REWARD.arrival_bonus == 60.0
+    assert info["reward_terms"]["outcome"] == REWARD.arrival_bonus == 60.0
     np.testing.assert_allclose(env.batch.pos[0], [115.0, 300.0], atol=1e-9)
     assert env.flight().event == "arrival"
 
@@ -280,8 +280,8 @@ def test_collision_terminates_with_penalty_and_cost():
     _, _, term, trunc, info = rows[-1]
     assert term and not trunc
     assert info["event"] == "collision" and not info["is_success"]
-    assert info["reward_terms"]["p"] == REWARD.collision_penalty == -50.0
-    assert info["reward_terms"]["s"] == REWARD.no_arrival_penalty
+    assert info["reward_terms"]["threats"] == REWARD.collision_penalty == -50.0
+    assert info["reward_terms"]["outcome"] == REWARD.no_arrival_penalty
     assert info["cost"] == 1.0
     assert abs(info["clearance_m"]) <= 1e-9  # the UAV stops at the point of contact
     np.testing.assert_allclose(env.batch.pos[0], [128.0, 300.0], atol=1e-9)
@@ -323,7 +323,7 @@ def test_leaving_the_arena(start, heading):
     _, _, term, trunc, info = env.step(np.zeros(2))
     assert term and not trunc
     assert info["event"] == "out_of_bounds"
-    assert info["reward_terms"]["p"] == REWARD.out_of_bounds_penalty
+    assert info["reward_terms"]["threats"] == REWARD.out_of_bounds_penalty
     assert info["cost"] == 1.0
     x, y = env.batch.pos[0]
     assert not (0 <= x <= 1000 and 0 <= y <= 600)
@@ -340,7 +340,7 @@ def test_avoidance_bonus_paid_once_per_threat():
     for t in range(60):
         a = (0.0, -1.0) if 13 <= t < 20 else (0.0, 0.0)
         _, _, term, trunc, info = env.step(np.array(a))
-        bonuses.append(info["reward_terms"]["p"])
+        bonuses.append(info["reward_terms"]["threats"])
         edges.append(float(np.hypot(*(env.batch.pos[0] - threat)) - 5.0))
         if term or trunc:
             break
@@ -366,7 +366,7 @@ def test_avoidance_bonus_bounded_in_random_episodes():
     for _ in range(600):
         _, _, term, trunc, info = env.step(rng.uniform(-1, 1, (16, 2)) * [0.3, 1.0])
         total[prev_done] = 0.0
-        r_p = info["reward_terms"]["p"]
+        r_p = info["reward_terms"]["threats"]
         bonus = np.where(r_p > 0, r_p, 0.0)
         total += bonus
         paid_any += int((bonus > 0).sum())
@@ -384,7 +384,7 @@ def test_info_has_all_reward_terms_every_step():
     for _ in range(25):
         _, _, _, _, info = env.step(rng.uniform(-1, 1, (4, 2)))
         terms = {k: v for k, v in info["reward_terms"].items() if not k.startswith("_")}
-        assert set(terms) == set(TERM_NAMES) == {"app", "safe", "mot", "p", "s"}
+        assert set(terms) == set(TERM_NAMES) == {"approach", "safety", "motion", "threats", "outcome"}
         for name, v in terms.items():
             assert v.shape == (4,) and np.all(np.isfinite(v))
             # Gymnasium's vector masks: False only for sub-envs that were merely reset this step

@@ -50,7 +50,7 @@ def _ns(*sets: str) -> argparse.Namespace:
 
 def test_world_settings_in_e_notation_are_numbers(tmp_path, capsys):
     assert _train_config(_ns("world.max_speed_mps=1e3")).world == {"max_speed_mps": 1000.0}
-    assert _train_config(_ns("world.reward.weights=[1,2,3,4,5e-1]")).world["reward"]["weights"][-1] == 0.5
+    assert _train_config(_ns("world.reward.weights=[1,2,3,4,5e-1]")).world["reward"]["weights"]["outcome"] == 0.5
     out = tmp_path / "run"
     # 300 steps: rounded up to whole batches of 8 x 32, and the command says so.
     assert main(["train", "--algo", "ppo", "--steps", "300", "--set", "world.max_speed_mps=2e1", "--out", str(out),

@@ -165,7 +165,7 @@ def test_low_reward_uses_the_subgoal():
     terms = np.array([[999.0, 0.5, 999.0, 0.0, -0.001]])  # app and mot toward the target are ignored
     r = geo.low_reward(before, after, goal, terms, np.array([False]))
     w = world.reward.weights
-    expected = w[0] * 10 + w[1] * 0.5 + w[2] * 10 * 1.0 + w[4] * -0.001
+    expected = w["approach"] * 10 + w["safety"] * 0.5 + w["motion"] * 10 * 1.0 + w["outcome"] * -0.001
     assert r[0] == pytest.approx(expected, rel=1e-5)
     assert geo.low_reward(before, after, goal, terms, np.array([True]))[0] == pytest.approx(expected + 10, rel=1e-5)
 

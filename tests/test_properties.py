@@ -249,7 +249,7 @@ weights = st.tuples(*[st.floats(-3, 3, allow_nan=False) for _ in range(5)])
 @given(seed=seeds, scenario=presets, w=weights, actions=action_arrays(4, max_steps=80))
 def test_reward_is_the_weighted_sum_of_its_terms(seed, scenario, w, actions):
     env = ManeuverVectorEnv(4, scenario, seed=seed, reward={"weights": w}, max_steps=30)
-    assert env.config.reward.weights == tuple(w)
+    assert env.config.reward.weight_vector() == tuple(w)  # a list of five: the former format, in term order
     env.reset()
     for a in actions:
         _, rew, _, _, info = env.step(a)
@@ -259,8 +259,10 @@ def test_reward_is_the_weighted_sum_of_its_terms(seed, scenario, w, actions):
 
 
 def test_default_weights_are_the_papers():
-    assert WorldConfig().reward.weights == (0.1, 0.2, 0.2, 0.3, 0.2)
-    assert TERM_NAMES == ("app", "safe", "mot", "p", "s")
+    assert WorldConfig().reward.weights == {"approach": 0.1, "safety": 0.2, "motion": 0.2, "threats": 0.3,
+                                            "outcome": 0.2}
+    assert WorldConfig().reward.weight_vector() == (0.1, 0.2, 0.2, 0.3, 0.2)
+    assert TERM_NAMES == ("approach", "safety", "motion", "threats", "outcome")
 
 
 @settings(max_examples=20)
@@ -268,7 +270,7 @@ def test_default_weights_are_the_papers():
 def test_single_env_reward_is_weighted_sum(seed, actions):
     env = ManeuverEnv("paper-5")
     env.reset(seed=seed)
-    w = np.array(env.config.reward.weights)
+    w = np.array(env.config.reward.weight_vector())
     for a in actions[:, 0]:
         _, r, term, trunc, info = env.step(a)
         terms = np.array([info["reward_terms"][k] for k in TERM_NAMES])

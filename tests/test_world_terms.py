@@ -89,12 +89,12 @@ def test_r_app_r_mot_r_s_follow_eq4_step_by_step():
         _, r, term, trunc, info = env.step(np.array([a_cmd, w_cmd]))
         assert not term and not trunc and info["event"] == "none"
         terms = info["reward_terms"]
-        assert terms["app"] == pytest.approx(d0 - d1, **F32)
-        assert terms["mot"] == pytest.approx(v * math.cos(math.atan2(ty - y, tx - x) - b), **F32)
-        assert terms["safe"] == 1.0
-        assert terms["p"] == 0.0
-        assert terms["s"] == pytest.approx(-0.001 * t, **F32)
-        want = 0.1 * (d0 - d1) + 0.2 * 1.0 + 0.2 * terms["mot"] + 0.0 - 0.2 * 0.001 * t
+        assert terms["approach"] == pytest.approx(d0 - d1, **F32)
+        assert terms["motion"] == pytest.approx(v * math.cos(math.atan2(ty - y, tx - x) - b), **F32)
+        assert terms["safety"] == 1.0
+        assert terms["threats"] == 0.0
+        assert terms["outcome"] == pytest.approx(-0.001 * t, **F32)
+        want = 0.1 * (d0 - d1) + 0.2 * 1.0 + 0.2 * terms["motion"] + 0.0 - 0.2 * 0.001 * t
         assert r == pytest.approx(want, **F32)
     np.testing.assert_allclose(env.batch.pos[0], [x, y], atol=1e-9)
     assert env.batch.speed[0] == pytest.approx(v)
@@ -105,9 +105,9 @@ def test_first_step_numbers_by_hand():
     """The first step of the test above with the arithmetic written out."""
     _, (_, _, _, _, info) = one_step(fmap((100.0, 100.0), (400.0, 500.0)), action=(0.5, 0.4))
     # position (100, 100) + 10 * (cos 0, sin 0) = (110, 100); d0 = |(300, 400)| = 500
-    assert info["reward_terms"]["app"] == pytest.approx(500.0 - math.sqrt(290.0**2 + 400.0**2), **F32)
+    assert info["reward_terms"]["approach"] == pytest.approx(500.0 - math.sqrt(290.0**2 + 400.0**2), **F32)
     # v = 10 + 0.5 * 10 = 15, heading 0 + 0.4 * 0.5 = 0.2 rad
-    assert info["reward_terms"]["mot"] == pytest.approx(15.0 * math.cos(math.atan2(400.0, 290.0) - 0.2), **F32)
+    assert info["reward_terms"]["motion"] == pytest.approx(15.0 * math.cos(math.atan2(400.0, 290.0) - 0.2), **F32)
 
 
 def test_r_s_uses_elapsed_seconds():
@@ -116,7 +116,7 @@ def test_r_s_uses_elapsed_seconds():
     env.reset(seed=0)
     for t in range(1, 6):
         _, _, _, _, info = env.step(np.zeros(2))
-        assert info["reward_terms"]["s"] == pytest.approx(-0.001 * 0.5 * t, **F32)
+        assert info["reward_terms"]["outcome"] == pytest.approx(-0.001 * 0.5 * t, **F32)
     # and the position moved v dt = 5 m per step
     np.testing.assert_allclose(env.batch.pos[0], [125.0, 100.0], atol=1e-9)
 
@@ -128,7 +128,7 @@ def test_r_safe_one_front_ray_sees_a_threat_ahead():
     _, (obs, _, _, _, info) = one_step(fmap((90.0, 300.0), (900.0, 100.0), static=[(300.0, 300.0, 50.0)]))
     assert obs[5] == pytest.approx(150.0 / L)
     np.testing.assert_allclose(obs[6:11], 1.0)
-    assert info["reward_terms"]["safe"] == pytest.approx(0.9375 - 1.0, **F32)
+    assert info["reward_terms"]["safety"] == pytest.approx(0.9375 - 1.0, **F32)
 
 
 def test_r_safe_takes_the_minimum_of_the_rear_rays():
@@ -140,7 +140,7 @@ def test_r_safe_takes_the_minimum_of_the_rear_rays():
     side = 102.5 - math.sqrt(180.0**2 - (205.0 * math.sin(math.radians(60))) ** 2)
     assert obs[8] == pytest.approx(25.0 / L)
     assert obs[7] == pytest.approx(side / L, rel=1e-5) and obs[9] == pytest.approx(side / L, rel=1e-5)
-    assert info["reward_terms"]["safe"] == pytest.approx(0.78125 - 1.0, **F32)
+    assert info["reward_terms"]["safety"] == pytest.approx(0.78125 - 1.0, **F32)
 
 
 def test_r_safe_is_plus_one_when_no_ray_sees_a_threat():
@@ -149,7 +149,7 @@ def test_r_safe_is_plus_one_when_no_ray_sees_a_threat():
     c = (100.0 + 150.0 * math.cos(math.radians(30)), 300.0 + 150.0 * math.sin(math.radians(30)))
     _, (obs, _, _, _, info) = one_step(fmap((90.0, 300.0), (900.0, 100.0), static=[(*c, 10.0)]))
     np.testing.assert_allclose(obs[5:11], 1.0)
-    assert info["reward_terms"]["safe"] == 1.0
+    assert info["reward_terms"]["safety"] == 1.0
 
 
 def test_r_safe_forward_cone_of_five_rays():
@@ -159,7 +159,7 @@ def test_r_safe_forward_cone_of_five_rays():
     _, (obs, _, _, _, info) = one_step(fmap((90.0, 300.0), (900.0, 100.0), static=[(200.0, 300.0, 20.0)]),
                                        n_rays=5, fov_deg=60)
     np.testing.assert_allclose(obs[5:10], [1.0, 1.0, 80.0 / L, 1.0, 1.0], rtol=1e-6)
-    assert info["reward_terms"]["safe"] == pytest.approx(0.88 - 1.0, **F32)
+    assert info["reward_terms"]["safety"] == pytest.approx(0.88 - 1.0, **F32)
 
 
 def test_r_safe_forward_cone_of_six_rays():
@@ -172,7 +172,7 @@ def test_r_safe_forward_cone_of_six_rays():
     s6 = math.radians(6)
     hit = 100 * math.cos(s6) - math.sqrt(20.0**2 - (100 * math.sin(s6)) ** 2)
     np.testing.assert_allclose(obs[5:11], [1.0, 1.0, hit / L, hit / L, 1.0, 1.0], rtol=1e-5)
-    assert info["reward_terms"]["safe"] == pytest.approx((2 * hit + 4 * L) / (6 * L) - 1.0, **F32)
+    assert info["reward_terms"]["safety"] == pytest.approx((2 * hit + 4 * L) / (6 * L) - 1.0, **F32)
 
 
 def test_r_safe_with_a_single_ray():
@@ -180,11 +180,11 @@ def test_r_safe_with_a_single_ray():
     _, (obs, _, _, _, info) = one_step(fmap((90.0, 300.0), (900.0, 100.0), static=[(200.0, 300.0, 20.0)]),
                                        n_rays=1)
     assert obs.shape == (9,) and obs[5] == pytest.approx(80.0 / L)
-    assert info["reward_terms"]["safe"] == pytest.approx(0.4 - 1.0, **F32)
+    assert info["reward_terms"]["safety"] == pytest.approx(0.4 - 1.0, **F32)
     # the same threat behind the single ray is not seen: +1
     _, (_, _, _, _, info) = one_step(fmap((290.0, 300.0), (900.0, 100.0), static=[(200.0, 300.0, 20.0)]),
                                      n_rays=1)
-    assert info["reward_terms"]["safe"] == 1.0
+    assert info["reward_terms"]["safety"] == 1.0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -225,8 +225,8 @@ def test_threat_entered_before_the_arrival_circle_is_a_collision():
                                                    static=[(104.0, 300.0, 2.0)]))
     assert term and not trunc and info["event"] == "collision" and not info["is_success"]
     np.testing.assert_allclose(env.batch.pos[0], [102.0, 300.0], atol=1e-9)
-    assert info["reward_terms"]["p"] == -50.0 and info["reward_terms"]["s"] == -5.0
-    assert info["reward_terms"]["app"] == pytest.approx(2.0, **F32)  # 30 -> 28 m from the target
+    assert info["reward_terms"]["threats"] == -50.0 and info["reward_terms"]["outcome"] == -5.0
+    assert info["reward_terms"]["approach"] == pytest.approx(2.0, **F32)  # 30 -> 28 m from the target
     assert info["cost"] == 1.0
 
 
@@ -236,8 +236,8 @@ def test_arrival_circle_reached_before_a_threat_is_an_arrival():
                                                    static=[(114.0, 300.0, 2.0)]))
     assert term and not trunc and info["event"] == "arrival" and info["is_success"]
     np.testing.assert_allclose(env.batch.pos[0], [110.0, 300.0], atol=1e-9)
-    assert info["reward_terms"]["s"] == 60.0
-    assert info["reward_terms"]["app"] == pytest.approx(10.0, **F32)  # 30 -> 20 m
+    assert info["reward_terms"]["outcome"] == 60.0
+    assert info["reward_terms"]["approach"] == pytest.approx(10.0, **F32)  # 30 -> 20 m
     # the flown part ends 4 m from the centre: clearance 4 - 2 = 2 m (the full step would enter it)
     assert info["clearance_m"] == pytest.approx(2.0) and info["cost"] == 1.0
 
@@ -264,7 +264,7 @@ def test_arrival_before_leaving_the_arena_is_an_arrival():
     assert term and not trunc and info["event"] == "arrival"
     np.testing.assert_allclose(env.batch.pos[0], [1000.0 - math.sqrt(39.0), 300.0], atol=1e-9)
     assert obs[0] <= 1.0
-    assert info["reward_terms"]["s"] == 60.0 and info["reward_terms"]["p"] == 0.0
+    assert info["reward_terms"]["outcome"] == 60.0 and info["reward_terms"]["threats"] == 0.0
     assert info["cost"] == 0.0
 
 
@@ -314,7 +314,7 @@ def _rp_series(m, n, **overrides):
     env = ManeuverEnv(m, reward=ENGAGE, **overrides)
     env.reset(seed=0)
     infos = fly(env, n)
-    return env, [i["reward_terms"]["p"] for i in infos], infos
+    return env, [i["reward_terms"]["threats"] for i in infos], infos
 
 
 def test_passing_30m_from_an_edge_pays_once_on_leaving_the_band():
@@ -352,7 +352,7 @@ def test_an_engaged_threat_pays_on_arrival():
     _, rp, infos = _rp_series(fmap((55.0, 300.0), (300.0, 300.0), static=[(300.0, 345.0, 10.0)]), 40)
     assert len(rp) == 23 and infos[-1]["event"] == "arrival"
     assert rp == [0.0] * 22 + [100.0]
-    assert infos[-1]["reward_terms"]["s"] == 60.0
+    assert infos[-1]["reward_terms"]["outcome"] == 60.0
     # Control: a threat that never comes within 50 m (edge >= 65 m) pays nothing on arrival.
     _, rp, infos = _rp_series(fmap((55.0, 300.0), (300.0, 300.0), static=[(300.0, 375.0, 10.0)]), 40)
     assert infos[-1]["event"] == "arrival" and rp == [0.0] * 23
@@ -461,7 +461,7 @@ def test_sb3_infos_carry_event_cost_and_terms_every_step():
     venv = hppo_uav.make_sb3_vec_env(4, "paper-5", seed=0, max_steps=12)
     venv.reset()
     rng = np.random.default_rng(0)
-    w = np.array(WorldConfig().reward.weights)
+    w = np.array(WorldConfig().reward.weight_vector())
     plain_steps = ended = 0
     for _ in range(30):
         venv.step_async(rng.uniform(-1.0, 1.0, (4, 2)))
@@ -560,3 +560,35 @@ def test_start_speed_checked_against_the_configured_limits():
     ManeuverEnv(m, max_speed_mps=25.0)
     with pytest.raises(UserError):
         ManeuverEnv(fmap((100.0, 300.0), (900.0, 300.0), speed=6.0), min_speed_mps=7.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# 9. Reward weights by term name.
+
+
+def test_weights_by_name_with_the_former_formats_still_read():
+    from hppo_uav.world.config import FORMER_TERM_NAMES, TERM_SYMBOLS, RewardConfig
+
+    assert set(TERM_SYMBOLS) == set(TERM_NAMES) == set(FORMER_TERM_NAMES.values())
+    paper = RewardConfig().weights
+    assert RewardConfig(weights={"safety": 0.5}).weights == {**paper, "safety": 0.5}  # the rest: the paper's
+    # the former formats: a list of five in term order, and the short names (as earlier runs wrote them)
+    assert RewardConfig(weights=[1, 2, 3, 4, 5]).weight_vector() == (1.0, 2.0, 3.0, 4.0, 5.0)
+    assert RewardConfig(weights={"p": 0.9, "s": "1e-1"}).weights == {**paper, "threats": 0.9, "outcome": 0.1}
+    old = {"reward": {"weights": [0.1, 0.2, 0.2, 0.3, 0.2], "arrival_bonus": 60.0}}  # a shipped policy's world
+    assert WorldConfig.from_dict(old) == WorldConfig()
+    for bad, why in (({"speed": 1.0}, "unknown reward term 'speed'"), ([1, 2], "must have 5 numbers"),
+                     ({"safety": "x"}, "expected a number")):
+        with pytest.raises(UserError, match=why):
+            RewardConfig(weights=bad)
+
+
+def test_the_reward_is_the_named_sum_and_a_weight_moves_only_its_term():
+    """Zero every weight but one: the reward is that term alone (the kernel reads each weight by name)."""
+    actions = np.random.default_rng(3).uniform(-1, 1, (40, 3, 2))
+    for name in TERM_NAMES:
+        env = ManeuverVectorEnv(3, "paper-10", seed=2, reward={"weights": {n: float(n == name) for n in TERM_NAMES}})
+        env.reset(seed=2)
+        for a in actions:
+            _, reward, _, _, info = env.step(a)
+            np.testing.assert_array_equal(reward, info["reward_terms"][name], err_msg=name)

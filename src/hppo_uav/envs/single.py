@@ -109,7 +109,7 @@ class ManeuverEnv(gym.Env):
             ray_offsets_rad=self.config.ray_offsets_rad,
             detection_range_m=self.config.detection_range_m,
             reward_terms=np.array(h["terms"], dtype=np.float64).reshape(-1, len(TERM_NAMES)),
-            reward_weights=np.array(self.config.reward.weights, dtype=np.float64),
+            reward_weights=np.array(self.config.reward.weight_vector(), dtype=np.float64),
             actions=np.array(h["action"], dtype=np.float64).reshape(-1, 2),
         )
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.config import TERM_NAMES, WorldConfig
 
 SUBGOAL_FEATURES = 4
 """Appended to the observation for the low level: sub-goal forward and left offsets in the UAV's
@@ -132,7 +132,7 @@ class SubgoalGeometry:
                    reached: np.ndarray) -> np.ndarray:
         """The paper's low-level reward with the sub-goal in place of the target in R_app and R_mot
         (section 4.3), plus the intrinsic reach bonus. ``terms`` (N, 5) are the world's unweighted
-        (R_app, R_safe, R_mot, R_p, R_s); R_safe, R_p and R_s are kept as the world gives them."""
+        terms in TERM_NAMES order; safety, threats and outcome are kept as the world gives them."""
         w = self.world.reward.weights
         d0 = self.distance(obs, goal)
         pos1, v1, b1, _ = self.state(next_obs)
@@ -140,5 +140,7 @@ class SubgoalGeometry:
         to_goal = np.arctan2(goal[:, 1] - pos1[:, 1], goal[:, 0] - pos1[:, 0])
         r_mot = v1 * np.cos(to_goal - b1)
         r_app = d0 - d1
-        return (w[0] * r_app + w[1] * terms[:, 1] + w[2] * r_mot + w[3] * terms[:, 3] + w[4] * terms[:, 4]
+        col = {name: j for j, name in enumerate(TERM_NAMES)}
+        return (w["approach"] * r_app + w["safety"] * terms[:, col["safety"]] + w["motion"] * r_mot
+                + w["threats"] * terms[:, col["threats"]] + w["outcome"] * terms[:, col["outcome"]]
                 + self.cfg.reach_bonus * reached)

@@ -420,7 +420,7 @@
     }
     if (f.terms && s > 0) {
       rows.push(["reward of step " + s, fmt(f.reward[s - 1], 3)]);
-      D.term_names.forEach((n, j) => rows.push(["  w·R_" + n, fmt(f.terms[j][s - 1], 3)]));
+      D.term_names.forEach((_, j) => rows.push(["  w·" + D.term_labels[j], fmt(f.terms[j][s - 1], 3)]));
     }
     rows.push(["return so far", fmt(f.return[s], 2)]);
     rows.push(["status", t >= f.steps ? '<span class="event">' + (EVENT_WORDS[f.event] || f.event) +

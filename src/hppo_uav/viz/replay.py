@@ -44,8 +44,8 @@ __all__ = ["FLIGHT_COLORS", "ReplayFlight", "page_data", "page_html", "save_repl
 FLIGHT_COLORS = ("#d62728", "#6a3d9a", "#1b9e77", "#8c564b", "#e7298a", "#386cb0", "#66a61e", "#444444")
 """Colour of each flight on the page, in the order given (the first is the paths' red of render.py)."""
 
-TERM_LABELS = {"app": "R_app (approach)", "safe": "R_safe (ray clearance)", "mot": "R_mot (motion to target)",
-               "p": "R_p (threats avoided / hit)", "s": "R_s (arrival / time)"}
+TERM_LABELS = {"approach": "R_app (approach)", "safety": "R_safe (ray clearance)", "motion": "R_mot (motion to target)",
+               "threats": "R_p (threats avoided / hit)", "outcome": "R_s (arrival / time)"}
 
 
 @dataclass(frozen=True)

@@ -15,17 +15,48 @@ from typing import Any
 import numpy as np
 
 from hppo_uav.errors import UserError
-from hppo_uav.settings import coerce_fields
+from hppo_uav.settings import coerce, coerce_fields
 
 OBSERVATIONS = ("paper", "rich")
+
+TERM_NAMES = ("approach", "safety", "motion", "threats", "outcome")
+"""The reward terms of section 4.3 by name, in the order of the paper's weights epsilon_1..epsilon_5."""
+TERM_SYMBOLS = {"approach": "R_app", "safety": "R_safe", "motion": "R_mot", "threats": "R_p", "outcome": "R_s"}
+"""The paper's symbol of each term."""
+FORMER_TERM_NAMES = {"app": "approach", "safe": "safety", "mot": "motion", "p": "threats", "s": "outcome"}
+"""The names earlier versions gave the terms (runs and settings files they wrote still load)."""
+PAPER_WEIGHTS = {"approach": 0.1, "safety": 0.2, "motion": 0.2, "threats": 0.3, "outcome": 0.2}
+"""epsilon_1..epsilon_5 by term (paper section 5.2)."""
+
+
+def reward_weights(value: Any, where: str = "reward.weights") -> dict[str, float]:
+    """Term name -> weight, from a mapping by name (the paper's weights for the names it leaves out;
+    the former short names accepted) or, as earlier versions wrote it, a list of five in term order."""
+    if isinstance(value, (list, tuple)):
+        if len(value) != len(TERM_NAMES):
+            raise UserError(f"{where}: a list of weights must have {len(TERM_NAMES)} numbers "
+                            f"({', '.join(TERM_NAMES)}), got {len(value)}")
+        value = dict(zip(TERM_NAMES, value, strict=True))
+    if not isinstance(value, dict):
+        raise UserError(f"{where}: expected a mapping of term name to weight, got {value!r:.80}")
+    out = dict(PAPER_WEIGHTS)
+    for key, weight in value.items():
+        name = FORMER_TERM_NAMES.get(key, key)
+        if name not in out:
+            raise UserError(f"{where}: unknown reward term {key!r} (known: {', '.join(TERM_NAMES)})")
+        out[name] = coerce(weight, 0.0, f"{where}.{name}")
+    return out
 
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Low-level reward of paper section 4.3: R = e1 R_app + e2 R_safe + e3 R_mot + e4 R_p + e5 R_s."""
+    """Low-level reward of paper section 4.3, the sum over the terms of weight[name] x term[name]:
+    R = e1 R_app + e2 R_safe + e3 R_mot + e4 R_p + e5 R_s (TERM_NAMES, TERM_SYMBOLS)."""
 
-    weights: tuple[float, float, float, float, float] = (0.1, 0.2, 0.2, 0.3, 0.2)
-    """epsilon_1..epsilon_5 for (R_app, R_safe, R_mot, R_p, R_s); paper section 5.2."""
+    weights: dict[str, float] = field(default_factory=lambda: dict(PAPER_WEIGHTS))
+    """Term name -> weight (paper section 5.2: approach 0.1, safety 0.2, motion 0.2, threats 0.3,
+    outcome 0.2). Given in part, the other terms keep the paper's weights; a list of five (the
+    earlier format) is read in TERM_NAMES order."""
     avoid_bonus: float = 100.0
     """R_p for each threat avoided (counted once per threat per episode)."""
     collision_penalty: float = -50.0
@@ -43,6 +74,13 @@ class RewardConfig:
     and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
     paper; 50 m is 3 s of flight at V_max. (At the full 200 m detection range most threats would pay
     merely for being flown past at a distance.)"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "weights", reward_weights(self.weights))
+
+    def weight_vector(self) -> tuple[float, ...]:
+        """The weights in TERM_NAMES order (the kernels' parameter vector, recorded flights)."""
+        return tuple(self.weights[name] for name in TERM_NAMES)
 
 
 @dataclass(frozen=True)
@@ -189,7 +227,6 @@ class WorldConfig:
             ("arrival_radius_m", self.arrival_radius_m > 0, "must be > 0"),
             ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "must be an integer >= 1"),
             ("observation", self.observation in OBSERVATIONS, f"must be one of {', '.join(OBSERVATIONS)}"),
-            ("reward.weights", len(self.reward.weights) == 5, "must have 5 numbers"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
         ]
         for name, ok, why in checks:
@@ -256,7 +293,7 @@ class WorldConfig:
         if isinstance(reward_values, RewardConfig):
             reward = reward_values
         else:
-            reward = RewardConfig(**coerce_fields(RewardConfig, reward_values, f"{where}.reward"))
+            reward = RewardConfig(**coerce_fields(RewardConfig, reward_values, f"{where}.reward", skip=("weights",)))
         disturbances = DisturbanceConfig.from_dict(values.pop("disturbances", None) or {}, f"{where}.disturbances")
         return cls(reward=reward, disturbances=disturbances, **values)
 
@@ -274,9 +311,9 @@ def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
     if "disturbances" in out:
         out["disturbances"] = coerce_fields(DisturbanceConfig, out["disturbances"] or {}, f"{where}.disturbances")
     if "reward" in out:
-        out["reward"] = coerce_fields(RewardConfig, out["reward"] or {}, f"{where}.reward")
+        out["reward"] = coerce_fields(RewardConfig, out["reward"] or {}, f"{where}.reward", skip=("weights",))
         if "weights" in out["reward"]:
-            out["reward"]["weights"] = list(out["reward"]["weights"])
+            out["reward"]["weights"] = reward_weights(out["reward"]["weights"], f"{where}.reward.weights")
     WorldConfig.variant(variant or "paper", **out)
     return out if variant is None else {"variant": variant, **out}
 

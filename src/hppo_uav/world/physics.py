@@ -25,18 +25,19 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.config import TERM_NAMES, WorldConfig
 
 # Events that end an episode (info["event"]).
 EV_NONE, EV_ARRIVAL, EV_COLLISION, EV_OUT_OF_BOUNDS, EV_TIMEOUT = 0, 1, 2, 3, 4
 EVENT_NAMES = ("none", "arrival", "collision", "out_of_bounds", "timeout")
 
-# Reward terms (unweighted), in the order of the weights epsilon_1..epsilon_5.
-TERM_NAMES = ("app", "safe", "mot", "p", "s")
+# The reward terms (unweighted) are TERM_NAMES (world/config.py), columns of StepOutputs.terms.
+T_APPROACH, T_SAFETY, T_MOTION, T_THREATS, T_OUTCOME = (TERM_NAMES.index(name) for name in
+                                                        ("approach", "safety", "motion", "threats", "outcome"))
 
-# Layout of the parameter vector handed to the kernels.
+# Layout of the parameter vector handed to the kernels; P_WEIGHTS + T_* is the weight of a term.
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
- P_W1, P_W2, P_W3, P_W4, P_W5, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
+ P_WEIGHTS, _, _, _, _, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
  P_ENGAGE, P_RICH, P_ARENA_X, P_ARENA_Y, P_SIZE) = range(26)
 
 
@@ -157,7 +158,7 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
     p[P_MARGIN] = cfg.safety_margin_m
     p[P_ARRIVE] = cfg.arrival_radius_m
     p[P_MAXSTEPS] = cfg.max_steps
-    p[P_W1:P_W5 + 1] = cfg.reward.weights
+    p[P_WEIGHTS:P_WEIGHTS + len(TERM_NAMES)] = cfg.reward.weight_vector()  # by name, in TERM_NAMES order
     p[P_AVOID] = cfg.reward.avoid_bonus
     p[P_COLL] = cfg.reward.collision_penalty
     p[P_OOB] = cfg.reward.out_of_bounds_penalty
@@ -496,13 +497,15 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
     else:
         r_s = -P[P_TIMEPEN] * steps[i] * dt
 
-    terms[i, 0] = r_app
-    terms[i, 1] = r_safe
-    terms[i, 2] = r_mot
-    terms[i, 3] = r_p
-    terms[i, 4] = r_s
-    reward[i] = (P[P_W1] * r_app + P[P_W2] * r_safe + P[P_W3] * r_mot
-                 + P[P_W4] * r_p + P[P_W5] * r_s)
+    terms[i, T_APPROACH] = r_app
+    terms[i, T_SAFETY] = r_safe
+    terms[i, T_MOTION] = r_mot
+    terms[i, T_THREATS] = r_p
+    terms[i, T_OUTCOME] = r_s
+    # The named sum: weight[name] x term[name] over the terms (in TERM_NAMES order).
+    reward[i] = (P[P_WEIGHTS + T_APPROACH] * r_app + P[P_WEIGHTS + T_SAFETY] * r_safe
+                 + P[P_WEIGHTS + T_MOTION] * r_mot + P[P_WEIGHTS + T_THREATS] * r_p
+                 + P[P_WEIGHTS + T_OUTCOME] * r_s)
     cost[i] = 1.0 if (min_clear < P[P_MARGIN] or ev == EV_OUT_OF_BOUNDS) else 0.0
     clearance[i] = min_clear
     event[i] = ev
