@@ -51,11 +51,11 @@ def test_no_module_below_the_command_line_imports_it():
 
 def test_the_cli_and_the_grids_build_the_same_run_settings():
     from hppo_uav.cli import _train_config
-    from hppo_uav.experiments import reproduce, targets
+    from hppo_uav.experiments import grid, targets
     from hppo_uav.learners.run_config import PAPER_BUDGETS, train_config
 
     assert targets.BUDGETS["paper"] == PAPER_BUDGETS == {"paper-5": 300_000, "paper-10": 480_000, "paper-15": 720_000}
-    assert reproduce.GRID_BUDGETS["paper"].steps == PAPER_BUDGETS
+    assert grid.GRID_BUDGETS["paper"].steps == PAPER_BUDGETS
     sets = ["num_envs=4", "world.max_speed_mps=2e1", "subgoals.reach_bonus=0"]
     for algo in ("hppo", "ppo", "sac"):
         for scenario, steps in (("paper-10", None), ("paper-5", 4096)):

@@ -13,7 +13,9 @@ import pytest
 from PIL import Image
 
 from hppo_uav.cli import main
-from hppo_uav.experiments import reproduce as rp
+from hppo_uav.errors import UserError
+from hppo_uav.experiments import figures, results, robustness_section, runner, targets
+from hppo_uav.experiments import grid as grid_
 from hppo_uav.learners.train import git_commit
 
 TIMING = ("train_s", "eval_s", "decision_us_per_step", "decision_ms_per_episode")
@@ -28,34 +30,34 @@ def _measured(folder: Path) -> dict:
 # -- the grid --------------------------------------------------------------------------------------
 
 def test_paper_grid_has_the_issue_statistics(tmp_path):
-    jobs = rp.grid("paper", tmp_path)
-    runs = rp.unique_runs(jobs)
-    tables = [j for j in jobs if j["experiment"] == "tables"]
+    jobs = grid_.grid("paper", tmp_path)
+    runs = grid_.unique_runs(jobs)
+    tables = [j for j in jobs if j.experiment == "tables"]
     for algo, seeds in (("hppo", 5), ("ppo", 5), ("sac", 3), ("ddpg", 3)):
-        for s in rp.SCENARIOS:
-            mine = [j for j in tables if j["algo"] == algo and j["scenario"] == s]
-            assert sorted(j["seed"] for j in mine) == list(range(seeds))
-            assert {j["steps"] for j in mine} == {rp.BUDGETS["paper"][s]}
-    assert {j["episodes"] for j in jobs} == {1000}, "every method on the same 1,000 test scenarios"
-    assert {(j["algo"], j["scenario"]) for j in tables if j["algo"] in ("planner", "reactive")} == {
-        (a, s) for a in ("planner", "reactive") for s in rp.SCENARIOS}
-    lr = [j for j in jobs if j["experiment"] == "lr_sweep"]
-    assert sorted({j["value"] for j in lr}) == sorted(rp.LEARNING_RATES) and len(lr) == 12
-    assert all(f"low.learning_rate={j['value']:g}" in j["set"] and f"high.learning_rate={j['value']:g}" in j["set"]
+        for s in grid_.SCENARIOS:
+            mine = [j for j in tables if j.algo == algo and j.scenario == s]
+            assert sorted(j.seed for j in mine) == list(range(seeds))
+            assert {j.steps for j in mine} == {targets.BUDGETS["paper"][s]}
+    assert {j.episodes for j in jobs} == {1000}, "every method on the same 1,000 test scenarios"
+    assert {(j.algo, j.scenario) for j in tables if j.algo in ("planner", "reactive")} == {
+        (a, s) for a in ("planner", "reactive") for s in grid_.SCENARIOS}
+    lr = [j for j in jobs if j.experiment == "lr_sweep"]
+    assert sorted({j.value for j in lr}) == sorted(grid_.LEARNING_RATES) and len(lr) == 12
+    assert all(f"low.learning_rate={j.value:g}" in j.sets and f"high.learning_rate={j.value:g}" in j.sets
                for j in lr)
-    speed = [j for j in jobs if j["experiment"] == "speed_sweep"]
-    assert sorted({j["value"] for j in speed}) == [10.0, 15.0, 20.0, 25.0] and len(speed) == 12
+    speed = [j for j in jobs if j.experiment == "speed_sweep"]
+    assert sorted({j.value for j in speed}) == [10.0, 15.0, 20.0, 25.0] and len(speed) == 12
     # 15 m/s is the world's default: those are the tables' H-PPO runs, not new ones.
-    default = {j["dir"] for j in speed if j["value"] == 15.0}
-    assert default <= {j["dir"] for j in tables} and not any("max_speed" in x for j in speed if j["value"] == 15.0
-                                                             for x in j["set"])
+    default = {j.dir for j in speed if j.value == 15.0}
+    assert default <= {j.dir for j in tables} and not any("max_speed" in x for j in speed if j.value == 15.0
+                                                             for x in j.sets)
     assert len(runs) == 6 + 2 * 15 + 2 * 9 + 12 + 9
-    assert len({j["name"] for j in runs}) == len(runs), "one folder per distinct run"
-    assert all(Path(j["dir"]).parent == tmp_path / "runs" for j in runs)
-    assert all(j["threads"] == 1 for j in runs)
+    assert len({j.name for j in runs}) == len(runs), "one folder per distinct run"
+    assert all(Path(j.dir).parent == tmp_path / "runs" for j in runs)
+    assert all(j.threads == 1 for j in runs)
     # The names are stable: the same grid, built again, names the same folders (reruns find them).
-    assert [j["dir"] for j in rp.grid("paper", tmp_path)] == [j["dir"] for j in jobs]
-    assert {j["name"] for j in runs} >= {"hppo-paper-5-paper-s0", "planner-paper-5", "hppo-lr0.001-paper-5-paper-s2",
+    assert [j.dir for j in grid_.grid("paper", tmp_path)] == [j.dir for j in jobs]
+    assert {j.name for j in runs} >= {"hppo-paper-5-paper-s0", "planner-paper-5", "hppo-lr0.001-paper-5-paper-s2",
                                          "hppo-vmax25-paper-5-paper-s1"}
 
 
@@ -65,11 +67,11 @@ def test_reward_band_interpolates_seeds_on_one_grid(tmp_path):
         folder.mkdir()
         rows = ["global_step,charts/episodic_return", *(f"{100 * (j + 1)},{v}" for j, v in enumerate(values))]
         (folder / "metrics.csv").write_text("\n".join([*rows, "400,nan"]) + "\n")
-    band = rp.band([str(tmp_path / "s0"), str(tmp_path / "s1")], points=3)
+    band = results.band([str(tmp_path / "s0"), str(tmp_path / "s1")], points=3)
     assert band["step"] == [100.0, 200.0, 300.0]
     assert band["mean"] == pytest.approx([5.0, 15.0, 25.0])
     assert all(lo < m < hi for m, lo, hi in zip(band["mean"], band["lo"], band["hi"], strict=True))
-    assert rp.final_return(tmp_path / "s1") == pytest.approx(30.0)
+    assert results.final_return(tmp_path / "s1") == pytest.approx(30.0)
 
 
 def test_a_diverged_run_is_recorded_and_not_run_again(tmp_path, monkeypatch):
@@ -78,24 +80,24 @@ def test_a_diverged_run_is_recorded_and_not_run_again(tmp_path, monkeypatch):
     def diverge(job):
         raise NonFiniteError("loss became non-finite")
 
-    monkeypatch.setattr(rp, "run_one", diverge)
-    job = rp.make_job("hppo", "paper-5", 0, "smoke", 512, 3, tmp_path / "runs", ["low.learning_rate=0.1"], "lr0.1")
-    assert not rp.finished(job)
-    outcome = rp._work(job)
+    monkeypatch.setattr(runner, "run_one", diverge)
+    job = grid_.make_job("hppo", "paper-5", 0, "smoke", 512, 3, tmp_path / "runs", ["low.learning_rate=0.1"], "lr0.1")
+    assert not grid_.finished(job)
+    outcome = runner.work(job)
     assert outcome["error"].startswith("diverged") and outcome["result"] is None
-    assert json.loads((Path(job["dir"]) / "failed.json").read_text())["kind"] == "diverged"
-    assert rp.finished(job)
-    monkeypatch.setattr(rp, "run_one", lambda job: 1 / 0)
-    other = rp.make_job("ppo", "paper-5", 0, "smoke", 512, 3, tmp_path / "runs")
-    assert rp._work(other)["error"].startswith("ZeroDivisionError") and not rp.finished(other), "tried again"
+    assert json.loads((Path(job.dir) / "failed.json").read_text())["kind"] == "diverged"
+    assert grid_.finished(job)
+    monkeypatch.setattr(runner, "run_one", lambda job: 1 / 0)
+    other = grid_.make_job("ppo", "paper-5", 0, "smoke", 512, 3, tmp_path / "runs")
+    assert runner.work(other)["error"].startswith("ZeroDivisionError") and not grid_.finished(other), "tried again"
 
 
 def test_a_result_on_other_test_episodes_is_refused(tmp_path):
-    job = rp.make_job("hppo", "paper-5", 0, "smoke", 512, 10, tmp_path / "runs")
-    Path(job["dir"]).mkdir(parents=True)
-    (Path(job["dir"]) / "eval.json").write_text(json.dumps({"episodes": 5, "per_episode": {"event": []}}))
-    with pytest.raises(rp.UserError, match="tested on 5 episodes, this grid tests on 10"):
-        rp.finished(job)
+    job = grid_.make_job("hppo", "paper-5", 0, "smoke", 512, 10, tmp_path / "runs")
+    Path(job.dir).mkdir(parents=True)
+    (Path(job.dir) / "eval.json").write_text(json.dumps({"episodes": 5, "per_episode": {"event": []}}))
+    with pytest.raises(UserError, match="tested on 5 episodes, this grid tests on 10"):
+        grid_.finished(job)
 
 
 # -- the smoke budget, end to end ----------------------------------------------------------------
@@ -112,9 +114,9 @@ EXPECTED = ["REPORT.md", "runs.csv", "table3_paper-5.csv", "table4_paper-10.csv"
             "fig08_lr_sweep.png", "fig08_lr_sweep.csv", "fig09_reward_paper-5.png", "fig10_reward_paper-10.png",
             "fig11_reward_paper-15.png", "fig09-11_reward_curves.csv", "fig12_success_vs_threats.png",
             "fig12_success_vs_threats.csv", "fig15_success_vs_speed.png", "fig15_success_vs_speed.csv",
-            *(f"fig13_{s}.png" for s in rp.SCENARIOS), *(f"fig14_{s}.gif" for s in rp.SCENARIOS),
-            *(f"replay_{s}.html" for s in rp.SCENARIOS),
-            *(f"robustness_{s}.{ext}" for s in rp.SCENARIOS for ext in ("csv", "png"))]
+            *(f"fig13_{s}.png" for s in grid_.SCENARIOS), *(f"fig14_{s}.gif" for s in grid_.SCENARIOS),
+            *(f"replay_{s}.html" for s in grid_.SCENARIOS),
+            *(f"robustness_{s}.{ext}" for s in grid_.SCENARIOS for ext in ("csv", "png"))]
 
 
 def test_smoke_reproduce_makes_every_table_and_figure(smoke):
@@ -135,15 +137,16 @@ def test_smoke_reproduce_makes_every_table_and_figure(smoke):
     assert f"`hppo-uav reproduce --budget smoke --out {out} --workers 2`" in text
     assert "## Where we differ from the paper" in text
     assert "## Robustness: each method in wind and with noisy rays" in text
-    for s in rp.SCENARIOS:  # every method at every level, on the budget's number of test scenarios
+    for s in grid_.SCENARIOS:  # every method at every level, on the budget's number of test scenarios
         import csv
 
         with open(out / f"robustness_{s}.csv") as f:
             rows = list(csv.DictReader(f))
-        levels = [("wind_mps", w) for w in rp.ROBUSTNESS_WIND_MPS] + [("ray_noise_frac", rp.ROBUSTNESS_RAY_NOISE_FRAC)]
+        levels = [("wind_mps", w) for w in robustness_section.ROBUSTNESS_WIND_MPS]
+        levels += [("ray_noise_frac", robustness_section.ROBUSTNESS_RAY_NOISE_FRAC)]
         assert [(r["algorithm"], r["disturbance"], float(r["level"])) for r in rows] == [
-            (a, d, v) for a in rp.REPLAY_METHODS for d, v in levels]
-        assert {int(r["episodes"]) for r in rows} == {rp.GRID_BUDGETS["smoke"].robustness_episodes}
+            (a, d, v) for a in figures.REPLAY_METHODS for d, v in levels]
+        assert {int(r["episodes"]) for r in rows} == {grid_.GRID_BUDGETS["smoke"].robustness_episodes}
         assert all(float(r["success_ci95_lo"]) <= float(r["success_pct"]) <= float(r["success_ci95_hi"])
                    for r in rows)
         assert all(sum(float(r[k]) for k in r if k.endswith("_pct") and k != "success_pct") == pytest.approx(
@@ -159,12 +162,12 @@ def test_smoke_reproduce_makes_every_table_and_figure(smoke):
         rows = (out / f"table{n}_{s}.csv").read_text().splitlines()
         assert [r.split(",")[0] for r in rows[1:]] == ["hppo", "ppo", "sac", "ddpg", "planner", "reactive"]
         assert "paper_success_pct" in rows[0] and "gap_over_planner_pct" in rows[0]
-    runs = rp.unique_runs(rp.grid("smoke", out.resolve()))
-    assert all((Path(j["dir"]) / "eval.json").is_file() for j in runs)
+    runs = grid_.unique_runs(grid_.grid("smoke", out.resolve()))
+    assert all((Path(j.dir) / "eval.json").is_file() for j in runs)
     for j in runs:  # the small record of every run, apart from its policy and checkpoints
-        record = out / "records" / j["name"]
+        record = out / "records" / j.name
         assert (record / "eval.json").is_file()
-        if j["algo"] not in ("planner", "reactive"):
+        if j.algo not in ("planner", "reactive"):
             assert (record / "config.json").is_file() and (record / "metrics.csv").is_file()
 
 
@@ -173,7 +176,7 @@ def test_rerun_skips_finished_runs_and_redoes_only_a_lost_one(smoke, capsys):
     evals = sorted(out.glob("runs/*/eval.json"))
     before = {p: p.stat().st_mtime_ns for p in evals}
     cached = {p: p.stat().st_mtime_ns for p in out.glob("robustness/*.json")}
-    assert len(cached) == len(rp.SCENARIOS) * len(rp.REPLAY_METHODS)
+    assert len(cached) == len(grid_.SCENARIOS) * len(figures.REPLAY_METHODS)
     capsys.readouterr()
     assert main(["reproduce", "--budget", "smoke", "--out", str(out), "--workers", "2", "--quiet"]) == 0
     assert "0 runs made now" in capsys.readouterr().out
@@ -193,28 +196,28 @@ def test_rerun_skips_finished_runs_and_redoes_only_a_lost_one(smoke, capsys):
 # -- the backends give the same results --------------------------------------------------------------
 
 def _tiny(runs: Path) -> list[dict]:
-    return [rp.make_job("hppo", "paper-5", 0, "tiny", 256, 3, runs, ["num_envs=4", "num_steps=32"]),
-            rp.make_job("sac", "paper-5", 1, "tiny", 256, 3, runs,
+    return [grid_.make_job("hppo", "paper-5", 0, "tiny", 256, 3, runs, ["num_envs=4", "num_steps=32"]),
+            grid_.make_job("sac", "paper-5", 1, "tiny", 256, 3, runs,
                         ["num_envs=4", "learning_starts=64", "log_every_steps=128", "buffer_size=1000"]),
-            rp.make_job("reactive", "paper-10", 0, "tiny", 0, 3, runs)]
+            grid_.make_job("reactive", "paper-10", 0, "tiny", 0, 3, runs)]
 
 
 def test_local_and_ray_backends_give_identical_results(tmp_path):
     pytest.importorskip("ray", reason="Ray is in the test extra: pip install -e '.[test]'")
-    results = {}
+    measured = {}
     for name in ("local", "ray"):
         jobs = _tiny(tmp_path / name / "runs")
-        backend = rp.open_backend(name, 2)
+        backend = runner.open_backend(name, 2)
         try:
-            outcomes = rp.run_jobs(jobs, backend, quiet=True, workers=2)
+            outcomes = runner.run_jobs(jobs, backend, quiet=True, workers=2)
         finally:
             backend.close()
         assert len(outcomes) == 3 and not [o["error"] for o in outcomes if o["error"]]
-        results[name] = {Path(j["dir"]).name: _measured(Path(j["dir"])) for j in jobs}
+        measured[name] = {Path(j.dir).name: _measured(Path(j.dir)) for j in jobs}
         for j in jobs[:2]:
-            results[name][Path(j["dir"]).name]["policy"] = (Path(j["dir"]) / "policy.safetensors").read_bytes()
-    assert results["local"] == results["ray"]
-    assert {r["episodes"] for r in results["ray"].values()} == {3}
+            measured[name][Path(j.dir).name]["policy"] = (Path(j.dir) / "policy.safetensors").read_bytes()
+    assert measured["local"] == measured["ray"]
+    assert {r["episodes"] for r in measured["ray"].values()} == {3}
 
 
 # -- bad input: one line, exit code 2, nothing written ------------------------------------------------

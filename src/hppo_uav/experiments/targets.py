@@ -24,6 +24,8 @@ from typing import Any
 
 from hppo_uav.controllers import BASELINES
 from hppo_uav.errors import UserError
+from hppo_uav.experiments.job import SPLITS, Job, run_dir
+from hppo_uav.experiments.paper import PAPER_SUCCESS
 from hppo_uav.files import write_atomic
 from hppo_uav.learners.run_config import PAPER_BUDGETS
 from hppo_uav.stats import mean_ci95
@@ -33,22 +35,19 @@ BUDGETS = {
     "paper": dict(PAPER_BUDGETS),
     "long": {"paper-5": 10_000_000, "paper-10": 10_000_000, "paper-15": 10_000_000},
 }
-PAPER_SUCCESS = {"hppo": {"paper-5": 0.80, "paper-10": 0.67, "paper-15": 0.58},
-                 "ppo": {"paper-5": 0.58, "paper-10": 0.44, "paper-15": 0.40},
-                 "sac": {"paper-5": 0.51, "paper-10": 0.39, "paper-15": 0.34},
-                 "ddpg": {"paper-5": 0.42, "paper-10": 0.34, "paper-15": 0.24}}
+__all__ = ["BUDGETS", "EVAL_ALGOS", "PAPER_SUCCESS", "Job", "cell_stats", "fmt_ci", "main", "run_dir", "run_one",
+           "summarize"]
 
 
-def run_dir(out: Path, algo: str, scenario: str, budget: str, seed: int, tag: str) -> Path:
-    return out / f"{algo}{'-' + tag if tag else ''}-{scenario}-{budget}-s{seed}"
-
-
-def run_one(job: dict[str, Any]) -> dict[str, Any]:
+def run_one(job: Job | dict[str, Any]) -> dict[str, Any]:
     """Train (or resume) one run, then test it on ``episodes`` held-out scenarios; returns the result.
-    The run folder is held (hppo_uav.runlock) from start to end: a second process on it is refused."""
+    A job that crossed a process boundary arrives as ``Job.to_dict()``'s plain values. The run folder
+    is held (hppo_uav.runlock) from start to end: a second process on it is refused."""
     from hppo_uav.runlock import hold
 
-    folder = Path(job["dir"])
+    if isinstance(job, dict):
+        job = Job.from_dict(job)
+    folder = Path(job.dir)
     done = folder / "eval.json"
     if done.exists():
         old = json.loads(done.read_text())
@@ -58,7 +57,7 @@ def run_one(job: dict[str, Any]) -> dict[str, Any]:
         return _train_and_test(job)
 
 
-def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
+def _train_and_test(job: Job) -> dict[str, Any]:
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import SEED_BASES, evaluate
     from hppo_uav.learners.baselines import SB3_ALGOS, train_sb3
@@ -67,13 +66,13 @@ def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
     from hppo_uav.learners.train import Trainer
     from hppo_uav.threads import limit_threads
 
-    limit_threads(job["threads"])
-    folder = Path(job["dir"])
+    limit_threads(job.threads)
+    folder = Path(job.dir)
     done = folder / "eval.json"
-    if job["algo"] in EVAL_ALGOS:
+    if job.algo in EVAL_ALGOS:
         return _evaluate_controller(job, done)
-    cfg = train_config(job["algo"], job["scenario"], job["seed"], job["steps"],
-                       [*job["set"], f"torch_threads={job['threads']}"])
+    cfg = train_config(job.algo, job.scenario, job.seed, job.steps,
+                       [*job.sets, f"torch_threads={job.threads}"])
     t0 = time.perf_counter()
     if not (folder / "policy.json").exists():
         if cfg.algo in SB3_ALGOS:  # no resume: a killed SB3 run trains again
@@ -84,14 +83,14 @@ def _train_and_test(job: dict[str, Any]) -> dict[str, Any]:
     if done.exists():  # a record from before per-episode data: test again (deterministic), keep its train time
         train_s = json.loads(done.read_text())["train_s"]
     policy = TrainedPolicy.load(folder)
-    env = ManeuverEnv(job["scenario"], config=policy.world)
-    split = job.get("split", "test")
-    res = evaluate(env, policy, job["episodes"], seed=SEED_BASES[split])
-    out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
+    env = ManeuverEnv(job.scenario, config=policy.world)
+    split = job.split
+    res = evaluate(env, policy, job.episodes, seed=SEED_BASES[split])
+    out = {"algo": job.algo, "tag": job.tag, "scenario": job.scenario, "budget": job.budget,
            "split": split,
-           "seed": job["seed"], "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
+           "seed": job.seed, "steps": cfg.total_steps if cfg.algo in SB3_ALGOS else cfg.iterations * cfg.batch_steps,
            "train_s": train_s, "commit": policy.meta.get("commit", "unknown"),  # the code that trained it
-           "set": job["set"], **res.as_dict()}
+           "set": list(job.sets), **res.as_dict()}
     _write_record(done, out)
     return out
 
@@ -100,22 +99,22 @@ EVAL_ALGOS = BASELINES
 """Controllers that need no training: tested once per scenario (seed 0)."""
 
 
-def _evaluate_controller(job: dict[str, Any], done: Path) -> dict[str, Any]:
+def _evaluate_controller(job: Job, done: Path) -> dict[str, Any]:
     from hppo_uav.controllers import baseline_controller
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import SEED_BASES, evaluate
     from hppo_uav.learners.train import git_commit
 
-    env = ManeuverEnv(job["scenario"])
-    ctl = baseline_controller(job["algo"], env)
+    env = ManeuverEnv(job.scenario)
+    ctl = baseline_controller(job.algo, env)
     t0 = time.perf_counter()
-    split = job.get("split", "test")
-    res = evaluate(env, ctl, job["episodes"], seed=SEED_BASES[split])
-    out = {"algo": job["algo"], "tag": job["tag"], "scenario": job["scenario"], "budget": job["budget"],
+    split = job.split
+    res = evaluate(env, ctl, job.episodes, seed=SEED_BASES[split])
+    out = {"algo": job.algo, "tag": job.tag, "scenario": job.scenario, "budget": job.budget,
            "split": split, "seed": 0, "steps": 0, "train_s": 0.0, "eval_s": time.perf_counter() - t0,
            "commit": git_commit(),
            "set": [], **res.as_dict()}
-    if job["algo"] == "planner":
+    if job.algo == "planner":
         out["planner"] = ctl.summary()
     _write_record(done, out)
     return out
@@ -215,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--scenarios", nargs="+", default=["paper-5", "paper-10", "paper-15"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--split", choices=["test", "validation"], default="test",
+    p.add_argument("--split", choices=list(SPLITS), default="test",
                    help="test on the held-out test scenarios (default) or on validation scenarios drawn "
                         "like the training layouts (tuning sweeps: never look at the test set)")
     p.add_argument("--workers", type=int, default=2, help="runs at once (default 2, one torch thread each)")
@@ -244,19 +243,18 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not tag:
                 raise UserError(f"--variant {spec!r}: expected TAG:KEY=VALUE[,KEY=VALUE...]")
             variants.append((tag, list(args.set) + [x for x in sets.split(",") if x]))
-        jobs = [{"algo": a, "scenario": s, "seed": seed, "budget": args.budget, "steps": BUDGETS[args.budget][s],
-                 "episodes": args.episodes, "set": sets, "tag": tag, "threads": threads, "split": args.split,
-                 "dir": str(run_dir(out, a, s, args.budget, seed, tag))}
+        jobs = [Job(a, s, seed, args.budget, BUDGETS[args.budget][s], args.episodes,
+                    str(run_dir(out, a, s, args.budget, seed, tag)), tuple(sets), tag, threads, split=args.split)
                 for tag, sets in variants for s in args.scenarios for a in args.algos if a not in EVAL_ALGOS
                 for seed in args.seeds]
         # Controllers without training: once per scenario, first (the planner is the slowest job).
-        jobs[:0] = [{"algo": a, "scenario": s, "seed": 0, "budget": args.budget, "steps": 0, "episodes": args.episodes,
-                     "set": [], "tag": "", "threads": threads, "split": args.split, "dir": str(out / f"{a}-{s}")}
+        jobs[:0] = [Job(a, s, 0, args.budget, 0, args.episodes, str(out / f"{a}-{s}"), threads=threads,
+                        split=args.split)
                     for a in args.algos if a in EVAL_ALGOS for s in args.scenarios]
         t0 = time.perf_counter()
         results = []
         with mp.get_context("spawn").Pool(args.workers) as pool:
-            for j, r in enumerate(pool.imap_unordered(run_one, jobs), 1):
+            for j, r in enumerate(pool.imap_unordered(run_one, [job.to_dict() for job in jobs]), 1):
                 results.append(r)
                 print(f"[{j}/{len(jobs)}, {time.perf_counter() - t0:.0f} s] {r['algo']} {r['scenario']} seed "
                       f"{r['seed']}: success {100 * r['success_rate']:.1f} %", flush=True)
