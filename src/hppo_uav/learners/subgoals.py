@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -144,3 +145,37 @@ class SubgoalGeometry:
         return (w["approach"] * r_app + w["safety"] * terms[:, col["safety"]] + w["motion"] * r_mot
                 + w["threats"] * terms[:, col["threats"]] + w["outcome"] * terms[:, col["outcome"]]
                 + self.cfg.reach_bonus * reached)
+
+
+@dataclass(frozen=True)
+class SubgoalState:
+    """H-PPO's state carried from step to step and across rollouts, one row per env: the open
+    sub-goal interval of each env's high level. One record, as a recurrent policy's hidden state
+    is: the rollout starts from a snapshot of it (``copy``) and hands the update the record it ends
+    with (CleanRL passes ``initial_lstm_state`` the same way). The arrays are written in place
+    during a rollout; the record itself is never rebound."""
+
+    goal: np.ndarray
+    """(N, 2) each env's current sub-goal, m."""
+    k: np.ndarray
+    """(N,) int64 steps into its interval."""
+    r_high: np.ndarray
+    """(N,) world reward gathered so far in the open interval (discounted within it)."""
+    open: np.ndarray
+    """(N,) bool: the high level has an interval open (a buffer cell added, not yet finished)."""
+
+    TENSOR_NAMES: ClassVar[dict[str, str]] = {"goal": "hier.goal", "k": "hier.k", "r_high": "hier.r_high",
+                                              "open": "hier.open"}
+    """The checkpoint's tensor of each field."""
+
+    @classmethod
+    def zeros(cls, n: int) -> SubgoalState:
+        """No interval open in any of n envs."""
+        return cls(np.zeros((n, 2)), np.zeros(n, np.int64), np.zeros(n), np.zeros(n, np.bool_))
+
+    def copy(self) -> SubgoalState:
+        return SubgoalState(self.goal.copy(), self.k.copy(), self.r_high.copy(), self.open.copy())
+
+    def closed(self) -> SubgoalState:
+        """The same state with every interval closed (after a pretraining rollout, whose cells are dropped)."""
+        return SubgoalState(self.goal.copy(), self.k.copy(), self.r_high.copy(), np.zeros_like(self.open))

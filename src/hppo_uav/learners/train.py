@@ -35,7 +35,7 @@ from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
-from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
+from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry, SubgoalState
 from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads, torch_threads
 from hppo_uav.world.config import world_overrides
@@ -218,13 +218,8 @@ class Trainer:
         else:
             self.low = PPO(obs_dim, act_dim, cfg.low, n, t)
             self.high = None
-        self.goal = np.zeros((n, 2))
-        """Each env's current sub-goal (m) and steps into its interval (H-PPO)."""
-        self.k = np.zeros(n, np.int64)
-        self.r_high = np.zeros(n)
-        """World reward gathered so far in each env's open interval (discounted within it)."""
-        self.h_open = np.zeros(n, np.bool_)
-        """Envs whose high level has an interval open (a buffer cell added, not yet finished)."""
+        self.carried = SubgoalState.zeros(n)
+        """H-PPO's open sub-goal intervals, carried from rollout to rollout (``SubgoalState``)."""
         self.reward_norm = RewardNormalizer(n, cfg.low.gamma) if cfg.norm_reward else None
         self.ep_return = np.zeros(n)
         self.ep_length = np.zeros(n, np.int64)
@@ -275,8 +270,11 @@ class Trainer:
                 if self.high is not None:
                     self.high.set_lr_fraction(frac)
                 with torch_threads(cfg.rollout_threads):
-                    stats = self._collect_hier() if self.hier else self._collect_flat()
-                row = self._update(stats)
+                    if self.hier:
+                        stats, end = self._collect_hier(self.carried.copy())
+                    else:
+                        stats, end = self._collect_flat(), None
+                row, self.carried = self._update(stats, end if end is not None else self.carried)
                 self.iteration += 1
                 row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
                 row["iteration"] = self.iteration
@@ -355,23 +353,25 @@ class Trainer:
         stats["bootstrap_low"] = ppo.value(self.obs)
         return stats
 
-    def _choose_subgoals(self, idx: np.ndarray, stats: dict, pretrain: bool) -> None:
-        """The high level opens a new interval for envs ``idx`` at their current observation."""
+    def _choose_subgoals(self, s: SubgoalState, idx: np.ndarray, stats: dict, pretrain: bool) -> None:
+        """The high level opens a new interval in ``s`` for envs ``idx`` at their current observation."""
         high, sg = self.high, self.cfg.subgoals
         assert high is not None
         xn, a_h, logp_h, v_h = high.act(self.obs[idx], update_stats=not pretrain)
         if pretrain:
             a_h = self.pretrain_rng.uniform(-1.0, 1.0, size=a_h.shape).astype(np.float32)
         high.buffer.add(idx, xn, a_h, logp_h, v_h)
-        self.h_open[idx] = True
-        self.goal[idx] = self.geometry.subgoal(self.obs[idx], a_h)
-        self.k[idx] = 0
-        self.r_high[idx] = self._unreachable(idx, self.goal[idx]) * sg.unreachable_penalty
-        stats["unreachable"] += int((self.r_high[idx] != 0).sum())
+        s.open[idx] = True
+        s.goal[idx] = self.geometry.subgoal(self.obs[idx], a_h)
+        s.k[idx] = 0
+        s.r_high[idx] = self._unreachable(idx, s.goal[idx]) * sg.unreachable_penalty
+        stats["unreachable"] += int((s.r_high[idx] != 0).sum())
         stats["subgoals"] += idx.size
 
-    def _collect_hier(self) -> dict:
+    def _collect_hier(self, s: SubgoalState) -> tuple[dict, SubgoalState]:
         """Algorithm 1: the high level sets sub-goals, the low level flies to them; both buffers fill.
+        ``s`` is the snapshot of the carried state the rollout starts from; it is returned as the
+        rollout leaves it, for the update.
 
         A sub-goal interval ends when the sub-goal is reached, after M steps, or when the episode
         ends, never at a rollout boundary: an interval still open when the rollout ends stays open
@@ -386,10 +386,10 @@ class Trainer:
         g_high = cfg.high.gamma
         pretrain = self.global_step < cfg.low_pretrain_steps
         stats["pretrain"] = pretrain
-        if not self.h_open.all():
-            self._choose_subgoals(np.flatnonzero(~self.h_open), stats, pretrain)
+        if not s.open.all():
+            self._choose_subgoals(s, np.flatnonzero(~s.open), stats, pretrain)
         for _ in range(cfg.num_steps):
-            goal, k = self.goal, self.k
+            goal, k = s.goal, s.k
             low_obs = geo.low_obs(self.obs, goal, k)
             xn, action, logp, value = low.act(low_obs)
             low.buffer.add(everyone, xn, action, logp, value)
@@ -412,28 +412,28 @@ class Trainer:
             if boot.any():
                 r_low[boot] += cfg.low.gamma * low.value(geo.low_obs(final[boot], goal[boot], k[boot]))
             low.buffer.finish(everyone, r_low, cfg.low.gamma, cut_low)
-            self.r_high += reward * (g_high ** (k - 1))
+            s.r_high[:] += reward * (g_high ** (k - 1))
             self._episodes(stats, reward, done, info)
             self.obs = obs
             self.global_step += n
             if interval_end.any():
                 idx = np.flatnonzero(interval_end)
                 bonus = np.where(reached[idx], sg.completed_reward, sg.missed_reward) * sg.subgoal_reward_weight
-                r_h = (self.r_high[idx] + bonus) * cfg.reward_scale
+                r_h = (s.r_high[idx] + bonus) * cfg.reward_scale
                 disc = g_high ** k[idx]
                 tr = trunc[idx] & cfg.high.bootstrap_truncation
                 if tr.any():
                     r_h[tr] += disc[tr] * high.value(final[idx[tr]])
-                closing = self.h_open[idx]
+                closing = s.open[idx]
                 high.buffer.finish(idx[closing], r_h[closing], disc[closing], done[idx[closing]])
                 stats["reached"] += int(reached[idx].sum())
-                self._choose_subgoals(idx, stats, pretrain)
+                self._choose_subgoals(s, idx, stats, pretrain)
         # Bootstraps: the state after the rollout with the sub-goal it is flying to (low level), and
         # the value of the interval each env has open (high level).
-        stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, self.goal, self.k))
+        stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, s.goal, s.k))
         hb = high.buffer
         stats["bootstrap_high"] = hb.values[np.minimum(hb.ptr, hb.capacity - 1), everyone].copy()
-        return stats
+        return stats, s
 
     def _unreachable(self, idx: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """1.0 where a sub-goal lies inside a threat grown by the safety margin (simulator truth)."""
@@ -442,7 +442,11 @@ class Trainer:
         inside = (d < env.threat_radius[idx] + self.world.safety_margin_m) & (env.threat_radius[idx] > 0)
         return inside.any(axis=1).astype(np.float64)
 
-    def _update(self, stats: dict) -> dict[str, float]:
+    def _update(self, stats: dict, carried: SubgoalState) -> tuple[dict[str, float], SubgoalState]:
+        """Update the learners on the rollout's buffers; ``carried`` is H-PPO's state as the rollout
+        left it (its open intervals' cells stay in the high buffer). Returns the metrics and the state
+        the next rollout starts from: ``carried``, or after a pretraining rollout (whose high-level
+        cells are dropped) the same with every interval closed."""
         row: dict[str, float] = {}
         metrics = self.low.update(stats["bootstrap_low"], self.gen)
         for key in METRIC_KEYS:
@@ -450,10 +454,10 @@ class Trainer:
         row["charts/learning_rate"] = metrics.get("learning_rate", math.nan)
         if self.high is not None and stats.get("pretrain"):
             self.high.buffer.clear()  # random sub-goals teach the high level nothing
-            self.h_open[:] = False
+            carried = carried.closed()
             metrics_h: dict[str, float] = {}
         elif self.high is not None:
-            metrics_h = self.high.update(stats["bootstrap_high"], self.gen, keep_open=self.h_open)
+            metrics_h = self.high.update(stats["bootstrap_high"], self.gen, keep_open=carried.open)
         if self.high is not None:
             for key in METRIC_KEYS:
                 row[f"losses_high/{key}"] = metrics_h.get(key, math.nan)
@@ -468,7 +472,7 @@ class Trainer:
             row["charts/success_rate"] = stats["events"]["arrival"] / episodes if episodes else math.nan
             for name, count in stats["events"].items():
                 row[f"events/{name}"] = count
-        return row
+        return row, carried
 
     # -- checkpoints ---------------------------------------------------------------------------------
     def _meta(self, kind: str) -> dict[str, Any]:
@@ -507,10 +511,8 @@ class Trainer:
         tensors["rng.minibatch"] = self.gen.get_state()
         if self.high is not None:
             hb = self.high.buffer
-            tensors["hier.goal"] = torch.as_tensor(self.goal)
-            tensors["hier.k"] = torch.as_tensor(self.k)
-            tensors["hier.r_high"] = torch.as_tensor(self.r_high)
-            tensors["hier.open"] = torch.as_tensor(self.h_open)
+            for part, name in SubgoalState.TENSOR_NAMES.items():
+                tensors[name] = torch.as_tensor(getattr(self.carried, part))
             for name in ("obs", "actions", "logprobs", "values"):  # the open cells, at slot 0
                 tensors[f"hier.cell.{name}"] = torch.as_tensor(getattr(hb, name)[0].copy())
         tensors["episodes.return"] = torch.as_tensor(self.ep_return)
@@ -565,10 +567,8 @@ class Trainer:
             self.gen.set_state(tensors["rng.minibatch"])
             self.pretrain_rng.bit_generator.state = meta["pretrain_rng"]
             if self.high is not None:
-                self.goal[:] = tensors["hier.goal"].numpy()
-                self.k[:] = tensors["hier.k"].numpy()
-                self.r_high[:] = tensors["hier.r_high"].numpy()
-                self.h_open[:] = tensors["hier.open"].numpy()
+                for part, name in SubgoalState.TENSOR_NAMES.items():
+                    getattr(self.carried, part)[:] = tensors[name].numpy()
                 for name in ("obs", "actions", "logprobs", "values"):
                     getattr(self.high.buffer, name)[0] = tensors[f"hier.cell.{name}"].numpy()
             self.ep_return[:] = tensors["episodes.return"].numpy()
