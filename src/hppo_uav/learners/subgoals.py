@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
-from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.config import TERM_NAMES, WorldConfig
 
 SUBGOAL_FEATURES = 4
 """Appended to the observation for the low level: sub-goal forward and left offsets in the UAV's
@@ -132,7 +133,7 @@ class SubgoalGeometry:
                    reached: np.ndarray) -> np.ndarray:
         """The paper's low-level reward with the sub-goal in place of the target in R_app and R_mot
         (section 4.3), plus the intrinsic reach bonus. ``terms`` (N, 5) are the world's unweighted
-        (R_app, R_safe, R_mot, R_p, R_s); R_safe, R_p and R_s are kept as the world gives them."""
+        terms in TERM_NAMES order; safety, threats and outcome are kept as the world gives them."""
         w = self.world.reward.weights
         d0 = self.distance(obs, goal)
         pos1, v1, b1, _ = self.state(next_obs)
@@ -140,5 +141,41 @@ class SubgoalGeometry:
         to_goal = np.arctan2(goal[:, 1] - pos1[:, 1], goal[:, 0] - pos1[:, 0])
         r_mot = v1 * np.cos(to_goal - b1)
         r_app = d0 - d1
-        return (w[0] * r_app + w[1] * terms[:, 1] + w[2] * r_mot + w[3] * terms[:, 3] + w[4] * terms[:, 4]
+        col = {name: j for j, name in enumerate(TERM_NAMES)}
+        return (w["approach"] * r_app + w["safety"] * terms[:, col["safety"]] + w["motion"] * r_mot
+                + w["threats"] * terms[:, col["threats"]] + w["outcome"] * terms[:, col["outcome"]]
                 + self.cfg.reach_bonus * reached)
+
+
+@dataclass(frozen=True)
+class SubgoalState:
+    """H-PPO's state carried from step to step and across rollouts, one row per env: the open
+    sub-goal interval of each env's high level. One record, as a recurrent policy's hidden state
+    is: the rollout starts from a snapshot of it (``copy``) and hands the update the record it ends
+    with (CleanRL passes ``initial_lstm_state`` the same way). The arrays are written in place
+    during a rollout; the record itself is never rebound."""
+
+    goal: np.ndarray
+    """(N, 2) each env's current sub-goal, m."""
+    k: np.ndarray
+    """(N,) int64 steps into its interval."""
+    r_high: np.ndarray
+    """(N,) world reward gathered so far in the open interval (discounted within it)."""
+    open: np.ndarray
+    """(N,) bool: the high level has an interval open (a buffer cell added, not yet finished)."""
+
+    TENSOR_NAMES: ClassVar[dict[str, str]] = {"goal": "hier.goal", "k": "hier.k", "r_high": "hier.r_high",
+                                              "open": "hier.open"}
+    """The checkpoint's tensor of each field."""
+
+    @classmethod
+    def zeros(cls, n: int) -> SubgoalState:
+        """No interval open in any of n envs."""
+        return cls(np.zeros((n, 2)), np.zeros(n, np.int64), np.zeros(n), np.zeros(n, np.bool_))
+
+    def copy(self) -> SubgoalState:
+        return SubgoalState(self.goal.copy(), self.k.copy(), self.r_high.copy(), self.open.copy())
+
+    def closed(self) -> SubgoalState:
+        """The same state with every interval closed (after a pretraining rollout, whose cells are dropped)."""
+        return SubgoalState(self.goal.copy(), self.k.copy(), self.r_high.copy(), np.zeros_like(self.open))
