@@ -96,32 +96,46 @@ def _observation_entries(policy: TrainedPolicy) -> list[dict[str, Any]]:
     length_m, width_m = policy.meta["arena_m"][:2]
     layout = w.observation_layout()
     offsets = np.degrees(w.ray_offsets_rad)
+    sincos = w.angles == "sincos"
+
+    def angle(name: str, formula: str) -> list[dict[str, Any]]:
+        if sincos:
+            return [{"name": f"{name}_cos", "formula": f"cos({formula})", "unit": "1"},
+                    {"name": f"{name}_sin", "formula": f"sin({formula})", "unit": "1"}]
+        return [{"name": name, "formula": f"{formula} / pi", "unit": "rad"}]
+
     rows: list[dict[str, Any]] = [
         {"name": "x", "formula": f"x_m / {length_m}", "unit": "m"},
         {"name": "y", "formula": f"y_m / {width_m}", "unit": "m"},
         {"name": "speed", "formula": f"speed_mps / {w.max_speed_mps}", "unit": "m/s"},
-        {"name": "heading", "formula": "heading_rad / pi", "unit": "rad"},
+        *angle("heading", "heading_rad"),
         {"name": "time", "formula": f"step / {w.max_steps}", "unit": "control steps since the episode start"},
     ]
     for r in range(w.n_rays):
         rows.append({"name": f"ray_{r}", "formula": f"min(range_m, {w.detection_range_m}) / {w.detection_range_m}",
                      "unit": "m", "ray_offset_deg": float(offsets[r])})
+    if "border_rays" in layout:
+        for r in range(w.n_rays):
+            rows.append({"name": f"ray_{r}_border", "unit": "m", "ray_offset_deg": float(offsets[r]),
+                         "formula": f"min(border_range_m, {w.detection_range_m}) / {w.detection_range_m}",
+                         "note": f"range along the ray to the arena border [0, {length_m}] x [0, {width_m}]; "
+                                 "0 outside it"})
     if "ray_velocities" in layout:
         for r in range(w.n_rays):
             for part in ("forward", "left"):
                 rows.append({"name": f"ray_{r}_threat_velocity_{part}",
                              "formula": f"v_{part}_mps / {w.max_speed_mps}", "unit": "m/s",
                              "note": "velocity of the threat this ray hit, in the UAV's body frame; 0 when none"})
+    if "ray_closing_speed" in layout:
+        for r in range(w.n_rays):
+            rows.append({"name": f"ray_{r}_closing_speed", "formula": f"closing_mps / {w.max_speed_mps}",
+                         "unit": "m/s", "note": "(UAV velocity - velocity of the threat this ray hit) along the "
+                                                "ray's direction; positive when closing, 0 when none"})
     rows += [
         {"name": "target_x", "formula": f"target_x_m / {length_m}", "unit": "m"},
         {"name": "target_y", "formula": f"target_y_m / {width_m}", "unit": "m"},
-        {"name": "target_bearing", "formula": "wrap(atan2(target_y_m - y_m, target_x_m - x_m) - heading_rad) / pi",
-         "unit": "rad"},
+        *angle("target_bearing", "wrap(atan2(target_y_m - y_m, target_x_m - x_m) - heading_rad)"),
     ]
-    if "target_distance" in layout:
-        diag = math.hypot(length_m, width_m)
-        rows.append({"name": "target_distance", "formula": f"hypot(target_x_m - x_m, target_y_m - y_m) / {diag}",
-                     "unit": "m"})
     for j, row in enumerate(rows):
         row["index"] = j
     assert len(rows) == w.observation_size()
@@ -186,7 +200,8 @@ def contract(policy: TrainedPolicy, graphs: dict[str, str]) -> dict[str, Any]:
             "min_range_m": sg.min_range_m, "max_range_m": sg.max_range_m, "max_angle_deg": sg.max_angle_deg,
             "cap_at_target": sg.cap_at_target, "edge_margin_m": sg.edge_margin_m,
             "positions": "the state machine reads the UAV's position, heading and the target back from the "
-                         "float32 observation (x = obs[0] * arena length, heading = obs[3] * pi, ...), as in training",
+                         "float32 observation (x = obs[0] * arena length, heading = obs[3] * pi, or "
+                         "atan2(obs[4], obs[3]) with sin/cos angles, ...), as in training",
             "state": "goal_xy_m (world frame) and k, the steps flown towards it; at an episode start k = "
                      "interval_steps, so the first step chooses",
             "when_to_choose": "before a step, when k >= interval_steps or the UAV lies within reach_radius_m of the "

@@ -27,13 +27,12 @@ class GreedyAvoidController:
         self._front = np.abs(off) <= np.pi / 3 + 1e-9
         layout = config.observation_layout()
         self._rays = layout["rays"]
-        self._phi = layout["target"].start + 2
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
         rays = obs[:, self._rays]
-        phi = obs[:, self._phi] * np.pi
-        heading = obs[:, 3] * np.pi
+        phi = self.config.read_angle(obs, "bearing")
+        heading = self.config.read_angle(obs, "heading")
         want = np.stack([np.cos(phi), np.sin(phi)], axis=1)
         push = ((1.0 - rays) ** 2)[:, :, None] * self._ray_dir[None]
         want -= self.repulsion * push.sum(axis=1)

@@ -576,11 +576,8 @@ class Planner:
         self.config = config
         self.settings = settings or PlannerConfig()
         s = self.settings
-        p = physics.pack_params(config, arena_m[0], arena_m[1])
-        # The planner needs no observation: a detection range of zero makes the step function skip
-        # the ray casts (it never affects motion, collision or arrival).
-        p[physics.P_RANGE] = 1e-9
-        self._params = p
+        # The planner needs no observation: one ray that sees nothing (physics.pack_motion_params).
+        self._params = physics.pack_motion_params(config, arena_m[0], arena_m[1])
         self._ray_cos = np.ones(1)
         self._ray_sin = np.zeros(1)
         self._front = np.ones(1, np.bool_)

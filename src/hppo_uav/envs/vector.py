@@ -52,21 +52,25 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     else:
         threat_speed = max((math.hypot(t.vx_mps, t.vy_mps) for t in scenario.moving_threats), default=0.0)
     vel = threat_speed / cfg.max_speed_mps
-    n = cfg.n_rays
     # An out-of-bounds final position lies at most one step outside the arena.
     over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
     over_y = cfg.max_speed_mps * cfg.dt_s / arena_width_m
-    low = [-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
-    high = [1 + over_x, 1 + over_y, 1.0, 1.0, 1.0] + [1.0] * n
-    if cfg.observation == "rich":
-        low += [-vel] * (2 * n)
-        high += [vel] * (2 * n)
-    low += [0.0, 0.0, -1.0]
-    high += [1.0, 1.0, 1.0]
-    if cfg.observation == "rich":
-        low += [0.0]
-        high += [1.0 + max(over_x, over_y)]
-    return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+    layout = cfg.observation_layout()
+    low = np.zeros(cfg.observation_size())
+    high = np.ones(cfg.observation_size())
+    low[0:3] = (-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps)
+    high[0:2] = (1 + over_x, 1 + over_y)
+    for part in ("heading", "bearing"):
+        low[layout[part]] = -1.0
+    if "ray_velocities" in layout:
+        low[layout["ray_velocities"]] = -vel
+        high[layout["ray_velocities"]] = vel
+    if "ray_closing_speed" in layout:  # |UAV velocity - threat velocity| <= V_max + threat speed
+        low[layout["ray_closing_speed"]] = -1.0 - vel
+        high[layout["ray_closing_speed"]] = 1.0 + vel
+    if "target_distance" in layout:
+        high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
+    return low.astype(np.float32), high.astype(np.float32)
 
 
 class ManeuverVectorEnv(VectorEnv):

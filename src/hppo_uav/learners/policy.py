@@ -118,6 +118,8 @@ class TrainedPolicy:
                 self.subgoals = sg
                 self.geometry = SubgoalGeometry(world, (arena[0], arena[1]), sg)
                 self._buf = np.zeros((1, self.low.obs_dim), np.float32)
+                self._heading = world.observation_layout()["heading"].start
+                self._sincos = world.angles == "sincos"
         except (KeyError, TypeError, AttributeError) as exc:
             raise UserError(f"{source}: metadata does not describe a policy of this hppo-uav version "
                             f"({exc.__class__.__name__}: {exc})") from None
@@ -169,7 +171,11 @@ class TrainedPolicy:
             self.goal[0] = geo.subgoal(obs, self.high(obs))[0]
             self.k[0] = 0
             gx, gy = self.goal[0]
-        b = row[3] * math.pi
+        h = self._heading
+        if self._sincos:
+            b = math.atan2(row[h + 1], row[h])
+        else:
+            b = row[h] * math.pi
         c, s = math.cos(b), math.sin(b)
         dx, dy = gx - x, gy - y
         r = sg.max_range_m

@@ -87,7 +87,7 @@ class SubgoalGeometry:
         pos = obs[:, 0:2] * scale
         j = self._target
         target = obs[:, j:j + 2] * scale
-        return pos, obs[:, 2] * self.world.max_speed_mps, obs[:, 3] * math.pi, target
+        return pos, obs[:, 2] * self.world.max_speed_mps, self.world.read_angle(obs, "heading"), target
 
     def subgoal(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Sub-goal (N, 2) in world metres for high-level actions (N, 2) (clipped to [-1, 1])."""

@@ -18,12 +18,19 @@ from hppo_uav.errors import UserError
 from hppo_uav.settings import coerce_fields
 
 OBSERVATIONS = ("paper", "rich")
+ANGLE_ENCODINGS = ("scaled", "sincos")
+REWARD_MODES = ("paper", "aligned")
 
 
 @dataclass(frozen=True)
 class RewardConfig:
     """Low-level reward of paper section 4.3: R = e1 R_app + e2 R_safe + e3 R_mot + e4 R_p + e5 R_s."""
 
+    mode: str = "paper"
+    """"paper": section 4.3 as printed (our readings below). "aligned": the same terms with three
+    changes so that return tracks success (docs/environment.md): an avoided threat pays R_p only if
+    it cut the straight line from the UAV to the target when it was engaged; a collision or exit
+    forfeits every avoidance bonus of the episode; R_safe is continuous (no jump at first sight)."""
     weights: tuple[float, float, float, float, float] = (0.1, 0.2, 0.2, 0.3, 0.2)
     """epsilon_1..epsilon_5 for (R_app, R_safe, R_mot, R_p, R_s); paper section 5.2."""
     avoid_bonus: float = 100.0
@@ -163,7 +170,17 @@ class WorldConfig:
     """Episode length T (Table 2); reaching it truncates the episode."""
     observation: str = "paper"
     """"paper": the 14 numbers of section 4.1. "rich": adds per-ray threat velocities and the
-    target distance (use with more rays, e.g. n_rays=16)."""
+    target distance (use with more rays, e.g. n_rays=16; the "rich" variant also turns on the
+    three sensing options below)."""
+    angles: str = "scaled"
+    """How the heading and the target bearing are encoded: "scaled" (angle / pi, the paper's; it
+    jumps from 1 to -1 at 180 degrees) or "sincos" (cosine and sine, two entries each, continuous)."""
+    border_rays: bool = False
+    """Rays also measure the arena border (a geofence the UAV knows): n_rays more entries, after the
+    threat rays, each the range along that ray to the border over L (1: farther than L)."""
+    ray_closing_speed: bool = False
+    """n_rays more entries: per ray, how fast the UAV and the threat that ray hits close along the
+    ray (relative velocity on the ray's direction, / V_max; positive when closing, 0 when none)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Wind, sensor noise, actuation delay, threat randomisation; all off by default."""
@@ -189,6 +206,10 @@ class WorldConfig:
             ("arrival_radius_m", self.arrival_radius_m > 0, "must be > 0"),
             ("max_steps", isinstance(self.max_steps, int) and self.max_steps >= 1, "must be an integer >= 1"),
             ("observation", self.observation in OBSERVATIONS, f"must be one of {', '.join(OBSERVATIONS)}"),
+            ("angles", self.angles in ANGLE_ENCODINGS, f"must be one of {', '.join(ANGLE_ENCODINGS)}"),
+            ("border_rays", isinstance(self.border_rays, bool), "must be true or false"),
+            ("ray_closing_speed", isinstance(self.ray_closing_speed, bool), "must be true or false"),
+            ("reward.mode", self.reward.mode in REWARD_MODES, f"must be one of {', '.join(REWARD_MODES)}"),
             ("reward.weights", len(self.reward.weights) == 5, "must have 5 numbers"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
         ]
@@ -218,32 +239,46 @@ class WorldConfig:
         return np.abs(self.ray_offsets_rad) <= math.pi / 2 + 1e-9
 
     def observation_layout(self) -> dict[str, slice]:
-        """Where each part of the observation lies (written by ``physics._observe_one``):
-        ``own`` x, y, v, heading, t; ``rays``; ``ray_velocities`` (rich only; forward, left per ray);
-        ``target`` xt, yt, bearing; ``target_distance`` (rich only)."""
+        """Where each part of the observation lies (written by ``physics._observe_one``), in order:
+        ``own`` x, y, v, heading, t (``heading``: one entry, or cos and sin with angles="sincos";
+        ``time``); ``rays``; ``border_rays`` (border_rays only); ``ray_velocities`` (rich only;
+        forward, left per ray); ``ray_closing_speed`` (ray_closing_speed only); ``target`` xt, yt,
+        bearing (``bearing``: one entry or cos and sin); ``target_distance`` (rich only)."""
         n = self.n_rays
+        na = 2 if self.angles == "sincos" else 1
         rich = self.observation == "rich"
-        j = 5 + n * (3 if rich else 1)
-        layout = {"own": slice(0, 5), "rays": slice(5, 5 + n)}
+        layout = {"own": slice(0, 4 + na), "heading": slice(3, 3 + na), "time": slice(3 + na, 4 + na)}
+        j = 4 + na
+        parts = [("rays", n, True), ("border_rays", n, self.border_rays), ("ray_velocities", 2 * n, rich),
+                 ("ray_closing_speed", n, self.ray_closing_speed)]
+        for name, size, on in parts:
+            if on:
+                layout[name] = slice(j, j + size)
+                j += size
+        layout["target"] = slice(j, j + 2 + na)
+        layout["bearing"] = slice(j + 2, j + 2 + na)
         if rich:
-            layout["ray_velocities"] = slice(5 + n, j)
-        layout["target"] = slice(j, j + 3)
-        if rich:
-            layout["target_distance"] = slice(j + 3, j + 4)
+            layout["target_distance"] = slice(j + 2 + na, j + 3 + na)
         return layout
+
+    def read_angle(self, obs: np.ndarray, part: str) -> np.ndarray:
+        """The angle (rad) an observation batch (N, D) holds in ``part`` ("heading" or "bearing"),
+        whichever its encoding."""
+        cols = self.observation_layout()[part]
+        if self.angles == "sincos":
+            return np.arctan2(obs[:, cols.start + 1], obs[:, cols.start])
+        return obs[:, cols.start] * math.pi
 
     def observation_size(self) -> int:
         return max(part.stop for part in self.observation_layout().values())
 
     @classmethod
     def variant(cls, name: str, **overrides: Any) -> WorldConfig:
-        """Named variants: "paper" (the default) and "rich" (16 rays, threat velocities)."""
-        if name == "paper":
-            base: dict[str, Any] = {}
-        elif name == "rich":
-            base = {"observation": "rich", "n_rays": 16}
-        else:
-            raise UserError(f"world config: unknown variant {name!r} (known: paper, rich)")
+        """Named variants (``VARIANTS``): "paper" (the default); "rich" (16 rays that also see the
+        border, threat velocities and closing speeds per ray, sin/cos angles, the target distance)."""
+        if name not in VARIANTS:
+            raise UserError(f"world config: unknown variant {name!r} (known: {', '.join(VARIANTS)})")
+        base: dict[str, Any] = dict(VARIANTS[name])
         base.update(overrides)
         return cls.from_dict(base)
 
@@ -253,12 +288,22 @@ class WorldConfig:
         to its field's type (``hppo_uav.settings``), naming any unknown or malformed field."""
         values = coerce_fields(cls, values, where, skip=("reward", "disturbances"))
         reward_values = values.pop("reward", {}) or {}
+        if isinstance(reward_values, str):  # the shorthand reward: aligned
+            reward_values = {"mode": reward_values}
         if isinstance(reward_values, RewardConfig):
             reward = reward_values
         else:
             reward = RewardConfig(**coerce_fields(RewardConfig, reward_values, f"{where}.reward"))
         disturbances = DisturbanceConfig.from_dict(values.pop("disturbances", None) or {}, f"{where}.disturbances")
         return cls(reward=reward, disturbances=disturbances, **values)
+
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "rich": {"observation": "rich", "n_rays": 16, "angles": "sincos", "border_rays": True, "ray_closing_speed": True},
+}
+"""The named variants of ``WorldConfig.variant``: the fields each sets. (The committed results'
+"rich" rows set observation=rich and n_rays=16 only, the variant before the sensing options.)"""
 
 
 def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
@@ -273,6 +318,8 @@ def world_overrides(values: Any, where: str = "world") -> dict[str, Any]:
     out = coerce_fields(WorldConfig, values, where, skip=("reward", "disturbances"))
     if "disturbances" in out:
         out["disturbances"] = coerce_fields(DisturbanceConfig, out["disturbances"] or {}, f"{where}.disturbances")
+    if isinstance(out.get("reward"), str):  # the shorthand reward: aligned
+        out["reward"] = {"mode": out["reward"]}
     if "reward" in out:
         out["reward"] = coerce_fields(RewardConfig, out["reward"] or {}, f"{where}.reward")
         if "weights" in out["reward"]:

@@ -18,6 +18,7 @@ With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (the benchmark's
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numba as nb
@@ -35,7 +36,9 @@ TERM_NAMES = ("app", "safe", "mot", "p", "s")
 # Layout of the parameter vector handed to the kernels.
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
  P_W1, P_W2, P_W3, P_W4, P_W5, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
- P_ENGAGE, P_RICH, P_ARENA_X, P_ARENA_Y, P_SIZE) = range(26)
+ P_ENGAGE, P_ARENA_X, P_ARENA_Y, P_SINCOS, P_O_TIME, P_O_RAYS, P_O_BORDER, P_O_VEL, P_O_CLOSE, P_O_TARGET,
+ P_O_DIST, P_ALIGNED, P_SIZE) = range(34)
+# P_O_*: where each part of the observation starts (WorldConfig.observation_layout; -1: absent).
 
 _NO_HIT = 2.0  # "no contact within this step" for the contact parameter s in [0, 1]
 _jit = nb.njit(cache=True, fastmath=False, nogil=True)
@@ -62,10 +65,31 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
     p[P_NOARR] = cfg.reward.no_arrival_penalty
     p[P_TIMEPEN] = cfg.reward.time_penalty_per_s
     p[P_ENGAGE] = cfg.reward.avoid_engage_range_m
-    p[P_RICH] = 1.0 if cfg.observation == "rich" else 0.0
     p[P_ARENA_X] = arena_length_m
     p[P_ARENA_Y] = arena_width_m
+    p[P_SINCOS] = 1.0 if cfg.angles == "sincos" else 0.0
+    layout = cfg.observation_layout()
+    for index, part in ((P_O_TIME, "time"), (P_O_RAYS, "rays"), (P_O_BORDER, "border_rays"),
+                        (P_O_VEL, "ray_velocities"), (P_O_CLOSE, "ray_closing_speed"), (P_O_TARGET, "target"),
+                        (P_O_DIST, "target_distance")):
+        p[index] = layout[part].start if part in layout else -1.0
+    p[P_ALIGNED] = 1.0 if cfg.reward.mode == "aligned" else 0.0
     return p
+
+
+def pack_motion_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -> np.ndarray:
+    """Parameters for stepping without sensing (the planner, the shield): the paper's observation
+    with one ray and a detection range of zero, so the step skips the ray casts (they never affect
+    motion, collision or arrival); its observation row needs ``MOTION_OBS_SIZE`` entries."""
+    plain = dataclasses.replace(cfg, observation="paper", angles="scaled", border_rays=False,
+                                ray_closing_speed=False, n_rays=1)
+    p = pack_params(plain, arena_length_m, arena_width_m)
+    p[P_RANGE] = 1e-9
+    return p
+
+
+MOTION_OBS_SIZE = 9
+"""Observation entries of ``pack_motion_params``'s world (the paper's with one ray)."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -154,8 +178,49 @@ def ray_circle_distance(px: float, py: float, ux: float, uy: float,
     return min(t, max_range)
 
 
+@_jit
+def ray_border_distance(px: float, py: float, ux: float, uy: float, length: float, width: float,
+                        max_range: float) -> float:
+    """Distance along the unit ray p + t u (t >= 0) to the border of the arena [0, length] x
+    [0, width], capped at max_range; 0 when p lies outside the arena."""
+    if px < 0.0 or px > length or py < 0.0 or py > width:
+        return 0.0
+    t = max_range
+    if ux > 0.0:
+        t = min(t, (length - px) / ux)
+    elif ux < 0.0:
+        t = min(t, -px / ux)
+    if uy > 0.0:
+        t = min(t, (width - py) / uy)
+    elif uy < 0.0:
+        t = min(t, -py / uy)
+    return t
+
+
 # ---------------------------------------------------------------------------------------------
 # Sensing and observation.
+
+
+@_jit
+def _border_rays(i, P, ray_cos, ray_sin, x, y, cb, sb, obs):
+    """Env i's border rays (WorldConfig.border_rays): each ray's range to the arena border over L,
+    from position (x, y) and heading (cos, sin) = (cb, sb)."""
+    o = int(P[P_O_BORDER])
+    big_l = P[P_RANGE]
+    for r in range(ray_cos.shape[0]):
+        ux = cb * ray_cos[r] - sb * ray_sin[r]
+        uy = sb * ray_cos[r] + cb * ray_sin[r]
+        obs[i, o + r] = ray_border_distance(x, y, ux, uy, P[P_ARENA_X], P[P_ARENA_Y], big_l) / big_l
+
+
+@_jit
+def _write_angle(i, P, obs, j, a):
+    """Angle a at obs[i, j]: a / pi, or cos a and sin a at j, j + 1 (WorldConfig.angles)."""
+    if P[P_SINCOS] > 0.5:
+        obs[i, j] = math.cos(a)
+        obs[i, j + 1] = math.sin(a)
+    else:
+        obs[i, j] = a / math.pi
 
 
 @_jit
@@ -164,14 +229,18 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
     """Write env i's observation row and return R_safe (section 4.1 and 4.3).
 
     paper: [x/X, y/Y, v/Vmax, beta/pi, t/T | l_1/L .. l_n/L | xt/X, yt/Y, phi/pi]
-    rich:  paper's, with n ray-hit threat velocities (body frame, /Vmax) after the rays, and
-           the target distance / arena diagonal at the end.
+    The options (WorldConfig; the parts start at P[P_O_*], docs/environment.md): sin/cos angles;
+    border rays after the threat rays; rich: n ray-hit threat velocities (body frame, /Vmax), and
+    the target distance / arena diagonal at the end; per-ray closing speeds.
     ray_cos, ray_sin: cosine and sine of each ray's offset from the heading.
     """
     n_rays = ray_cos.shape[0]
     big_l = P[P_RANGE]
     ax = P[P_ARENA_X]
     ay = P[P_ARENA_Y]
+    o_rays = int(P[P_O_RAYS])
+    o_vel = int(P[P_O_VEL])
+    o_close = int(P[P_O_CLOSE])
     x = pos[i, 0]
     y = pos[i, 1]
     b = heading[i]
@@ -180,17 +249,19 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
     obs[i, 0] = x / ax
     obs[i, 1] = y / ay
     obs[i, 2] = speed[i] / P[P_VMAX]
-    obs[i, 3] = b / math.pi
-    obs[i, 4] = steps[i] / P[P_MAXSTEPS]
-    rich = P[P_RICH] > 0.5
+    _write_angle(i, P, obs, 3, b)
+    obs[i, int(P[P_O_TIME])] = steps[i] / P[P_MAXSTEPS]
+    rich = o_vel >= 0
+    closing = o_close >= 0
     cb = math.cos(b)
     sb = math.sin(b)
-    vel0 = 5 + n_rays
     for r in range(n_rays):
-        obs[i, 5 + r] = big_l
+        obs[i, o_rays + r] = big_l
         if rich:
-            obs[i, vel0 + 2 * r] = 0.0
-            obs[i, vel0 + 2 * r + 1] = 0.0
+            obs[i, o_vel + 2 * r] = 0.0
+            obs[i, o_vel + 2 * r + 1] = 0.0
+        if closing:
+            obs[i, o_close + r] = 0.0
     # Ray ranges: the rays' slots hold raw distances in metres until normalised below. A threat
     # whose edge lies beyond the range cannot be seen by any ray and is skipped.
     for k in range(threat_radius.shape[1]):
@@ -205,40 +276,44 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
             ux = cb * ray_cos[r] - sb * ray_sin[r]
             uy = sb * ray_cos[r] + cb * ray_sin[r]
             d = ray_circle_distance(x, y, ux, uy, cx, cy, rad, big_l)
-            if d < obs[i, 5 + r]:
-                obs[i, 5 + r] = d
+            if d < obs[i, o_rays + r]:
+                obs[i, o_rays + r] = d
+                wx = threat_vel[i, k, 0]
+                wy = threat_vel[i, k, 1]
                 if rich:
-                    wx = threat_vel[i, k, 0]
-                    wy = threat_vel[i, k, 1]
-                    obs[i, vel0 + 2 * r] = (wx * cb + wy * sb) / P[P_VMAX]
-                    obs[i, vel0 + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
+                    obs[i, o_vel + 2 * r] = (wx * cb + wy * sb) / P[P_VMAX]
+                    obs[i, o_vel + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
+                if closing:  # (UAV velocity - threat velocity) along the ray
+                    obs[i, o_close + r] = ((speed[i] * cb - wx) * ux + (speed[i] * sb - wy) * uy) / P[P_VMAX]
     front_sum = 0.0
     n_front = 0
     rear_min = big_l
     n_rear = 0
     for r in range(n_rays):
-        d = obs[i, 5 + r]
-        obs[i, 5 + r] = d / big_l
+        d = obs[i, o_rays + r]
+        obs[i, o_rays + r] = d / big_l
         if front_mask[r]:
             front_sum += d
             n_front += 1
         else:
             rear_min = min(rear_min, d)
             n_rear += 1
-    j = 5 + n_rays * (3 if rich else 1)
+    if P[P_O_BORDER] >= 0.0:
+        _border_rays(i, P, ray_cos, ray_sin, x, y, cb, sb, obs)
+    j = int(P[P_O_TARGET])
     obs[i, j] = tx / ax
     obs[i, j + 1] = ty / ay
-    phi = wrap_angle(math.atan2(ty - y, tx - x) - b)
-    obs[i, j + 2] = phi / math.pi
-    if rich:
-        obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+    _write_angle(i, P, obs, j + 2, wrap_angle(math.atan2(ty - y, tx - x) - b))
+    if P[P_O_DIST] >= 0.0:
+        obs[i, int(P[P_O_DIST])] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
     # R_safe: (sum of front ranges + min of rear ranges) / ((n_front + 1) L), in [0, 1]; positive
-    # when nothing is detected, shifted to [-1, 0) as soon as any ray sees a threat.
+    # when nothing is detected, shifted to [-1, 0) as soon as any ray sees a threat. The aligned
+    # reward shifts it always (continuous: 0 when nothing is detected).
     if n_rear > 0:
         frac = (front_sum + rear_min) / ((n_front + 1) * big_l)
     else:
         frac = front_sum / (n_front * big_l)
-    return frac if frac >= 1.0 else frac - 1.0
+    return frac if (frac >= 1.0 and P[P_ALIGNED] < 0.5) else frac - 1.0
 
 
 @_jit
@@ -258,6 +333,17 @@ def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, t
 
 # ---------------------------------------------------------------------------------------------
 # The step.
+
+
+@_jit
+def _bonuses_paid(i, threat_radius, engaged, avoided) -> int:
+    """How many avoidance bonuses env i's episode has paid: threats engaged and then avoided (those
+    within the engage range at the start are marked avoided without ever being engaged)."""
+    paid = 0
+    for k in range(threat_radius.shape[1]):
+        if threat_radius[i, k] > 0.0 and engaged[i, k] and avoided[i, k]:
+            paid += 1
+    return paid
 
 
 @_jit
@@ -367,17 +453,22 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
     r_app = d0 - d1
     r_mot = v1 * math.cos(wrap_angle(math.atan2(ty - y1, tx - x1) - b1))
     r_p = 0.0
-    if ev == EV_COLLISION:
-        r_p = P[P_COLL]
-    elif ev == EV_OUT_OF_BOUNDS:
-        r_p = P[P_OOB]
+    aligned = P[P_ALIGNED] > 0.5
+    if ev == EV_COLLISION or ev == EV_OUT_OF_BOUNDS:
+        r_p = P[P_COLL] if ev == EV_COLLISION else P[P_OOB]
+        if aligned:
+            r_p -= P[P_AVOID] * _bonuses_paid(i, threat_radius, engaged, avoided)
     else:
         engage = P[P_ENGAGE]
         for k in range(n_threats):
             if threat_radius[i, k] <= 0.0 or avoided[i, k]:
                 continue
             edge = math.hypot(x1 - threat_pos[i, k, 0], y1 - threat_pos[i, k, 1]) - threat_radius[i, k]
-            if edge < engage:
+            # The aligned reward engages only a threat that stands in the way: within R + d_safe
+            # of the straight line from the UAV to the target.
+            if edge < engage and (not aligned or engaged[i, k] or segment_min_distance(
+                    x1 - threat_pos[i, k, 0], y1 - threat_pos[i, k, 1], tx - x1, ty - y1)
+                    < threat_radius[i, k] + P[P_MARGIN]):
                 engaged[i, k] = True
             # An engaged threat is avoided when left behind beyond the engage range, or on arrival.
             if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
@@ -521,17 +612,19 @@ def _normal_pair(rng, i):
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
-def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
+def _disturb_observation(i, P, D, rng, ray_cos, ray_sin, pos, heading, target, obs):
     """Sensor disturbances on env i's fresh observation row: range noise, quantisation and
     dropout of the rays, noise on the observed position and heading. A ray that sees nothing
     reads full range whatever it draws, so it draws nothing."""
+    n_rays = ray_cos.shape[0]
     big_l = P[P_RANGE]
-    rich = P[P_RICH] > 0.5
-    vel0 = 5 + n_rays
+    o_rays = int(P[P_O_RAYS])
+    o_vel = int(P[P_O_VEL])
+    o_close = int(P[P_O_CLOSE])
     noise, drop, quantum = D[D_RAY_NOISE], D[D_RAY_DROP], D[D_RAY_QUANT]
     if noise > 0.0 or drop > 0.0 or quantum > 0.0:
         for r in range(n_rays):
-            f = obs[i, 5 + r]
+            f = obs[i, o_rays + r]
             if f >= 1.0:
                 continue  # nothing seen (its velocity slots, if any, are already zero)
             lost = drop > 0.0 and _uniform(rng, i) < drop
@@ -545,10 +638,12 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
                 lost = f >= 1.0
             if lost:
                 f = 1.0
-                if rich:
-                    obs[i, vel0 + 2 * r] = 0.0
-                    obs[i, vel0 + 2 * r + 1] = 0.0
-            obs[i, 5 + r] = f
+                if o_vel >= 0:
+                    obs[i, o_vel + 2 * r] = 0.0
+                    obs[i, o_vel + 2 * r + 1] = 0.0
+                if o_close >= 0:
+                    obs[i, o_close + r] = 0.0
+            obs[i, o_rays + r] = f
     if D[D_POS_NOISE] > 0.0 or D[D_HEAD_NOISE] > 0.0:
         ax = P[P_ARENA_X]
         ay = P[P_ARENA_Y]
@@ -560,11 +655,13 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
         ty = target[i, 1]
         obs[i, 0] = x / ax
         obs[i, 1] = y / ay
-        obs[i, 3] = b / math.pi
-        j = 5 + n_rays * (3 if rich else 1)
-        obs[i, j + 2] = wrap_angle(math.atan2(ty - y, tx - x) - b) / math.pi
-        if rich:
-            obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+        _write_angle(i, P, obs, 3, b)
+        j = int(P[P_O_TARGET])
+        _write_angle(i, P, obs, j + 2, wrap_angle(math.atan2(ty - y, tx - x) - b))
+        if P[P_O_DIST] >= 0.0:
+            obs[i, int(P[P_O_DIST])] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+        if P[P_O_BORDER] >= 0.0:  # the geofence as seen from where the UAV believes it is
+            _border_rays(i, P, ray_cos, ray_sin, x, y, math.cos(b), math.sin(b), obs)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
@@ -605,7 +702,7 @@ def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, head
             threat_vel[i, k, 1] = scale * (s * ux + c * uy)
     _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
                threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
-    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+    _disturb_observation(i, P, D, rng, ray_cos, ray_sin, pos, heading, target, obs)
 
 
 # Inlined into the batch kernels: as a call, its thirty-odd array arguments (each several words)
@@ -636,7 +733,7 @@ def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, spe
     _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, ray_cos, ray_sin, front_mask,
                 pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided,
                 obs, reward, terms, cost, terminated, truncated, event, clearance)
-    _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
+    _disturb_observation(i, P, D, rng, ray_cos, ray_sin, pos, heading, target, obs)
 
 
 @nb.njit(cache=True, parallel=True)
