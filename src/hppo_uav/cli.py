@@ -108,6 +108,13 @@ def _build_parser() -> argparse.ArgumentParser:
     e.add_argument("--replay", default=None, metavar="DIR",
                    help="also write a replay page (HTML) of the first test flight ending in each failure "
                         "(collision, out of bounds, timeout) to DIR")
+    e.add_argument("--shield", action="store_true",
+                   help="fly behind the safety shield: an action whose constant-action look-ahead enters a "
+                        "threat within range or leaves the arena is replaced by the nearest safe one")
+    e.add_argument("--shield-steps", type=int, default=None, metavar="N",
+                   help="the shield's look-ahead in steps (default 5)")
+    e.add_argument("--shield-margin", type=float, default=None, metavar="M",
+                   help="the shield grows each threat by M metres (default 0)")
 
     r = sub.add_parser("render", help="draw one flight like the paper's Fig. 13 (and Fig. 14 with --gif)")
     r.add_argument("--scenario", required=True, help="preset name or scenario YAML")
@@ -527,6 +534,9 @@ def _print_result(title: str, result, extra: dict | None = None) -> None:
         lo, hi = o["success_ci95"]
         table.add_row("success rate over the planner-solved scenarios",
                       f"{100 * o['success_rate']:.1f} % (95% CI {100 * lo:.1f}-{100 * hi:.1f}), n = {o['episodes']}")
+    if "shield" in extra:
+        sh = extra["shield"]
+        table.add_row("shield interventions / decisions", f"{sh['interventions']} / {sh['decisions']}")
     if "optimality_gap" in extra:
         g = extra["optimality_gap"]
         lo, hi = g["excess_length_pct_ci95"]
@@ -610,7 +620,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     reference = _load_reference(args.reference, args.seed, episodes) if args.reference else None
     _refuse_busy_run_folders(("--png", args.png), ("--gif", args.gif))
     fixed = _disturb_values(args.disturb)
+    shield = _shield_settings(args)
     if args.sweep is not None:
+        if shield is not None:
+            raise UserError("--shield works with a plain evaluation, not with --sweep")
         return _sweep(args, episodes, fixed)
     if args.algo is not None:
         from hppo_uav.controllers import baseline_controller
@@ -628,6 +641,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if fixed:
             env = _with_disturbances(env, fixed)
         algo, title = ctl.algo, ctl.describe()
+    if shield is not None:
+        from hppo_uav.controllers.shield import Shield
+
+        ctl = Shield(ctl, env, shield)
+        title += ", behind the safety shield"
     if reference is not None and reference["scenario"] != env.scenario.name:
         raise UserError(f"--reference {args.reference}: made on scenario {reference['scenario']!r}, this "
                         f"evaluation runs on {env.scenario.name!r}: the episodes would not match")
@@ -635,6 +653,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     extra: dict = {}
     if args.algo == "planner":
         extra["planner"] = ctl.summary()
+    if shield is not None:
+        extra["shield"] = {"horizon_steps": shield.horizon_steps, "margin_m": shield.margin_m,
+                           "interventions": ctl.interventions, "decisions": ctl.decisions}
     if reference is not None:
         from hppo_uav.evaluation import near_optimal_plans, optimality_gap, success_over_planner_solved
 
@@ -673,6 +694,24 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if written:
         print("wrote " + ", ".join(written))
     return 0
+
+
+def _shield_settings(args: argparse.Namespace):
+    """The shield's settings from --shield (and --shield-steps, --shield-margin), or None."""
+    if not args.shield:
+        if args.shield_steps is not None or args.shield_margin is not None:
+            raise UserError("--shield-steps and --shield-margin need --shield")
+        return None
+    from hppo_uav.controllers.shield import ShieldConfig
+
+    kw = {}
+    if args.shield_steps is not None:
+        kw["horizon_steps"] = _positive(args.shield_steps, "--shield-steps")
+    if args.shield_margin is not None:
+        if not args.shield_margin >= 0:
+            raise UserError(f"--shield-margin must be >= 0, got {args.shield_margin}")
+        kw["margin_m"] = args.shield_margin
+    return ShieldConfig(**kw)
 
 
 def _policy_source(policy: str) -> str:
