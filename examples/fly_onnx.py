@@ -10,7 +10,8 @@
      "step": ..,                                # control periods since the flight began
      "target_x_m": .., "target_y_m": ..,
      "ray_ranges_m": [..],                      # in the contract's ray order; > max range: nothing seen
-     "ray_threat_velocity_mps": [[fwd, left], ..]}   # only for a "rich" observation
+     "ray_threat_velocity_mps": [[fwd, left], ..],   # only for a "rich" observation
+     "ray_closing_speed_mps": [..]}             # only with ray_closing_speed
 
 and the output is one {"action": [u_accel, u_turn], "accel_mps2": .., "turn_rate_rad_s": ..} per
 state. For an autopilot, ``OnnxController(EXPORT_DIR).decide(state)`` is the one call per period.
@@ -26,6 +27,19 @@ from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
+
+
+def border_range(x: float, y: float, ux: float, uy: float, length: float, width: float, cap: float) -> float:
+    """Range along the unit ray (x, y) + t (ux, uy) to the edge of [0, length] x [0, width], at most
+    cap; 0 outside it."""
+    if not (0.0 <= x <= length and 0.0 <= y <= width):
+        return 0.0
+    t = cap
+    if ux != 0.0:
+        t = min(t, ((length if ux > 0 else 0.0) - x) / ux)
+    if uy != 0.0:
+        t = min(t, ((width if uy > 0 else 0.0) - y) / uy)
+    return t
 
 
 def wrap(angle: float) -> float:
@@ -47,10 +61,12 @@ class OnnxController:
                                                     providers=["CPUExecutionProvider"])
                          for name, g in c["graphs"].items()}
         self.length_m, self.width_m = c["arena_m"]
-        names = [e["name"] for e in c["observation"]["entries"]]
-        self.rich = "target_distance" in names
+        self.entries = [e["name"] for e in c["observation"]["entries"]]
+        self.at = {name: j for j, name in enumerate(self.entries)}
         self.n_rays = c["rays"]["count"]
         self.range_m = c["rays"]["max_range_m"]
+        self.offsets = np.radians(np.asarray(c["rays"]["offsets_deg"], np.float64))
+        self.sincos = "heading_cos" in self.at
         self.obs = np.zeros((1, c["observation"]["size"]), np.float32)
         self.max_speed = c["observation"]["max_speed_mps"]
         self.max_steps = c["observation"]["max_steps"]
@@ -64,29 +80,44 @@ class OnnxController:
         self.k = self.sub["interval_steps"] if self.sub else 0
 
     def observation(self, s: dict) -> np.ndarray:
-        """The contract's observation vector of a measured state: a (1, D) float32 buffer, reused."""
+        """The contract's observation vector of a measured state: a (1, D) float32 buffer, reused.
+        Each entry is computed by its name in the contract (docs/export.md lists them)."""
         x, y, b = s["x_m"], s["y_m"], s["heading_rad"]
         tx, ty = s["target_x_m"], s["target_y_m"]
-        o, n = self.obs[0], self.n_rays
-        o[:5] = (x / self.length_m, y / self.width_m, s["speed_mps"] / self.max_speed, b / math.pi,
-                 s["step"] / self.max_steps)
-        o[5:5 + n] = np.minimum(np.asarray(s["ray_ranges_m"], np.float64), self.range_m) / self.range_m
-        j = 5 + n
-        if self.rich:
-            o[j:j + 2 * n] = np.asarray(s["ray_threat_velocity_mps"], np.float64).reshape(-1) / self.max_speed
-            j += 2 * n
-        o[j:j + 3] = (tx / self.length_m, ty / self.width_m, wrap(math.atan2(ty - y, tx - x) - b) / math.pi)
-        if self.rich:
-            o[j + 3] = math.hypot(tx - x, ty - y) / math.hypot(self.length_m, self.width_m)
+        n, rng = self.n_rays, self.range_m
+        phi = wrap(math.atan2(ty - y, tx - x) - b)
+        v = {"x": x / self.length_m, "y": y / self.width_m, "speed": s["speed_mps"] / self.max_speed,
+             "heading": b / math.pi, "heading_cos": math.cos(b), "heading_sin": math.sin(b),
+             "time": s["step"] / self.max_steps, "target_x": tx / self.length_m, "target_y": ty / self.width_m,
+             "target_bearing": phi / math.pi, "target_bearing_cos": math.cos(phi),
+             "target_bearing_sin": math.sin(phi),
+             "target_distance": math.hypot(tx - x, ty - y) / math.hypot(self.length_m, self.width_m)}
+        rays = np.minimum(np.asarray(s["ray_ranges_m"], np.float64), rng) / rng
+        v.update({f"ray_{r}": rays[r] for r in range(n)})
+        if "ray_0_border" in self.at:  # the geofence: the range along each ray to the arena's edge
+            for r in range(n):
+                ux, uy = math.cos(b + self.offsets[r]), math.sin(b + self.offsets[r])
+                v[f"ray_{r}_border"] = border_range(x, y, ux, uy, self.length_m, self.width_m, rng) / rng
+        if "ray_0_threat_velocity_forward" in self.at:
+            vel = np.asarray(s["ray_threat_velocity_mps"], np.float64).reshape(-1, 2) / self.max_speed
+            for r in range(n):
+                v[f"ray_{r}_threat_velocity_forward"], v[f"ray_{r}_threat_velocity_left"] = vel[r]
+        if "ray_0_closing_speed" in self.at:
+            closing = np.asarray(s["ray_closing_speed_mps"], np.float64) / self.max_speed
+            v.update({f"ray_{r}_closing_speed": closing[r] for r in range(n)})
+        self.obs[0] = [v[name] for name in self.entries]
         return self.obs
 
     def _from_observation(self, obs: np.ndarray) -> tuple[float, float, float, float, float]:
         """(x, y, heading, target x, target y) as the graphs see them: read back from the float32
         observation, so the sub-goal follows exactly what the policy was trained on."""
-        j = 5 + self.n_rays * (3 if self.rich else 1)
-        o = obs[0]
-        return (float(o[0]) * self.length_m, float(o[1]) * self.width_m, float(o[3]) * math.pi,
-                float(o[j]) * self.length_m, float(o[j + 1]) * self.width_m)
+        o, at = obs[0], self.at
+        if self.sincos:
+            heading = math.atan2(float(o[at["heading_sin"]]), float(o[at["heading_cos"]]))
+        else:
+            heading = float(o[at["heading"]]) * math.pi
+        return (float(o[at["x"]]) * self.length_m, float(o[at["y"]]) * self.width_m, heading,
+                float(o[at["target_x"]]) * self.length_m, float(o[at["target_y"]]) * self.width_m)
 
     def _run(self, name: str, obs: np.ndarray) -> np.ndarray:
         return self.sessions[name].run(None, {"observation": obs})[0][0]

@@ -73,7 +73,8 @@ def test_check_env_rich_observation():
     env = gym.make(ENV_ID, scenario="paper-10", variant="rich")
     cfg = env.unwrapped.config
     assert cfg.observation == "rich" and cfg.n_rays == 16
-    assert env.observation_space.shape == (5 + 3 * 16 + 4,)
+    # own 6 (sin/cos heading), threat rays, border rays, velocities, closing speeds, target 4, distance
+    assert env.observation_space.shape == (6 + 16 + 16 + 2 * 16 + 16 + 4 + 1,)
     assert _check_quietly(env.unwrapped) == []
     # observation="rich" alone changes the observation, not the number of rays
     assert gym.make(ENV_ID, scenario="paper-10", observation="rich").unwrapped.config.n_rays == 6

@@ -37,12 +37,13 @@ def policies(tmp_path_factory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("policies")
     out = {"paper-5": SHIPPED_POLICIES / "paper-5"}
     small = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2)
-    for algo in ("ppo", "hppo"):
+    # hppo-rich: every sensing option on (sin/cos angles, border rays, velocities, closing speeds)
+    for name, algo, world in (("ppo", "ppo", {}), ("hppo", "hppo", {}), ("hppo-rich", "hppo", {"variant": "rich"})):
         cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=4 * 32, seed=1, num_envs=4, num_steps=32,
                           low=small, high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
-                          checkpoint_every=1, torch_threads=1)
-        Trainer(cfg, root / algo).run()
-        out[algo] = root / algo
+                          checkpoint_every=1, torch_threads=1, world=world)
+        Trainer(cfg, root / name).run()
+        out[name] = root / name
     for algo in ("sac", "ddpg", "sb3-ppo"):  # tanh squash (SAC, DDPG) and clip (SB3's PPO)
         cfg = SB3Config.from_dict({"algo": algo, "total_steps": 200, "num_envs": 4, "learning_starts": 100,
                                    "n_steps": 32, "batch_size": 64, "buffer_size": 1000})
@@ -68,7 +69,7 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "sac", "ddpg", "sb3-ppo", "paper-5"])
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "sac", "ddpg", "sb3-ppo", "paper-5"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
     written = export_policy(policies[kind], tmp_path)
@@ -124,6 +125,8 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
             if "ray_velocities" in lay:
                 s["ray_threat_velocity_mps"] = (obs[lay["ray_velocities"]].astype(np.float64)
                                                 * vmax).reshape(-1, 2).tolist()
+            if "ray_closing_speed" in lay:
+                s["ray_closing_speed_mps"] = (obs[lay["ray_closing_speed"]].astype(np.float64) * vmax).tolist()
             action = policy(obs[None, :])[0]
             states.append(s)
             actions.append(action)
@@ -133,7 +136,7 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
     return states, np.array(actions)
 
 
-@pytest.mark.parametrize("kind", ["paper-5", "ppo"])
+@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich"])
 def test_fly_onnx_example_acts_as_the_projects_controller(kind, policies, tmp_path):
     export_policy(policies[kind], tmp_path / "export")
     states, expected = _measured_states(TrainedPolicy.load(policies[kind]), seeds=[3, 4])
@@ -167,3 +170,17 @@ def test_export_bad_input_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "hppo-uav[export]" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_contract_names_every_entry_of_a_rich_observation(policies, tmp_path):
+    export_policy(policies["hppo-rich"], tmp_path)
+    c = json.loads((tmp_path / "contract.json").read_text())
+    w = TrainedPolicy.load(policies["hppo-rich"]).world
+    names = [e["name"] for e in c["observation"]["entries"]]
+    lay = w.observation_layout()
+    assert len(names) == w.observation_size() == len(set(names))
+    assert names[lay["heading"]] == ["heading_cos", "heading_sin"]
+    assert names[lay["bearing"]] == ["target_bearing_cos", "target_bearing_sin"]
+    assert names[lay["border_rays"]] == [f"ray_{r}_border" for r in range(w.n_rays)]
+    assert names[lay["ray_closing_speed"]] == [f"ray_{r}_closing_speed" for r in range(w.n_rays)]
+    assert names[lay["target_distance"]] == ["target_distance"] and names[lay["time"]] == ["time"]

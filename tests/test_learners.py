@@ -287,14 +287,15 @@ def _torch_mean(model, obs):
     return mean.numpy()
 
 
-def test_one_uav_fast_path_matches_the_batch_path(tmp_path):
-    cfg = tiny("hppo", total_steps=8 * 48)
+@pytest.mark.parametrize("world", [{}, {"variant": "rich"}])  # rich: sin/cos heading among other options
+def test_one_uav_fast_path_matches_the_batch_path(tmp_path, world):
+    cfg = tiny("hppo", total_steps=8 * 48, world=world)
     trainer = Trainer(cfg, tmp_path / "f")
     trainer.run()
     fast, batch = TrainedPolicy.load(tmp_path / "f"), TrainedPolicy.load(tmp_path / "f")
     from hppo_uav.envs.single import ManeuverEnv
 
-    env = ManeuverEnv("paper-5")
+    env = ManeuverEnv("paper-5", config=fast.world)
     obs, _ = env.reset(seed=5)
     fast.reset()
     batch.reset()

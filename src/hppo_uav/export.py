@@ -136,6 +136,10 @@ def _observation_entries(policy: TrainedPolicy) -> list[dict[str, Any]]:
         {"name": "target_y", "formula": f"target_y_m / {width_m}", "unit": "m"},
         *angle("target_bearing", "wrap(atan2(target_y_m - y_m, target_x_m - x_m) - heading_rad)"),
     ]
+    if "target_distance" in layout:
+        diag = math.hypot(length_m, width_m)
+        rows.append({"name": "target_distance", "formula": f"hypot(target_x_m - x_m, target_y_m - y_m) / {diag}",
+                     "unit": "m"})
     for j, row in enumerate(rows):
         row["index"] = j
     assert len(rows) == w.observation_size()

@@ -1,0 +1,349 @@
+"""The sensing options, the aligned reward and the safety shield (docs/environment.md).
+
+Expected numbers are worked out by hand from the documented formulas, or by shapely (the border
+rays), never read back from the simulator. The paper's defaults are pinned elsewhere
+(tests/test_engine.py, tests/test_world_terms.py); here each option is checked on its own.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import LineString, Point, box
+
+from hppo_uav import ManeuverEnv, Threat, WorldConfig
+from hppo_uav.controllers.shield import Shield, ShieldConfig
+from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.errors import UserError
+from hppo_uav.world import physics
+from hppo_uav.world.scenario import Arena, FixedMap
+
+L = 200.0
+F32 = {"rel": 1e-5, "abs": 1e-6}
+
+
+def fmap(start, target, heading_deg=0.0, speed=10.0, static=(), moving=(), arena=None) -> FixedMap:
+    kw = {} if arena is None else {"arena": arena}
+    return FixedMap(start_xy_m=tuple(map(float, start)), target_xy_m=tuple(map(float, target)),
+                    heading_deg=float(heading_deg), speed_mps=float(speed),
+                    static_threats=tuple(Threat(*map(float, t)) for t in static),
+                    moving_threats=tuple(Threat(*map(float, t)) for t in moving), name="sensing-map", **kw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Layouts.
+
+
+@pytest.mark.parametrize("fields, size", [
+    ({}, 5 + 6 + 3),
+    ({"angles": "sincos"}, 6 + 6 + 4),
+    ({"border_rays": True}, 5 + 12 + 3),
+    ({"ray_closing_speed": True}, 5 + 12 + 3),
+    ({"observation": "rich"}, 5 + 18 + 4),
+    ({"observation": "rich", "angles": "sincos", "border_rays": True, "ray_closing_speed": True, "n_rays": 8},
+     6 + 8 * 5 + 4 + 1),
+])
+def test_layout_parts_tile_the_observation(fields, size):
+    cfg = WorldConfig.from_dict(fields)
+    lay = cfg.observation_layout()
+    assert cfg.observation_size() == size
+    covered = np.zeros(size, int)
+    for name in ("own", "rays", "border_rays", "ray_velocities", "ray_closing_speed", "target", "target_distance"):
+        if name in lay:
+            covered[lay[name]] += 1
+    assert covered.tolist() == [1] * size
+    assert lay["heading"].start == 3 and lay["bearing"].start == lay["target"].start + 2
+
+
+def test_the_paper_layout_is_unchanged():
+    lay = WorldConfig().observation_layout()
+    assert (lay["own"], lay["rays"], lay["target"]) == (slice(0, 5), slice(5, 11), slice(11, 14))
+
+
+def test_unknown_options_are_named():
+    with pytest.raises(UserError, match="angles must be one of scaled, sincos"):
+        WorldConfig.from_dict({"angles": "degrees"})
+    with pytest.raises(UserError, match=r"reward\.mode must be one of paper, aligned"):
+        WorldConfig.from_dict({"reward": {"mode": "nice"}})
+    assert WorldConfig.from_dict({"reward": "aligned"}).reward.mode == "aligned"
+
+
+# ---------------------------------------------------------------------------------------------
+# Sin/cos angles.
+
+
+def test_sincos_heading_and_bearing():
+    # Heading 150 deg; target at +(−400, −300) from the start: azimuth 216.87 deg, bearing 66.87 deg.
+    env = ManeuverEnv(fmap((500.0, 400.0), (100.0, 100.0), heading_deg=150.0), angles="sincos")
+    obs, _ = env.reset(seed=0)
+    b = math.radians(150.0)
+    phi = math.atan2(-300.0, -400.0) + 2 * math.pi - b
+    assert obs[3:5] == pytest.approx([math.cos(b), math.sin(b)], **F32)
+    assert obs[5] == 0.0  # time
+    assert obs[-2:] == pytest.approx([math.cos(phi), math.sin(phi)], **F32)
+    assert obs[-4:-2] == pytest.approx([0.1, 100.0 / 600.0], **F32)
+    np.testing.assert_allclose(env.config.read_angle(obs[None, :].astype(np.float64), "heading"), [b], atol=1e-6)
+
+
+def test_sincos_is_continuous_where_the_scaled_angle_jumps():
+    # Circle at 5 m/s turning 0.5 rad/s (radius 10 m) far from the target: heading and bearing pass
+    # through 180 degrees, where the scaled entries jump from about +1 to -1; each sin/cos pair
+    # moves by the chord of one step's turn, 2 sin(0.25) = 0.49.
+    m = fmap((500.0, 300.0), (900.0, 300.0), speed=5.0)
+    scaled, sincos = ManeuverEnv(m), ManeuverEnv(m, angles="sincos")
+    a, _ = scaled.reset(seed=0)
+    c, _ = sincos.reset(seed=0)
+    heading_scaled, bearing_scaled, heading_pair, bearing_pair = [], [], [], []
+    for _ in range(30):
+        a2, *_ = scaled.step(np.array([-1.0, 1.0]))
+        c2, *_ = sincos.step(np.array([-1.0, 1.0]))
+        heading_scaled.append(abs(a2[3] - a[3]))
+        bearing_scaled.append(abs(a2[-1] - a[-1]))
+        heading_pair.append(float(np.hypot(*(c2[3:5] - c[3:5]))))
+        bearing_pair.append(float(np.hypot(*(c2[-2:] - c[-2:]))))
+        a, c = a2, c2
+    assert max(heading_scaled) > 1.5 and max(bearing_scaled) > 1.5
+    assert max(heading_pair) < 0.6 and max(bearing_pair) < 0.6
+
+
+# ---------------------------------------------------------------------------------------------
+# Border rays.
+
+
+def _border_oracle(x, y, heading, offsets, length, width):
+    """Range along each ray to the arena's edge, by shapely: the ray segment of length L against
+    the boundary of the arena's box."""
+    edge = box(0.0, 0.0, length, width).exterior
+    out = []
+    for off in offsets:
+        a = heading + off
+        ray = LineString([(x, y), (x + L * math.cos(a), y + L * math.sin(a))])
+        hit = ray.intersection(edge)
+        out.append(L if hit.is_empty else min(L, Point(x, y).distance(hit)))
+    return np.array(out)
+
+
+def test_border_rays_by_hand_near_a_corner():
+    # At (50, 40) heading 0 in 1000 x 600: ray 180 deg meets x = 0 after 50 m; rays at -60 and
+    # -120 deg meet y = 0 after 40 / sin(60) = 46.19 m; ray 120 deg meets x = 0 after 50 / cos(60)
+    # = 100 m; rays at 0 and 60 deg see nothing within 200 m.
+    env = ManeuverEnv(fmap((50.0, 40.0), (900.0, 300.0)), border_rays=True)
+    obs, _ = env.reset(seed=0)
+    lay = env.config.observation_layout()
+    s60 = 40.0 / math.sin(math.radians(60))
+    assert obs[lay["border_rays"]] == pytest.approx([1.0, 1.0, 0.5, 0.25, s60 / L, s60 / L], **F32)
+    assert obs[lay["rays"]].tolist() == [1.0] * 6  # the threat rays stay blind to the border
+
+
+def test_border_rays_against_shapely():
+    rng = np.random.default_rng(3)
+    cfg = WorldConfig(border_rays=True, n_rays=16)
+    length, width = 1000.0, 600.0
+    compared = 0
+    for _ in range(300):
+        x, y = rng.uniform(-20, length + 20), rng.uniform(-20, width + 20)
+        h = rng.uniform(-math.pi, math.pi)
+        got = np.array([physics.ray_border_distance(x, y, math.cos(h + o), math.sin(h + o), length, width, L)
+                        for o in cfg.ray_offsets_rad])
+        if not (0 <= x <= length and 0 <= y <= width):
+            assert got.tolist() == [0.0] * 16
+            continue
+        np.testing.assert_allclose(got, _border_oracle(x, y, h, cfg.ray_offsets_rad, length, width), atol=1e-7)
+        compared += 16
+    assert compared > 3000
+
+
+# ---------------------------------------------------------------------------------------------
+# Closing speed.
+
+
+def test_closing_speed_of_a_threat_coming_head_on_and_one_crossing():
+    # UAV at (100, 300), heading +x at 12 m/s. Threat A ahead at (200, 300) R 20 moving -x at 3 m/s:
+    # ray 0 meets it at 80 m and closes at 12 + 3 = 15 m/s. Threat B left at (100, 400) R 30 moving
+    # +x at 4 m/s: the six rays at 60 and 120 deg pass 100 sin(30 deg) = 50 m > 30 m from its centre.
+    m = fmap((100.0, 300.0), (900.0, 300.0), speed=12.0, moving=[(200.0, 300.0, 20.0, -3.0, 0.0),
+                                                                 (100.0, 400.0, 30.0, 4.0, 0.0)])
+    env = ManeuverEnv(m, ray_closing_speed=True)
+    obs, _ = env.reset(seed=0)
+    lay = env.config.observation_layout()
+    rays = obs[lay["rays"]]
+    assert rays[0] == pytest.approx(80.0 / L, **F32) and np.all(rays[1:] == 1.0)
+    assert obs[lay["ray_closing_speed"]] == pytest.approx([15.0 / 15.0, 0, 0, 0, 0, 0], **F32)
+    # With 4 rays (0, 90, 180, -90): ray 90 deg meets B at 70 m and closes at (12 - 4, 0) . (0, 1) = 0.
+    env4 = ManeuverEnv(m, ray_closing_speed=True, n_rays=4)
+    obs4, _ = env4.reset(seed=0)
+    lay4 = env4.config.observation_layout()
+    assert obs4[lay4["rays"]] == pytest.approx([80 / L, 70 / L, 1.0, 1.0], **F32)
+    assert obs4[lay4["ray_closing_speed"]] == pytest.approx([1.0, 0.0, 0.0, 0.0], **F32)
+
+
+def test_closing_speed_of_a_threat_moving_away_is_negative():
+    # Threat ahead moving +x at 20 m/s, UAV at 10 m/s: closing 10 - 20 = -10 m/s.
+    m = fmap((100.0, 300.0), (900.0, 300.0), speed=10.0, moving=[(250.0, 300.0, 20.0, 20.0, 0.0)])
+    env = ManeuverEnv(m, ray_closing_speed=True)
+    obs, _ = env.reset(seed=0)
+    assert obs[env.config.observation_layout()["ray_closing_speed"]][0] == pytest.approx(-10.0 / 15.0, **F32)
+
+
+# ---------------------------------------------------------------------------------------------
+# Observation bounds and disturbances with every option on.
+
+
+ALL_ON = {"observation": "rich", "angles": "sincos", "border_rays": True, "ray_closing_speed": True, "n_rays": 12}
+
+
+def test_every_option_stays_in_its_box_on_random_flights():
+    env = ManeuverVectorEnv(16, "paper-15", seed=4, **ALL_ON)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(150):
+        assert all(env.single_observation_space.contains(row) for row in obs)
+        obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
+
+
+def test_disturbed_sincos_stays_on_the_unit_circle_and_dropout_clears_the_ray_extras():
+    env = ManeuverVectorEnv(8, "paper-15", seed=1, **ALL_ON,
+                            disturbances={"heading_noise_deg": 20.0, "position_noise_m": 5.0, "ray_dropout_prob": 1.0})
+    lay = env.config.observation_layout()
+    obs, _ = env.reset()
+    for _ in range(30):
+        for part in ("heading", "bearing"):
+            c = obs[:, lay[part]]
+            np.testing.assert_allclose(np.hypot(c[:, 0], c[:, 1]), 1.0, atol=1e-6)
+        assert np.all(obs[:, lay["rays"]] == 1.0)
+        assert np.all(obs[:, lay["ray_velocities"]] == 0.0) and np.all(obs[:, lay["ray_closing_speed"]] == 0.0)
+        # the border rays are those of the position and heading the UAV believes in
+        x, y = obs[0, 0] * 1000.0, obs[0, 1] * 600.0
+        h = math.atan2(obs[0, 4], obs[0, 3])
+        if 0 <= x <= 1000 and 0 <= y <= 600:
+            want = _border_oracle(x, y, h, env.config.ray_offsets_rad, 1000.0, 600.0) / L
+            np.testing.assert_allclose(obs[0, lay["border_rays"]], want, atol=2e-4)
+        obs, *_ = env.step(np.zeros((8, 2)))
+
+
+# ---------------------------------------------------------------------------------------------
+# The aligned reward. Flights at 10 m/s along y = 300 from x = 50 (x = 50 + 10 t after step t).
+# The threat (495, 350) R 20 is engaged at x = 450 (edge 47.3 m) and left at x = 550 (step 50).
+
+
+def _rp(m, n, mode):
+    env = ManeuverEnv(m, reward={"mode": mode, "avoid_engage_range_m": 50.0})
+    env.reset(seed=0)
+    rp, safe, events = [], [], []
+    for _ in range(n):
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        rp.append(info["reward_terms"]["p"])
+        safe.append(info["reward_terms"]["safe"])
+        events.append(info["event"])
+        if term or trunc:
+            break
+    return rp, safe, events
+
+
+def test_aligned_pays_nothing_for_a_threat_off_the_route():
+    # Target straight ahead at (950, 300): the line to it passes 50 m from the centre, more than
+    # R + d_safe = 30 m, at every step of the band. The paper pays 100 on leaving the band.
+    m = fmap((50.0, 300.0), (950.0, 300.0), static=[(495.0, 350.0, 20.0)])
+    assert _rp(m, 70, "paper")[0] == [0.0] * 49 + [100.0] + [0.0] * 20
+    assert _rp(m, 70, "aligned")[0] == [0.0] * 70
+
+
+def test_aligned_pays_for_a_threat_across_the_route():
+    # Target (950, 580): at x = 450 the line from (450, 300) to the target passes
+    # |45 * 280 - 50 * 500| / hypot(500, 280) = 21.6 m < 30 m from the centre: engaged, paid at step 50.
+    m = fmap((50.0, 300.0), (950.0, 580.0), static=[(495.0, 350.0, 20.0)])
+    assert _rp(m, 70, "aligned")[0] == [0.0] * 49 + [100.0] + [0.0] * 20
+
+
+def test_aligned_forfeits_the_bonuses_in_a_collision():
+    # As above, then a threat (705, 300) R 10 is entered during step 65 (x 690 -> 700): the paper
+    # pays -50, the aligned reward -50 - 100 (the bonus of step 50 taken back).
+    m = fmap((50.0, 300.0), (950.0, 580.0), static=[(495.0, 350.0, 20.0), (705.0, 300.0, 10.0)])
+    for mode, last in (("paper", -50.0), ("aligned", -150.0)):
+        rp, _, events = _rp(m, 80, mode)
+        assert events[-1] == "collision" and len(rp) == 65
+        assert rp == [0.0] * 49 + [100.0] + [0.0] * 14 + [last]
+
+
+def test_aligned_r_safe_is_continuous():
+    # Nothing seen: paper +1, aligned 0. When a ray first sees the threat (495, 350) R 20 the
+    # paper's R_safe drops by 1 more than the aligned one.
+    m = fmap((50.0, 300.0), (950.0, 300.0), static=[(495.0, 350.0, 20.0)])
+    _, paper, _ = _rp(m, 60, "paper")
+    _, aligned, _ = _rp(m, 60, "aligned")
+    assert paper[0] == 1.0 and aligned[0] == 0.0
+    np.testing.assert_allclose(np.array(paper) - np.array(aligned), [1.0 if p >= 1.0 else 0.0 for p in paper],
+                               atol=1e-6)
+    # The one jump left is geometric: a ray first meeting a circle off-tangent reads less than L.
+    jump_paper, jump_aligned = max(abs(np.diff(paper))), max(abs(np.diff(aligned)))
+    assert jump_paper == pytest.approx(jump_aligned + 1.0) and jump_aligned < 0.25
+
+
+# ---------------------------------------------------------------------------------------------
+# The shield.
+
+
+class Straight:
+    def __call__(self, obs):
+        return np.zeros((len(obs), 2))
+
+
+def _fly(env, ctl, n=200):
+    obs = env.reset(seed=0)[0]
+    events = []
+    for _ in range(n):
+        obs, _, term, trunc, info = env.step(ctl(obs[None, :])[0])
+        events.append(info["event"])
+        if term or trunc:
+            break
+    return events
+
+
+def test_shield_keeps_a_straight_flyer_off_the_wall_and_out_of_a_threat():
+    wall = fmap((500.0, 300.0), (100.0, 100.0), heading_deg=0.0, speed=15.0)
+    env = ManeuverEnv(wall)
+    assert _fly(env, Straight())[-1] == "out_of_bounds"
+    shield = Shield(Straight(), env)
+    assert _fly(env, shield)[-1] != "out_of_bounds" and shield.interventions > 0
+    threat = fmap((100.0, 300.0), (900.0, 300.0), speed=10.0, static=[(400.0, 300.0, 60.0)])
+    env = ManeuverEnv(threat)
+    assert _fly(env, Straight())[-1] == "collision"
+    assert "collision" not in _fly(env, Shield(Straight(), env))
+
+
+def test_shield_leaves_safe_actions_alone():
+    env = ManeuverEnv(fmap((100.0, 300.0), (900.0, 300.0), static=[(500.0, 500.0, 40.0)]))
+    shield = Shield(Straight(), env)
+    events = _fly(env, shield)
+    assert events[-1] == "arrival" and shield.interventions == 0 and shield.decisions == len(events)
+
+
+def test_shield_settings_are_checked():
+    with pytest.raises(UserError, match="horizon_steps"):
+        ShieldConfig(horizon_steps=0)
+    with pytest.raises(UserError, match="margin_m"):
+        ShieldConfig(margin_m=float("nan"))
+
+
+def test_the_planner_plans_alike_whatever_the_observation():
+    from hppo_uav.controllers.planner import Planner
+
+    m = fmap((60.0, 300.0), (940.0, 320.0), static=[(500.0, 300.0, 120.0)], moving=[(300.0, 100.0, 30.0, 0.0, 5.0)])
+    plans = []
+    for cfg in (WorldConfig(), WorldConfig.variant("rich")):
+        env = ManeuverEnv(m, config=cfg)
+        env.reset(seed=0)
+        plans.append(Planner(cfg, (1000.0, 600.0)).plan_env(env))
+    assert plans[0].status == "solved"
+    np.testing.assert_array_equal(plans[0].actions, plans[1].actions)
+
+
+def test_arena_argument_is_used():
+    # A small arena: the border rays measure its own walls.
+    env = ManeuverEnv(fmap((50.0, 50.0), (250.0, 250.0), heading_deg=90.0, arena=Arena(length_m=300.0, width_m=300.0)),
+                      border_rays=True, n_rays=4)
+    obs, _ = env.reset(seed=0)
+    # rays at 90, 180, -90, 0 deg of the world: +y 250 m (capped), -x 50 m, -y 50 m, +x 250 m (capped)
+    assert obs[env.config.observation_layout()["border_rays"]] == pytest.approx([1.0, 0.25, 0.25, 1.0], **F32)
