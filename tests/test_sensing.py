@@ -347,3 +347,51 @@ def test_arena_argument_is_used():
     obs, _ = env.reset(seed=0)
     # rays at 90, 180, -90, 0 deg of the world: +y 250 m (capped), -x 50 m, -y 50 m, +x 250 m (capped)
     assert obs[env.config.observation_layout()["border_rays"]] == pytest.approx([1.0, 0.25, 0.25, 1.0], **F32)
+
+
+# ---------------------------------------------------------------------------------------------
+# evaluate --shield, --split, --reward.
+
+
+def _evaluate_json(capsys, *args):
+    import json
+
+    from hppo_uav.cli import main
+
+    assert main(["evaluate", "paper-5", "--episodes", "4", "--json", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_evaluate_scores_the_same_flights_with_either_reward(capsys):
+    paper = _evaluate_json(capsys, "--split", "validation")
+    aligned = _evaluate_json(capsys, "--split", "validation", "--reward", "aligned")
+    assert paper["split"] == "validation" and paper["validation_seeds"] == [0, 3]
+    assert paper["per_episode"]["event"] == aligned["per_episode"]["event"]
+    assert paper["per_episode"]["length_m"] == aligned["per_episode"]["length_m"]
+    assert (paper["reward_mode"], aligned["reward_mode"]) == ("paper", "aligned")
+    assert paper["mean_return"] != aligned["mean_return"]
+    test = _evaluate_json(capsys)
+    assert test["test_seeds"] == [0, 3] and test["per_episode"]["length_m"] != paper["per_episode"]["length_m"]
+
+
+def test_evaluate_behind_the_shield_reports_its_interventions(capsys):
+    out = _evaluate_json(capsys, "--shield", "--shield-steps", "3")
+    assert out["shield"]["horizon_steps"] == 3 and out["shield"]["decisions"] == sum(out["per_episode"]["time_s"])
+    assert 0 <= out["shield"]["interventions"] <= out["shield"]["decisions"]
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--shield-steps", "3"], "--shield-steps and --shield-margin need --shield"),
+    (["--shield", "--shield-steps", "0"], "--shield-steps must be >= 1"),
+    (["--shield", "--shield-margin", "-1"], "--shield-margin must be >= 0"),
+    (["--shield", "--sweep", "wind_mps=0,2"], "--shield works with a plain evaluation"),
+    (["--split", "validation", "--replay", "pages"], "use the test scenarios"),
+])
+def test_evaluate_bad_shield_or_split_is_one_line_exit_2(capsys, tmp_path, monkeypatch, args, fragment):
+    from hppo_uav.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "paper-5", "--episodes", "2", *args]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []

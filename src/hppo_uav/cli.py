@@ -18,6 +18,7 @@ Bad input prints one line, ``hppo-uav: error: ...``, and exits with code 2; noth
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from contextlib import contextmanager
@@ -27,6 +28,7 @@ from typing import NoReturn
 from hppo_uav.controllers import BASELINES as EVAL_ALGOS
 from hppo_uav.errors import UserError
 from hppo_uav.learners import ALGOS, SB3_ALGOS, SHIPPED_POLICIES
+from hppo_uav.world.config import REWARD_MODES
 
 CONTROLLERS = ("greedy", "straight")
 TRAIN_ALGOS = (*ALGOS, *SB3_ALGOS)
@@ -108,6 +110,11 @@ def _build_parser() -> argparse.ArgumentParser:
     e.add_argument("--replay", default=None, metavar="DIR",
                    help="also write a replay page (HTML) of the first test flight ending in each failure "
                         "(collision, out of bounds, timeout) to DIR")
+    e.add_argument("--split", choices=("test", "validation"), default="test",
+                   help="the held-out test scenarios (default) or the validation ones (for tuning: seeds from 2^33)")
+    e.add_argument("--reward", choices=REWARD_MODES, default=None,
+                   help="score the flights with this reward (paper or aligned; the flights do not change) "
+                        "instead of the policy's own: the mean return in the output")
     e.add_argument("--shield", action="store_true",
                    help="fly behind the safety shield: an action whose constant-action look-ahead enters a "
                         "threat within range or leaves the arena is replaced by the nearest safe one")
@@ -518,6 +525,7 @@ def _print_result(title: str, result, extra: dict | None = None) -> None:
     table.add_row("success rate", f"{100 * result.success_rate:.1f} % (95% CI {100 * lo:.1f}-{100 * hi:.1f})")
     table.add_row("mean range of successful flights", f"{result.mean_range_m:.0f} m")
     table.add_row("mean flight time of successful flights", f"{result.mean_flight_time_s:.0f} s")
+    table.add_row(f"mean return ({(extra or {}).get('reward_mode', 'paper')} reward)", f"{result.mean_return:.1f}")
     table.add_row("decision time per step (median)", f"{result.decision_us_per_step:.1f} µs")
     table.add_row("decision time per episode (mean)", f"{result.decision_ms_per_episode:.2f} ms")
     for name, count in result.events.items():
@@ -605,7 +613,7 @@ def _holding_run_folders(*outputs: tuple[str, str | None]):
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from hppo_uav.evaluation import TEST_SEED_BASE
+    from hppo_uav.evaluation import SEED_BASES
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.rollout import fly
 
@@ -617,6 +625,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise UserError(f"--replay {args.replay}: exists and is not a folder")
     if (args.policy is None) == (args.algo is None):
         raise UserError("give either a policy (run folder or file) or --algo planner|reactive, not both or neither")
+    if args.split != "test" and (args.reference or args.replay or args.sweep):
+        raise UserError("--reference, --replay and --sweep use the test scenarios; drop --split validation")
+    base = SEED_BASES[args.split]
     reference = _load_reference(args.reference, args.seed, episodes) if args.reference else None
     _refuse_busy_run_folders(("--png", args.png), ("--gif", args.gif))
     fixed = _disturb_values(args.disturb)
@@ -632,6 +643,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env = ManeuverEnv(args.scenario or "paper-5")
         if fixed:
             env = _with_disturbances(env, fixed)
+        env = _with_reward(env, args.reward)
         ctl = baseline_controller(args.algo, env)
         algo, title = args.algo, ("planner (full knowledge)" if args.algo == "planner"
                                   else "reactive controller (potential field)")
@@ -640,6 +652,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         env = _policy_env(ctl, args.scenario)
         if fixed:
             env = _with_disturbances(env, fixed)
+        env = _with_reward(env, args.reward)
         algo, title = ctl.algo, ctl.describe()
     if shield is not None:
         from hppo_uav.controllers.shield import Shield
@@ -649,8 +662,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if reference is not None and reference["scenario"] != env.scenario.name:
         raise UserError(f"--reference {args.reference}: made on scenario {reference['scenario']!r}, this "
                         f"evaluation runs on {env.scenario.name!r}: the episodes would not match")
-    result = _evaluate_with_bar(env, ctl, episodes, TEST_SEED_BASE + args.seed)
-    extra: dict = {}
+    result = _evaluate_with_bar(env, ctl, episodes, base + args.seed)
+    extra: dict = {"reward_mode": env.config.reward.mode}
     if args.algo == "planner":
         extra["planner"] = ctl.summary()
     if shield is not None:
@@ -668,7 +681,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.png or args.gif:
         from hppo_uav.viz.render import save_gif, save_png
 
-        flight = fly(env, ctl, seed=TEST_SEED_BASE + args.seed)
+        flight = fly(env, ctl, seed=base + args.seed)
         with _holding_run_folders(("--png", args.png), ("--gif", args.gif)):
             if args.png:
                 _writable_dir(Path(args.png).parent, "--png")
@@ -686,11 +699,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"--replay: no page written, no test episode of {episodes} failed", file=sys.stderr)
     if args.json:
         print(json.dumps({"policy": None if args.policy is None else str(args.policy), "algo": algo,
-                          "scenario": env.scenario.name, "test_seeds": [args.seed, args.seed + episodes - 1],
+                          "scenario": env.scenario.name, "split": args.split,
+                          f"{args.split}_seeds": [args.seed, args.seed + episodes - 1],
                           **result.as_dict(), **extra}, indent=2))
         return 0
-    _print_result(f"{title}: {episodes} test episodes on {env.scenario.name} "
-                  f"(test seeds {args.seed}..{args.seed + episodes - 1})", result, extra)
+    _print_result(f"{title}: {episodes} {args.split} episodes on {env.scenario.name} "
+                  f"({args.split} seeds {args.seed}..{args.seed + episodes - 1})", result, extra)
     if written:
         print("wrote " + ", ".join(written))
     return 0
@@ -727,6 +741,16 @@ def _cmd_export(args: argparse.Namespace) -> int:
     written = export_policy(_policy_source(args.policy), args.out)
     print("wrote " + ", ".join(str(p) for p in written))
     return 0
+
+
+def _with_reward(env, mode: str | None):
+    """The same env scored with reward ``mode`` (None: unchanged)."""
+    if mode is None or mode == env.config.reward.mode:
+        return env
+    from hppo_uav.envs.single import ManeuverEnv
+
+    config = dataclasses.replace(env.config, reward=dataclasses.replace(env.config.reward, mode=mode))
+    return ManeuverEnv(env.scenario, config=config)
 
 
 def _disturb_values(items: list[str]) -> dict[str, float]:

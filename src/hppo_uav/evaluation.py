@@ -32,10 +32,12 @@ class EvalResult:
     """Mean total controller time of one episode, in milliseconds."""
     mean_range_all_m: float = math.nan
     """Mean path length over all flights, arrived or not."""
+    mean_return: float = math.nan
+    """Mean undiscounted return of an episode under the env's reward."""
     events: dict[str, int] = field(default_factory=dict)
     per_episode: dict[str, list] = field(default_factory=dict)
     """Episode by episode (in test-seed order): "event", "length_m", "time_s"; what the optimality
-    gap against a planner's run on the same seeds is computed from."""
+    gap against a planner's run on the same seeds is computed from; and "return"."""
 
     def as_dict(self) -> dict:
         return {
@@ -47,6 +49,7 @@ class EvalResult:
             "decision_us_per_step": self.decision_us_per_step,
             "decision_ms_per_episode": self.decision_ms_per_episode,
             "mean_range_all_m": self.mean_range_all_m,
+            "mean_return": self.mean_return,
             "events": self.events,
             "per_episode": self.per_episode,
         }
@@ -101,7 +104,7 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
     """Fly ``episodes`` episodes, episode j reset with seed + j; ``progress(j)`` after each."""
     events: Counter[str] = Counter({name: 0 for name in EVENT_NAMES[1:]})
     ranges, times, decision, per_episode, all_ranges = [], [], [], [], []
-    detail: dict[str, list] = {"event": [], "length_m": [], "time_s": []}
+    detail: dict[str, list] = {"event": [], "length_m": [], "time_s": [], "return": []}
     for j in range(episodes):
         before = len(decision)
         flight = fly(env, controller, seed=seed + j, decision_times=decision)
@@ -111,6 +114,7 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
         detail["event"].append(flight.event)
         detail["length_m"].append(round(flight.path_length_m, 3))
         detail["time_s"].append(flight.flight_time_s)
+        detail["return"].append(round(float(flight.rewards.sum()), 4))
         if flight.event == "arrival":
             ranges.append(flight.path_length_m)
             times.append(flight.flight_time_s)
@@ -126,6 +130,7 @@ def evaluate(env: ManeuverEnv, controller: Controller, episodes: int, seed: int 
         decision_us_per_step=float(np.median(decision) * 1e6) if decision else math.nan,
         decision_ms_per_episode=float(np.mean(per_episode) * 1e3) if per_episode else math.nan,
         mean_range_all_m=float(np.mean(all_ranges)) if all_ranges else math.nan,
+        mean_return=float(np.mean(detail["return"])) if detail["return"] else math.nan,
         events=dict(events),
         per_episode=detail,
     )
