@@ -61,8 +61,10 @@ class OnnxController:
                                                     providers=["CPUExecutionProvider"])
                          for name, g in c["graphs"].items()}
         self.length_m, self.width_m = c["arena_m"]
-        self.entries = [e["name"] for e in c["observation"]["entries"]]
+        # A stacked observation (frame_stack) holds the newest frame first, then earlier ones ("name@-1", ...).
+        self.entries = [e["name"] for e in c["observation"]["entries"] if "@" not in e["name"]]
         self.at = {name: j for j, name in enumerate(self.entries)}
+        self.frame_size = len(self.entries)
         self.n_rays = c["rays"]["count"]
         self.range_m = c["rays"]["max_range_m"]
         self.offsets = np.radians(np.asarray(c["rays"]["offsets_deg"], np.float64))
@@ -78,6 +80,7 @@ class OnnxController:
         """A new flight: H-PPO chooses a new sub-goal on the next decision."""
         self.goal = (0.0, 0.0)
         self.k = self.sub["interval_steps"] if self.sub else 0
+        self.k_frames = 0
 
     def observation(self, s: dict) -> np.ndarray:
         """The contract's observation vector of a measured state: a (1, D) float32 buffer, reused.
@@ -105,7 +108,14 @@ class OnnxController:
         if "ray_0_closing_speed" in self.at:
             closing = np.asarray(s["ray_closing_speed_mps"], np.float64) / self.max_speed
             v.update({f"ray_{r}_closing_speed": closing[r] for r in range(n)})
-        self.obs[0] = [v[name] for name in self.entries]
+        frame = np.array([v[name] for name in self.entries], np.float32)
+        d = self.frame_size
+        if s.get("episode_start") or self.k_frames == 0:  # every slot holds the first frame
+            self.obs[0] = np.tile(frame, self.obs.shape[1] // d)
+        else:
+            self.obs[0, d:] = self.obs[0, :-d].copy()
+            self.obs[0, :d] = frame
+        self.k_frames += 1
         return self.obs
 
     def _from_observation(self, obs: np.ndarray) -> tuple[float, float, float, float, float]:

@@ -38,7 +38,8 @@ def policies(tmp_path_factory) -> dict[str, Path]:
     out = {"paper-5": SHIPPED_POLICIES / "paper-5"}
     small = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2)
     # hppo-rich: every sensing option on (sin/cos angles, border rays, velocities, closing speeds)
-    for name, algo, world in (("ppo", "ppo", {}), ("hppo", "hppo", {}), ("hppo-rich", "hppo", {"variant": "rich"})):
+    for name, algo, world in (("ppo", "ppo", {}), ("hppo", "hppo", {}), ("hppo-rich", "hppo", {"variant": "rich"}),
+                              ("ppo-stack", "ppo", {"frame_stack": 3, "angles": "sincos"})):
         cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=4 * 32, seed=1, num_envs=4, num_steps=32,
                           low=small, high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
                           checkpoint_every=1, torch_threads=1, world=world)
@@ -69,7 +70,7 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "sac", "ddpg", "sb3-ppo", "paper-5"])
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "sac", "ddpg", "sb3-ppo", "paper-5"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
     written = export_policy(policies[kind], tmp_path)
@@ -136,7 +137,7 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
     return states, np.array(actions)
 
 
-@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich"])
+@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich", "ppo-stack"])
 def test_fly_onnx_example_acts_as_the_projects_controller(kind, policies, tmp_path):
     export_policy(policies[kind], tmp_path / "export")
     states, expected = _measured_states(TrainedPolicy.load(policies[kind]), seeds=[3, 4])
@@ -184,3 +185,12 @@ def test_contract_names_every_entry_of_a_rich_observation(policies, tmp_path):
     assert names[lay["border_rays"]] == [f"ray_{r}_border" for r in range(w.n_rays)]
     assert names[lay["ray_closing_speed"]] == [f"ray_{r}_closing_speed" for r in range(w.n_rays)]
     assert names[lay["target_distance"]] == ["target_distance"] and names[lay["time"]] == ["time"]
+
+
+def test_contract_of_a_stacked_observation_repeats_the_frame(policies, tmp_path):
+    export_policy(policies["ppo-stack"], tmp_path)
+    c = json.loads((tmp_path / "contract.json").read_text())
+    names = [e["name"] for e in c["observation"]["entries"]]
+    d = TrainedPolicy.load(policies["ppo-stack"]).world.frame_size()
+    assert len(names) == 3 * d == c["observation"]["size"]
+    assert names[d:2 * d] == [f"{n}@-1" for n in names[:d]] and names[2 * d:] == [f"{n}@-2" for n in names[:d]]

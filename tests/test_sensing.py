@@ -395,3 +395,46 @@ def test_evaluate_bad_shield_or_split_is_one_line_exit_2(capsys, tmp_path, monke
     err = capsys.readouterr().err
     assert fragment in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Frame stacking.
+
+
+def test_a_stack_holds_the_last_frames_newest_first_and_the_first_frame_at_a_start():
+    plain = ManeuverVectorEnv(3, "paper-15", seed=9)
+    stacked = ManeuverVectorEnv(3, "paper-15", seed=9, frame_stack=3)
+    d = plain.config.frame_size()
+    assert stacked.single_observation_space.shape == (3 * d,)
+    history = [plain.reset()[0]]
+    obs = stacked.reset()[0]
+    np.testing.assert_array_equal(obs, np.tile(history[0], 3))
+    rng = np.random.default_rng(1)
+    start = [0, 0, 0]  # where each env's episode began in history
+    done = np.zeros(3, bool)
+    for _ in range(120):
+        a = rng.uniform(-1, 1, (3, 2))
+        frame, _, term, trunc, _ = plain.step(a)
+        obs, *_ = stacked.step(a)
+        history.append(frame)
+        for i in range(3):
+            if done[i]:  # NEXT_STEP autoreset: this step only reset env i, its frame is a first one
+                start[i] = len(history) - 1
+            past = [history[max(start[i], len(history) - 1 - back)][i] for back in range(3)]
+            np.testing.assert_array_equal(obs[i], np.concatenate(past))
+        done = term | trunc
+    assert max(start) > 0
+
+
+def test_a_stacked_env_resumes_exactly():
+    env = ManeuverVectorEnv(2, "paper-5", seed=2, frame_stack=2)
+    env.reset()
+    for _ in range(5):
+        env.step(np.full((2, 2), 0.3))
+    arrays, rngs = env.get_state()
+    assert "frames" in arrays
+    again = ManeuverVectorEnv(2, "paper-5", seed=99, frame_stack=2)
+    again.set_state(arrays, rngs)
+    a, *_ = env.step(np.full((2, 2), -0.2))
+    b, *_ = again.step(np.full((2, 2), -0.2))
+    np.testing.assert_array_equal(a, b)

@@ -140,6 +140,11 @@ def _observation_entries(policy: TrainedPolicy) -> list[dict[str, Any]]:
         diag = math.hypot(length_m, width_m)
         rows.append({"name": "target_distance", "formula": f"hypot(target_x_m - x_m, target_y_m - y_m) / {diag}",
                      "unit": "m"})
+    assert len(rows) == w.frame_size()
+    frame = list(rows)
+    for back in range(1, w.frame_stack):  # frame stacking: the earlier frames after the newest
+        rows += [{**row, "name": f"{row['name']}@-{back}",
+                  "frame": f"{back} steps earlier (at an episode start: the first frame)"} for row in frame]
     for j, row in enumerate(rows):
         row["index"] = j
     assert len(rows) == w.observation_size()

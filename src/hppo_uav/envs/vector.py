@@ -56,8 +56,8 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
     over_y = cfg.max_speed_mps * cfg.dt_s / arena_width_m
     layout = cfg.observation_layout()
-    low = np.zeros(cfg.observation_size())
-    high = np.ones(cfg.observation_size())
+    low = np.zeros(cfg.frame_size())
+    high = np.ones(cfg.frame_size())
     low[0:3] = (-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps)
     high[0:2] = (1 + over_x, 1 + over_y)
     for part in ("heading", "bearing"):
@@ -70,7 +70,8 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
         high[layout["ray_closing_speed"]] = 1.0 + vel
     if "target_distance" in layout:
         high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
-    return low.astype(np.float32), high.astype(np.float32)
+    k = cfg.frame_stack  # every frame has the same bounds
+    return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 
 
 class ManeuverVectorEnv(VectorEnv):
@@ -136,7 +137,9 @@ class ManeuverVectorEnv(VectorEnv):
         self.threat_radius = np.zeros((n, k))
         self._engaged = np.zeros((n, k), dtype=np.bool_)
         self._avoided = np.zeros((n, k), dtype=np.bool_)
-        self._obs = np.zeros((n, cfg.observation_size()), dtype=np.float32)
+        self._obs = np.zeros((n, cfg.frame_size()), dtype=np.float32)
+        self._frames = np.zeros((n, cfg.observation_size()), dtype=np.float32) if cfg.frame_stack > 1 else self._obs
+        """The observation handed out: the kernels' frame, or the stack of the last frames (frame_stack)."""
         self._reward = np.zeros(n, dtype=np.float32)
         self._terms = np.zeros((n, len(TERM_NAMES)), dtype=np.float32)
         self._cost = np.zeros(n, dtype=np.float32)
@@ -188,7 +191,7 @@ class ManeuverVectorEnv(VectorEnv):
             idx = np.flatnonzero(mask)
         self._reset_envs(idx)
         self._started = True
-        return self._out(self._obs), {}
+        return self._out(self._frames), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
@@ -220,6 +223,7 @@ class ManeuverVectorEnv(VectorEnv):
                               p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
                               p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
                               p._terminated, p._truncated, p._event, p._clearance)
+        self._push_frames(active)
         if pending.size:
             self._reset_envs(pending)
             for arr in (self._reward, self._terms, self._cost, self._event, self._clearance):
@@ -229,7 +233,7 @@ class ManeuverVectorEnv(VectorEnv):
         done = self._terminated | self._truncated
         values = self._info_values()
         info = _with_masks(values, active)
-        obs = self._out(self._obs)
+        obs = self._out(self._frames)
         if mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
@@ -238,7 +242,7 @@ class ManeuverVectorEnv(VectorEnv):
             info["final_info"], info["_final_info"] = _with_masks(values, done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             self._reset_envs(ended)
-            obs = self._out(self._obs)
+            obs = self._out(self._frames)
             self._needs_reset[:] = False
         else:
             self._needs_reset[:] = done
@@ -262,6 +266,7 @@ class ManeuverVectorEnv(VectorEnv):
 
     _STATE_ARRAYS = ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel", "threat_radius",
                      "_engaged", "_avoided", "_obs", "_needs_reset", "generator_stats")
+    _FRAME_ARRAYS = ("_frames",)
 
     def get_state(self) -> tuple[dict[str, np.ndarray], list[dict]]:
         """Everything needed to continue exactly from here: the world arrays and the bit-generator
@@ -275,7 +280,8 @@ class ManeuverVectorEnv(VectorEnv):
     _DISTURBANCE_ARRAYS = ("_dist_rng", "wind_mps", "gust_mps", "_delay_buffer")
 
     def _state_arrays(self) -> tuple[str, ...]:
-        return self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
+        return (self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
+                + (self._FRAME_ARRAYS if self.config.frame_stack > 1 else ()))
 
     def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
         """Restore what ``get_state`` returned (shapes must match this env's)."""
@@ -357,11 +363,22 @@ class ManeuverVectorEnv(VectorEnv):
                     self.pos, self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
                     self.threat_radius, self._engaged, self._avoided, self._obs,
                     self._dist_rng, self.wind_mps, self.gust_mps, self._delay_buffer)
+        else:
+            observe = physics.observe_kernel_serial if small else physics.observe_kernel
+            observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
+                    self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
+                    self.threat_radius, self._engaged, self._avoided, self._obs)
+        if self.config.frame_stack > 1:  # a fresh episode: every slot holds its first frame
+            self._frames[idx] = np.tile(self._obs[idx], self.config.frame_stack)
+
+    def _push_frames(self, stepped: np.ndarray) -> None:
+        """After a step: the new frame in front of the stack of each env that stepped, the oldest out."""
+        if self.config.frame_stack == 1:
             return
-        observe = physics.observe_kernel_serial if small else physics.observe_kernel
-        observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
-                self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
-                self.threat_radius, self._engaged, self._avoided, self._obs)
+        d = self._obs.shape[1]
+        rows = np.flatnonzero(stepped)
+        self._frames[rows, d:] = self._frames[rows, :-d]
+        self._frames[rows, :d] = self._obs[rows]
 
     def _info_values(self) -> dict[str, Any]:
         """This step's info values for every sub-env (copies of the output buffers)."""

@@ -181,6 +181,9 @@ class WorldConfig:
     ray_closing_speed: bool = False
     """n_rays more entries: per ray, how fast the UAV and the threat that ray hits close along the
     ray (relative velocity on the ray's direction, / V_max; positive when closing, 0 when none)."""
+    frame_stack: int = 1
+    """Frames in the observation: the newest frame (the layout above) first, then the k - 1 before it,
+    oldest last; at an episode start every slot holds the first frame. 1: no stacking (the paper)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     """Wind, sensor noise, actuation delay, threat randomisation; all off by default."""
@@ -209,6 +212,7 @@ class WorldConfig:
             ("angles", self.angles in ANGLE_ENCODINGS, f"must be one of {', '.join(ANGLE_ENCODINGS)}"),
             ("border_rays", isinstance(self.border_rays, bool), "must be true or false"),
             ("ray_closing_speed", isinstance(self.ray_closing_speed, bool), "must be true or false"),
+            ("frame_stack", isinstance(self.frame_stack, int) and self.frame_stack >= 1, "must be an integer >= 1"),
             ("reward.mode", self.reward.mode in REWARD_MODES, f"must be one of {', '.join(REWARD_MODES)}"),
             ("reward.weights", len(self.reward.weights) == 5, "must have 5 numbers"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
@@ -239,7 +243,7 @@ class WorldConfig:
         return np.abs(self.ray_offsets_rad) <= math.pi / 2 + 1e-9
 
     def observation_layout(self) -> dict[str, slice]:
-        """Where each part of the observation lies (written by ``physics._observe_one``), in order:
+        """Where each part of the (newest) frame lies (written by ``physics._observe_one``), in order:
         ``own`` x, y, v, heading, t (``heading``: one entry, or cos and sin with angles="sincos";
         ``time``); ``rays``; ``border_rays`` (border_rays only); ``ray_velocities`` (rich only;
         forward, left per ray); ``ray_closing_speed`` (ray_closing_speed only); ``target`` xt, yt,
@@ -269,8 +273,13 @@ class WorldConfig:
             return np.arctan2(obs[:, cols.start + 1], obs[:, cols.start])
         return obs[:, cols.start] * math.pi
 
-    def observation_size(self) -> int:
+    def frame_size(self) -> int:
+        """Entries of one frame (``observation_layout``)."""
         return max(part.stop for part in self.observation_layout().values())
+
+    def observation_size(self) -> int:
+        """Entries of the observation: ``frame_stack`` frames."""
+        return self.frame_size() * self.frame_stack
 
     @classmethod
     def variant(cls, name: str, **overrides: Any) -> WorldConfig:
