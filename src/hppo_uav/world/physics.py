@@ -117,6 +117,8 @@ def _fold(x: float, u: float, size: float):
         return x, u
     period = 2.0 * size
     m = x - period * math.floor(x / period)
+    if m < 0.0:  # x a tiny negative number: x / period underflowed to -0 and floor took no period off
+        m += period
     if m > size:
         return period - m, -u
     return m, u
