@@ -119,7 +119,7 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="fly behind the safety shield: an action whose constant-action look-ahead enters a "
                         "threat within range or leaves the arena is replaced by the nearest safe one")
     e.add_argument("--shield-steps", type=int, default=None, metavar="N",
-                   help="the shield's look-ahead in steps (default 5)")
+                   help="the shield's look-ahead in steps (default 8)")
     e.add_argument("--shield-margin", type=float, default=None, metavar="M",
                    help="the shield grows each threat by M metres (default 0)")
 

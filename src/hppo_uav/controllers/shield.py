@@ -25,8 +25,9 @@ from hppo_uav.world import physics
 
 @dataclass(frozen=True)
 class ShieldConfig:
-    horizon_steps: int = 5
-    """Steps of the constant-action look-ahead (5 s at dt = 1 s: 75 m at V_max)."""
+    horizon_steps: int = 8
+    """Steps of the constant-action look-ahead (8 s at dt = 1 s: 120 m at V_max). Chosen among 5, 8
+    and 12 on 500 validation scenarios of the shipped paper-5 policy (docs/sensing.md)."""
     margin_m: float = 0.0
     """Threats are grown by this much in the look-ahead (0: entering a threat is what is vetoed)."""
     accels: tuple[float, ...] = (-1.0, 0.0, 1.0)
