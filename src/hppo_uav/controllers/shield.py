@@ -1,7 +1,7 @@
 """A safety shield around any controller: it vetoes an action whose short look-ahead is unsafe.
 
 Before each step the shield flies the controller's action for ``horizon_steps`` steps held
-constant, with the world's own step (``physics._step_one``), against the threats the UAV can see
+constant, with the world's own step (``physics.step_one``), against the threats the UAV can see
 (edge within the detection range, each moving on at its present velocity) and the arena border
 (the geofence). If that flight enters a threat (grown by ``margin_m``) or leaves the arena, the
 action is replaced by the nearest safe one (Euclidean distance in the action box) among a grid of
@@ -45,53 +45,33 @@ class ShieldConfig:
 
 
 @nb.njit(cache=True)
-def _first_violation(candidates, horizon, P, pos0, speed0, heading0, steps0, target0, tpos0, tvel0, trad0, out):
+def _first_violation(candidates, horizon, P, rays, start, row, out, first):
     """For each candidate action (C, 2): the step (1..horizon) at which its constant-action flight
-    first collides or leaves the arena, or horizon + 1 when it stays safe (arrival included)."""
-    k = trad0.shape[0]
-    pos = np.zeros((1, 2))
-    speed = np.zeros(1)
-    heading = np.zeros(1)
-    steps = np.zeros(1, np.int64)
-    tgt = np.zeros((1, 2))
-    tpos = np.zeros((1, k, 2))
-    tvel = np.zeros((1, k, 2))
-    trad = np.zeros((1, k))
-    engaged = np.zeros((1, k), np.bool_)
-    avoided = np.ones((1, k), np.bool_)
-    obs = np.zeros((1, physics.MOTION_OBS_SIZE), np.float32)
-    reward = np.zeros(1, np.float32)
-    terms = np.zeros((1, 5), np.float32)
-    cost = np.zeros(1, np.float32)
-    term = np.zeros(1, np.bool_)
-    trunc = np.zeros(1, np.bool_)
-    event = np.zeros(1, np.int8)
-    clear = np.zeros(1)
+    from the one-env state ``start`` first collides or leaves the arena, or horizon + 1 when it
+    stays safe (arrival included). ``row`` and ``out`` are scratch (a one-env WorldState and
+    StepOutputs)."""
     act = np.zeros((1, 2))
-    ray_cos = np.ones(1)
-    ray_sin = np.zeros(1)
-    front = np.ones(1, np.bool_)
     for c in range(candidates.shape[0]):
-        pos[0, 0] = pos0[0]
-        pos[0, 1] = pos0[1]
-        speed[0] = speed0
-        heading[0] = heading0
-        steps[0] = steps0
-        tgt[0, 0] = target0[0]
-        tgt[0, 1] = target0[1]
-        tpos[0] = tpos0
-        tvel[0] = tvel0
-        trad[0] = trad0
+        row.pos[:] = start.pos  # the start state, afresh for each candidate
+        row.speed[:] = start.speed
+        row.heading[:] = start.heading
+        row.steps[:] = start.steps
+        row.target[:] = start.target
+        row.threat_pos[:] = start.threat_pos
+        row.threat_vel[:] = start.threat_vel
+        row.threat_radius[:] = start.threat_radius
+        row.engaged[:] = start.engaged
+        row.avoided[:] = start.avoided
         act[0, 0] = candidates[c, 0]
         act[0, 1] = candidates[c, 1]
-        out[c] = horizon + 1
+        first[c] = horizon + 1
         for h in range(horizon):
-            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                              trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
-            if event[0] == physics.EV_COLLISION or event[0] == physics.EV_OUT_OF_BOUNDS:
-                out[c] = h + 1
+            physics.step_one(0, act, P, rays, row, out)
+            ev = out.event[0]
+            if ev == physics.EV_COLLISION or ev == physics.EV_OUT_OF_BOUNDS:
+                first[c] = h + 1
                 break
-            if event[0] != physics.EV_NONE:
+            if ev != physics.EV_NONE:
                 break
 
 
@@ -116,6 +96,11 @@ class Shield:
         self._candidates = np.zeros((len(self._grid) + 1, 2))
         self._candidates[1:] = self._grid
         self._first = np.zeros(len(self._candidates), np.int64)
+        k = max(1, env.scenario.n_threats)
+        self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
+        self._start = physics.WorldState.zeros(1, k)
+        self._row = physics.WorldState.zeros(1, k)
+        self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
         self.interventions = 0
         self.decisions = 0
 
@@ -140,8 +125,12 @@ class Shield:
         radius = np.where(seen, b.threat_radius[0] + s.margin_m, 0.0)
         cand = self._candidates
         cand[0] = action[0]
-        _first_violation(cand, s.horizon_steps, self._params, b.pos[0], float(b.speed[0]), float(b.heading[0]),
-                         int(b.steps[0]), b.target[0], b.threat_pos[0], b.threat_vel[0], radius, self._first)
+        start = self._start
+        for name in ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel"):
+            getattr(start, name)[0] = getattr(b, name)[0]
+        start.threat_radius[0] = radius
+        start.avoided[0] = True  # no avoidance bookkeeping in a look-ahead
+        _first_violation(cand, s.horizon_steps, self._params, self._rays, start, self._row, self._out, self._first)
         self.decisions += 1
         if self._first[0] > s.horizon_steps:
             return action
