@@ -234,8 +234,8 @@ def _rp(m, n, mode):
     rp, safe, events = [], [], []
     for _ in range(n):
         _, _, term, trunc, info = env.step(np.zeros(2))
-        rp.append(info["reward_terms"]["p"])
-        safe.append(info["reward_terms"]["safe"])
+        rp.append(info["reward_terms"]["threats"])
+        safe.append(info["reward_terms"]["safety"])
         events.append(info["event"])
         if term or trunc:
             break
