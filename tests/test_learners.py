@@ -287,14 +287,15 @@ def _torch_mean(model, obs):
     return mean.numpy()
 
 
-def test_one_uav_fast_path_matches_the_batch_path(tmp_path):
-    cfg = tiny("hppo", total_steps=8 * 48)
+@pytest.mark.parametrize("world", [{}, {"variant": "rich"}])  # rich: sin/cos heading among other options
+def test_one_uav_fast_path_matches_the_batch_path(tmp_path, world):
+    cfg = tiny("hppo", total_steps=8 * 48, world=world)
     trainer = Trainer(cfg, tmp_path / "f")
     trainer.run()
     fast, batch = TrainedPolicy.load(tmp_path / "f"), TrainedPolicy.load(tmp_path / "f")
     from hppo_uav.envs.single import ManeuverEnv
 
-    env = ManeuverEnv("paper-5")
+    env = ManeuverEnv("paper-5", config=fast.world)
     obs, _ = env.reset(seed=5)
     fast.reset()
     batch.reset()
@@ -304,7 +305,10 @@ def test_one_uav_fast_path_matches_the_batch_path(tmp_path):
         pair[:] = obs
         a_batch = batch(pair)  # two rows: the batch path
         np.testing.assert_allclose(a_fast[0], a_batch[0], atol=1e-5)
-        np.testing.assert_array_equal(fast.goal[0], batch.goal[0])
+        if world:  # a wider input: one row and two rows go through different BLAS kernels
+            np.testing.assert_allclose(fast.goal[0], batch.goal[0], atol=1e-6)
+        else:
+            np.testing.assert_array_equal(fast.goal[0], batch.goal[0])
         obs, _, term, trunc, _ = env.step(a_fast[0])
         if term or trunc:
             break

@@ -56,7 +56,6 @@ of a layout is cached, so a replan costs only the search.
 
 from __future__ import annotations
 
-import dataclasses
 import heapq
 import math
 import time
@@ -549,14 +548,11 @@ class Planner:
         self.config = config
         self.settings = settings or PlannerConfig()
         s = self.settings
-        p = physics.pack_params(config, arena_m[0], arena_m[1])
-        # The planner needs no observation: a detection range of zero makes the step function skip
-        # the ray casts (it never affects motion, collision or arrival).
-        p[physics.P_RANGE] = 1e-9
-        self.params = p
+        # The planner needs no observation: one ray that sees nothing (physics.pack_motion_params).
+        self.params = physics.pack_motion_params(config, arena_m[0], arena_m[1])
         """The world's parameter vector (``physics.pack_params``) the motions are flown with."""
         self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
-        self._obs_size = dataclasses.replace(config, n_rays=1).observation_size()
+        self._obs_size = physics.MOTION_OBS_SIZE
         prims = [(a, w, s.hold_steps) for a in s.accels for w in s.turns]
         if s.loiter_steps > 0:
             prims += [(-1.0, 1.0, s.loiter_steps), (-1.0, -1.0, s.loiter_steps)]

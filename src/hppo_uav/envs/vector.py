@@ -52,21 +52,26 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     else:
         threat_speed = max((math.hypot(t.vx_mps, t.vy_mps) for t in scenario.moving_threats), default=0.0)
     vel = threat_speed / cfg.max_speed_mps
-    n = cfg.n_rays
     # An out-of-bounds final position lies at most one step outside the arena.
     over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
     over_y = cfg.max_speed_mps * cfg.dt_s / arena_width_m
-    low = [-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps, -1.0, 0.0] + [0.0] * n
-    high = [1 + over_x, 1 + over_y, 1.0, 1.0, 1.0] + [1.0] * n
-    if cfg.observation == "rich":
-        low += [-vel] * (2 * n)
-        high += [vel] * (2 * n)
-    low += [0.0, 0.0, -1.0]
-    high += [1.0, 1.0, 1.0]
-    if cfg.observation == "rich":
-        low += [0.0]
-        high += [1.0 + max(over_x, over_y)]
-    return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+    layout = cfg.observation_layout()
+    low = np.zeros(cfg.frame_size())
+    high = np.ones(cfg.frame_size())
+    low[0:3] = (-over_x, -over_y, cfg.min_speed_mps / cfg.max_speed_mps)
+    high[0:2] = (1 + over_x, 1 + over_y)
+    for part in ("heading", "bearing"):
+        low[layout[part]] = -1.0
+    if "ray_velocities" in layout:
+        low[layout["ray_velocities"]] = -vel
+        high[layout["ray_velocities"]] = vel
+    if "ray_closing_speed" in layout:  # |UAV velocity - threat velocity| <= V_max + threat speed
+        low[layout["ray_closing_speed"]] = -1.0 - vel
+        high[layout["ray_closing_speed"]] = 1.0 + vel
+    if "target_distance" in layout:
+        high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
+    k = cfg.frame_stack  # every frame has the same bounds
+    return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 
 
 class ManeuverVectorEnv(VectorEnv):
@@ -122,8 +127,11 @@ class ManeuverVectorEnv(VectorEnv):
         """The planner that checks the layouts of a ``verified`` generator (made at its first use)."""
         self.state = physics.WorldState.zeros(n, k, cfg.initial_speed_mps)
         """The world's arrays (``physics.WorldState``); ``pos``, ``speed`` and the others are its fields."""
-        self.outputs = physics.StepOutputs.zeros(n, cfg.observation_size())
+        self.outputs = physics.StepOutputs.zeros(n, cfg.frame_size())
         """The last step's outputs (``physics.StepOutputs``), written in place."""
+        self._frames = (np.zeros((n, cfg.observation_size()), dtype=np.float32) if cfg.frame_stack > 1
+                        else self.outputs.obs)
+        """The observation handed out: the kernels' frame, or the stack of the last frames (frame_stack)."""
         self._needs_reset = np.zeros(n, dtype=np.bool_)
         self._all = np.ones(n, dtype=np.bool_)
         self._started = False
@@ -167,7 +175,7 @@ class ManeuverVectorEnv(VectorEnv):
             idx = np.flatnonzero(mask)
         self._reset_envs(idx)
         self._started = True
-        return self._out(self.outputs.obs), {}
+        return self._out(self._frames), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
@@ -192,6 +200,7 @@ class ManeuverVectorEnv(VectorEnv):
             kernel(active, actions, self._params, self._dist_params, *self._step_arrays)
         else:
             self._step_kernel(active, actions, self._params, *self._step_arrays)
+        self._push_frames(active)
         if pending.size:
             self._reset_envs(pending)
             for arr in (out.reward, out.terms, out.cost, out.event, out.clearance):
@@ -201,7 +210,7 @@ class ManeuverVectorEnv(VectorEnv):
         done = out.terminated | out.truncated
         values = self._info_values()
         info = _with_masks(values, active)
-        obs = self._out(out.obs)
+        obs = self._out(self._frames)
         if mode == AutoresetMode.SAME_STEP and done.any():
             ended = np.flatnonzero(done)
             final_obs = np.full(self.num_envs, None, dtype=object)
@@ -210,7 +219,7 @@ class ManeuverVectorEnv(VectorEnv):
             info["final_info"], info["_final_info"] = _with_masks(values, done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
             self._reset_envs(ended)
-            obs = self._out(out.obs)
+            obs = self._out(self._frames)
             self._needs_reset[:] = False
         else:
             self._needs_reset[:] = done
@@ -248,6 +257,8 @@ class ManeuverVectorEnv(VectorEnv):
         if self.disturbed:
             d = self.disturbance_state
             arrays |= {"dist_rng": d.rng, "wind_mps": d.wind, "gust_mps": d.gust, "delay_buffer": d.delay_buffer}
+        if self.config.frame_stack > 1:
+            arrays["frames"] = self._frames
         return arrays
 
     def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
@@ -326,9 +337,21 @@ class ManeuverVectorEnv(VectorEnv):
         if self.disturbed:
             observe = physics.observe_disturbed_kernel_serial if small else physics.observe_disturbed_kernel
             observe(idx.astype(np.int64), self._params, self._dist_params, *self._start_arrays)
+        else:
+            observe = physics.observe_kernel_serial if small else physics.observe_kernel
+            observe(idx.astype(np.int64), self._params, *self._start_arrays)
+        if self.config.frame_stack > 1:  # a fresh episode: every slot holds its first frame
+            self._frames[idx] = np.tile(self.outputs.obs[idx], self.config.frame_stack)
+
+    def _push_frames(self, stepped: np.ndarray) -> None:
+        """After a step: the new frame in front of the stack of each env that stepped, the oldest out."""
+        if self.config.frame_stack == 1:
             return
-        observe = physics.observe_kernel_serial if small else physics.observe_kernel
-        observe(idx.astype(np.int64), self._params, *self._start_arrays)
+        frame = self.outputs.obs
+        d = frame.shape[1]
+        rows = np.flatnonzero(stepped)
+        self._frames[rows, d:] = self._frames[rows, :-d]
+        self._frames[rows, :d] = frame[rows]
 
     def _info_values(self) -> dict[str, Any]:
         """This step's info values for every sub-env (copies of the output buffers)."""
