@@ -1,0 +1,282 @@
+"""Polygon threats: compiled geometry on edge lists, and the packing of polygons into arrays.
+
+A layout's polygons (concave ones and ones with holes included) are held as three arrays per env:
+
+    poly_edges (E, 4) m: each edge's end points x0, y0, x1, y1 (every ring closed, holes included);
+    poly_first (P + 1,) int: polygon p owns edges poly_first[p] .. poly_first[p + 1] - 1;
+    poly_bound (P, 3) m: the smallest-enclosing-ish circle cx, cy, r of each polygon (r = 0: empty slot),
+        used only to skip polygons that cannot matter (a ray, a step or a distance that stays
+        farther than r from c cannot meet the polygon), never to decide anything.
+
+Geometry is exact (on float64): a step or a ray meets a polygon at the first parameter where the
+segment crosses one of its edges, or at 0 when it starts inside (even-odd rule over all rings, so
+holes are outside). A 15 m step cannot tunnel through a 1 m wall: each edge is tested, not sampled.
+Touching an edge or a vertex counts as contact (the circles' tangent rule would differ only on a set
+of measure zero). The batched world calls the per-env functions below from ``physics``; they are
+kept apart from the circle code so that the two merge and read separately.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+_NO_HIT = 2.0  # as physics._NO_HIT: "no contact within this segment" for s in [0, 1]
+_jit = nb.njit(cache=True, fastmath=False, nogil=True)
+
+
+# ---------------------------------------------------------------------------------------------
+# Primitives on one edge list (the functions the oracle tests check against shapely).
+
+
+@_jit
+def point_segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from point p to the segment a-b."""
+    ex = bx - ax
+    ey = by - ay
+    wx = px - ax
+    wy = py - ay
+    ee = ex * ex + ey * ey
+    s = 0.0
+    if ee > 0.0:
+        s = min(1.0, max(0.0, (wx * ex + wy * ey) / ee))
+    qx = wx - s * ex
+    qy = wy - s * ey
+    return math.sqrt(qx * qx + qy * qy)
+
+
+@_jit
+def segment_edge_crossing(px: float, py: float, dx: float, dy: float,
+                          ax: float, ay: float, bx: float, by: float) -> float:
+    """The s in [0, 1] where p + s d meets the segment a-b (2 when it does not; parallel segments
+    never meet here: a segment sliding along an edge meets the edges at its ends instead)."""
+    ex = bx - ax
+    ey = by - ay
+    den = dx * ey - dy * ex
+    if den == 0.0:
+        return _NO_HIT
+    wx = ax - px
+    wy = ay - py
+    sn = wx * ey - wy * ex
+    un = wx * dy - wy * dx
+    if den < 0.0:
+        den = -den
+        sn = -sn
+        un = -un
+    if sn < 0.0 or sn > den or un < 0.0 or un > den:
+        return _NO_HIT
+    return sn / den
+
+
+@_jit
+def _crosses_right(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> bool:
+    """Does the horizontal half-line from p to +x cross edge a-b (the even-odd rule's test)?"""
+    if (ay > py) == (by > py):
+        return False
+    return px < ax + (py - ay) * (bx - ax) / (by - ay)
+
+
+@_jit
+def polygon_contains(px: float, py: float, edges, e0: int, e1: int) -> bool:
+    """Is p inside the polygon of edges[e0:e1] (even-odd over every ring; the boundary is either)?"""
+    inside = False
+    for e in range(e0, e1):
+        if _crosses_right(px, py, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]):
+            inside = not inside
+    return inside
+
+
+@_jit
+def polygon_first_contact(px: float, py: float, dx: float, dy: float, edges, e0: int, e1: int) -> float:
+    """First s in [0, 1] where p + s d meets the polygon of edges[e0:e1]: 0 when p is inside, 2
+    when the segment stays outside. A ray of range L is the segment d = L u (range s L)."""
+    inside = False
+    s_hit = _NO_HIT
+    for e in range(e0, e1):
+        ax = edges[e, 0]
+        ay = edges[e, 1]
+        bx = edges[e, 2]
+        by = edges[e, 3]
+        if _crosses_right(px, py, ax, ay, bx, by):
+            inside = not inside
+        s = segment_edge_crossing(px, py, dx, dy, ax, ay, bx, by)
+        if s < s_hit:
+            s_hit = s
+    return 0.0 if inside else s_hit
+
+
+@_jit
+def polygon_signed_distance(px: float, py: float, edges, e0: int, e1: int) -> float:
+    """Distance from p to the polygon's boundary, negative inside (as |p - c| - R of a circle)."""
+    inside = False
+    best = np.inf
+    for e in range(e0, e1):
+        ax = edges[e, 0]
+        ay = edges[e, 1]
+        bx = edges[e, 2]
+        by = edges[e, 3]
+        if _crosses_right(px, py, ax, ay, bx, by):
+            inside = not inside
+        best = min(best, point_segment_distance(px, py, ax, ay, bx, by))
+    return -best if inside else best
+
+
+@_jit
+def polygon_segment_clearance(px: float, py: float, dx: float, dy: float, edges, e0: int, e1: int) -> float:
+    """Smallest distance from the segment p + s d (s in [0, 1]) to the polygon: 0 when they meet,
+    negative (p's depth) when p starts inside."""
+    inside = False
+    best = np.inf
+    qx = px + dx
+    qy = py + dy
+    for e in range(e0, e1):
+        ax = edges[e, 0]
+        ay = edges[e, 1]
+        bx = edges[e, 2]
+        by = edges[e, 3]
+        if _crosses_right(px, py, ax, ay, bx, by):
+            inside = not inside
+        if best > 0.0 and segment_edge_crossing(px, py, dx, dy, ax, ay, bx, by) <= 1.0:
+            best = 0.0
+        if best > 0.0:
+            best = min(best, point_segment_distance(px, py, ax, ay, bx, by),
+                       point_segment_distance(qx, qy, ax, ay, bx, by),
+                       point_segment_distance(ax, ay, px, py, qx, qy),
+                       point_segment_distance(bx, by, px, py, qx, qy))
+    if inside:
+        return polygon_signed_distance(px, py, edges, e0, e1)  # negative: the depth of p
+    return best
+
+
+@_jit
+def _circle_skips(px: float, py: float, dx: float, dy: float, cx: float, cy: float, r: float) -> bool:
+    """Does the segment p + s d keep at least r from c (so it cannot meet a polygon inside that circle)?"""
+    fx = px - cx
+    fy = py - cy
+    a = dx * dx + dy * dy
+    s = 0.0
+    if a > 0.0:
+        s = min(1.0, max(0.0, -(fx * dx + fy * dy) / a))
+    gx = fx + s * dx
+    gy = fy + s * dy
+    return gx * gx + gy * gy > r * r
+
+
+# ---------------------------------------------------------------------------------------------
+# Per-env functions on a batch's arrays (env i): what the step and the observation call.
+
+
+@_jit
+def layout_first_contact(i, px, py, dx, dy, poly_edges, poly_first, poly_bound) -> float:
+    """First s in [0, 1] where env i's step p + s d meets any of its polygons (2: none)."""
+    s_hit = _NO_HIT
+    edges = poly_edges[i]
+    for p in range(poly_bound.shape[1]):
+        r = poly_bound[i, p, 2]
+        if r <= 0.0 or _circle_skips(px, py, dx, dy, poly_bound[i, p, 0], poly_bound[i, p, 1], r):
+            continue
+        s_hit = min(s_hit, polygon_first_contact(px, py, dx, dy, edges, poly_first[i, p], poly_first[i, p + 1]))
+    return s_hit
+
+
+@_jit
+def layout_clearance(i, px, py, dx, dy, poly_edges, poly_first, poly_bound, below: float) -> float:
+    """The smaller of ``below`` and the closest approach of env i's segment p + s d to its polygons."""
+    best = below
+    edges = poly_edges[i]
+    for p in range(poly_bound.shape[1]):
+        r = poly_bound[i, p, 2]
+        if r <= 0.0:
+            continue
+        cx = poly_bound[i, p, 0]
+        cy = poly_bound[i, p, 1]
+        fx = px - cx
+        fy = py - cy
+        a = dx * dx + dy * dy
+        s = 0.0
+        if a > 0.0:
+            s = min(1.0, max(0.0, -(fx * dx + fy * dy) / a))
+        if math.hypot(fx + s * dx, fy + s * dy) - r >= best:
+            continue  # the enclosing circle is already farther than the best
+        best = min(best, polygon_segment_clearance(px, py, dx, dy, edges, poly_first[i, p], poly_first[i, p + 1]))
+    return best
+
+
+@_jit
+def layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, poly_edges, poly_first, poly_bound,
+                obs, col0, vel0, rich) -> None:
+    """Shorten env i's ray ranges (obs[i, col0 + r], raw metres) to its polygons; a polygon is
+    static, so a ray it ends sets the ray's threat-velocity slots (rich observation) to zero."""
+    edges = poly_edges[i]
+    for p in range(poly_bound.shape[1]):
+        r_b = poly_bound[i, p, 2]
+        if r_b <= 0.0:
+            continue
+        cx = poly_bound[i, p, 0]
+        cy = poly_bound[i, p, 1]
+        if math.hypot(x - cx, y - cy) - r_b >= big_l:
+            continue
+        e0 = poly_first[i, p]
+        e1 = poly_first[i, p + 1]
+        for r in range(ray_cos.shape[0]):
+            ux = cb * ray_cos[r] - sb * ray_sin[r]
+            uy = sb * ray_cos[r] + cb * ray_sin[r]
+            reach = obs[i, col0 + r]
+            if _circle_skips(x, y, ux * reach, uy * reach, cx, cy, r_b):
+                continue
+            s = polygon_first_contact(x, y, ux * big_l, uy * big_l, edges, e0, e1)
+            if s <= 1.0 and s * big_l < reach:
+                obs[i, col0 + r] = s * big_l
+                if rich:
+                    obs[i, vel0 + 2 * r] = 0.0
+                    obs[i, vel0 + 2 * r + 1] = 0.0
+
+
+@_jit
+def layout_signed_distance(i, p, x, y, poly_edges, poly_first, poly_bound, beyond: float) -> float:
+    """Signed distance from (x, y) to env i's polygon p, or any value >= ``beyond`` when its
+    enclosing circle already lies that far (the avoidance bookkeeping only asks "within the
+    engage range?")."""
+    d_c = math.hypot(x - poly_bound[i, p, 0], y - poly_bound[i, p, 1]) - poly_bound[i, p, 2]
+    if d_c >= beyond:
+        return d_c
+    return polygon_signed_distance(x, y, poly_edges[i], poly_first[i, p], poly_first[i, p + 1])
+
+
+# ---------------------------------------------------------------------------------------------
+# Packing.
+
+Ring = tuple[tuple[float, float], ...]
+
+
+def pack_polygons(polygons, n_slots: int | None = None, n_edges: int | None = None):
+    """Edge arrays of a list of polygons, each ``(shell, holes)`` of vertex rings (open: the last
+    vertex joins the first). Returns (edges (E, 4), first (P + 1,), bound (P, 3)), padded to
+    ``n_slots`` polygons and ``n_edges`` edges (at least one of each, so a layout without polygons
+    still has arrays of the right rank)."""
+    rings_of = [[shell, *holes] for shell, holes in polygons]
+    total = sum(len(ring) for rings in rings_of for ring in rings)
+    n_p = max(1, len(polygons) if n_slots is None else n_slots)
+    n_e = max(1, total if n_edges is None else n_edges)
+    if len(polygons) > n_p or total > n_e:
+        raise ValueError(f"{len(polygons)} polygons of {total} edges do not fit {n_p} slots of {n_e} edges")
+    edges = np.zeros((n_e, 4))
+    first = np.zeros(n_p + 1, dtype=np.int64)
+    bound = np.zeros((n_p, 3))
+    e = 0
+    for p, rings in enumerate(rings_of):
+        first[p] = e
+        for ring in rings:
+            v = np.asarray(ring, dtype=np.float64)
+            edges[e:e + len(v), 0:2] = v
+            edges[e:e + len(v), 2:4] = np.roll(v, -1, axis=0)
+            e += len(v)
+        shell = np.asarray(rings[0], dtype=np.float64)
+        centre = 0.5 * (shell.min(axis=0) + shell.max(axis=0))
+        radius = float(np.max(np.hypot(shell[:, 0] - centre[0], shell[:, 1] - centre[1])))
+        # a hair larger, so that rounding in the culling test never skips a polygon that matters
+        bound[p] = (centre[0], centre[1], radius * (1.0 + 1e-9) + 1e-9)
+    first[len(rings_of):] = e
+    return edges, first, bound
