@@ -280,3 +280,136 @@ def pack_polygons(polygons, n_slots: int | None = None, n_edges: int | None = No
         bound[p] = (centre[0], centre[1], radius * (1.0 + 1e-9) + 1e-9)
     first[len(rings_of):] = e
     return edges, first, bound
+
+
+# ---------------------------------------------------------------------------------------------
+# Solvability on a grid (generated polygon clutter, fixed maps with polygons).
+
+
+@_jit
+def _keeps(px, py, centres, radii, edges, first, bound, reach) -> bool:
+    """Does point p keep at least ``reach`` from every circle edge and every polygon?"""
+    for k in range(radii.shape[0]):
+        if radii[k] > 0.0 and math.hypot(px - centres[k, 0], py - centres[k, 1]) - radii[k] < reach:
+            return False
+    for p in range(bound.shape[0]):
+        r = bound[p, 2]
+        if r <= 0.0 or math.hypot(px - bound[p, 0], py - bound[p, 1]) - r >= reach:
+            continue
+        if polygon_signed_distance(px, py, edges, first[p], first[p + 1]) < reach:
+            return False
+    return True
+
+
+@_jit
+def _segment_keeps(px, py, dx, dy, centres, radii, edges, first, bound, reach) -> bool:
+    """Does the segment p + s d keep at least ``reach`` from every circle edge and every polygon?"""
+    for k in range(radii.shape[0]):
+        if radii[k] > 0.0:
+            fx = px - centres[k, 0]
+            fy = py - centres[k, 1]
+            a = dx * dx + dy * dy
+            s = 0.0 if a == 0.0 else min(1.0, max(0.0, -(fx * dx + fy * dy) / a))
+            if math.hypot(fx + s * dx, fy + s * dy) - radii[k] < reach:
+                return False
+    for p in range(bound.shape[0]):
+        if bound[p, 2] > 0.0 and polygon_segment_clearance(px, py, dx, dy, edges, first[p], first[p + 1]) < reach:
+            return False
+    return True
+
+
+@_jit
+def grid_path_exists(sx, sy, tx, ty, centres, radii, edges, first, bound, arena_x, arena_y, cell, margin) -> bool:
+    """Can the start reach the target keeping ``margin`` from every circle and polygon? Decided on a
+    grid, as ``scenario.path_exists`` decides it for circles alone: a cell is free when its centre
+    keeps the margin; start and target must keep it, and each joins the grid at a free cell among
+    its own and the eight around it that it reaches in a straight line keeping the margin; between
+    cells the path is a 4-connected chain of free cells (a flood fill)."""
+    if not (_keeps(sx, sy, centres, radii, edges, first, bound, margin)
+            and _keeps(tx, ty, centres, radii, edges, first, bound, margin)):
+        return False
+    nx = max(1, int(math.floor(arena_x / cell + 0.5)))
+    ny = max(1, int(math.floor(arena_y / cell + 0.5)))
+    blocked = np.zeros((nx, ny), np.bool_)
+    for k in range(radii.shape[0]):
+        if radii[k] <= 0.0:
+            continue
+        reach = radii[k] + margin
+        cx = centres[k, 0]
+        cy = centres[k, 1]
+        for a in range(max(0, int((cx - reach) / cell) - 1), min(nx, int((cx + reach) / cell) + 2)):
+            for b in range(max(0, int((cy - reach) / cell) - 1), min(ny, int((cy + reach) / cell) + 2)):
+                if math.hypot((a + 0.5) * cell - cx, (b + 0.5) * cell - cy) < reach:
+                    blocked[a, b] = True
+    for p in range(bound.shape[0]):
+        r = bound[p, 2]
+        if r <= 0.0:
+            continue
+        reach = r + margin
+        cx = bound[p, 0]
+        cy = bound[p, 1]
+        for a in range(max(0, int((cx - reach) / cell) - 1), min(nx, int((cx + reach) / cell) + 2)):
+            for b in range(max(0, int((cy - reach) / cell) - 1), min(ny, int((cy + reach) / cell) + 2)):
+                gx = (a + 0.5) * cell
+                gy = (b + 0.5) * cell
+                if (not blocked[a, b] and math.hypot(gx - cx, gy - cy) < reach
+                        and polygon_signed_distance(gx, gy, edges, first[p], first[p + 1]) < margin):
+                    blocked[a, b] = True
+    # the flood fill from the start's entry cells; the target's entry cells are marked first
+    goal = np.zeros((nx, ny), np.bool_)
+    seen = np.zeros((nx, ny), np.bool_)
+    queue = np.empty(nx * ny, np.int64)
+    head = 0
+    tail = 0
+    for which in range(2):
+        px = sx if which == 0 else tx
+        py = sy if which == 0 else ty
+        pi = min(nx - 1, max(0, int(px / cell)))
+        pj = min(ny - 1, max(0, int(py / cell)))
+        for a in range(max(0, pi - 1), min(nx, pi + 2)):
+            for b in range(max(0, pj - 1), min(ny, pj + 2)):
+                if blocked[a, b]:
+                    continue
+                gx = (a + 0.5) * cell
+                gy = (b + 0.5) * cell
+                if not _segment_keeps(px, py, gx - px, gy - py, centres, radii, edges, first, bound, margin):
+                    continue
+                if which == 1:
+                    goal[a, b] = True
+                elif not seen[a, b]:
+                    seen[a, b] = True
+                    queue[tail] = a * ny + b
+                    tail += 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        a = c // ny
+        b = c - a * ny
+        if goal[a, b]:
+            return True
+        for m in range(4):
+            a2 = a + (1 if m == 0 else -1 if m == 1 else 0)
+            b2 = b + (1 if m == 2 else -1 if m == 3 else 0)
+            if 0 <= a2 < nx and 0 <= b2 < ny and not blocked[a2, b2] and not seen[a2, b2]:
+                seen[a2, b2] = True
+                queue[tail] = a2 * ny + b2
+                tail += 1
+    return False
+
+
+def unpack_polygons(edges: np.ndarray, first: np.ndarray, bound: np.ndarray) -> list[tuple[Ring, list[Ring]]]:
+    """The (shell, holes) rings of one env's packed polygons (slots with r = 0 left out): the
+    inverse of ``pack_polygons``. A ring ends at the edge that returns to its first vertex."""
+    out = []
+    for p in range(bound.shape[0]):
+        if bound[p, 2] <= 0.0:
+            continue
+        rings: list[Ring] = []
+        ring: list[tuple[float, float]] = []
+        for e in range(int(first[p]), int(first[p + 1])):
+            ring.append((float(edges[e, 0]), float(edges[e, 1])))
+            if edges[e, 2] == ring[0][0] and edges[e, 3] == ring[0][1]:
+                rings.append(tuple(ring))
+                ring = []
+        out.append((rings[0], rings[1:]))
+    return out

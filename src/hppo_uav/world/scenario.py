@@ -29,6 +29,7 @@ from hppo_uav.settings import bracket_depth
 from hppo_uav.stats import wilson_interval
 from hppo_uav.world.config import DisturbanceConfig, WorldConfig
 from hppo_uav.world.physics import segment_min_distance, wrap_angle
+from hppo_uav.world.polygons import grid_path_exists, pack_polygons, polygon_signed_distance, unpack_polygons
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,23 @@ class Threat:
     vy_mps: float = 0.0
 
 
+Ring = tuple[tuple[float, float], ...]
+
+
+@dataclass(frozen=True)
+class PolygonThreat:
+    """A static polygonal no-fly zone (a building, a restricted area): a shell and its holes, each
+    an open ring of (x, y) vertices in metres (the last vertex joins the first). As read from a file
+    (``validate_polygon``) the shell runs counter-clockwise and the holes clockwise."""
+
+    shell: Ring
+    holes: tuple[Ring, ...] = ()
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.shell) + sum(len(h) for h in self.holes)
+
+
 @dataclass(frozen=True)
 class FixedMap:
     """One fixed layout, replayed at every reset."""
@@ -65,10 +83,21 @@ class FixedMap:
     name: str = "map"
     disturbances: DisturbanceConfig | None = None
     """The file's ``disturbances:`` section: used unless the world config sets disturbances."""
+    polygon_threats: tuple[PolygonThreat, ...] = ()
+    """Static polygonal threats (``polygon_threats:``), beside the circles."""
 
     @property
     def n_threats(self) -> int:
+        """Circle threats (the polygons have their own slots: ``n_polygons``)."""
         return len(self.static_threats) + len(self.moving_threats)
+
+    @property
+    def n_polygons(self) -> int:
+        return len(self.polygon_threats)
+
+    @property
+    def n_polygon_edges(self) -> int:
+        return sum(p.n_edges for p in self.polygon_threats)
 
 
 @dataclass(frozen=True)
@@ -103,16 +132,28 @@ class GeneratorSpec:
     name: str = "generator"
     disturbances: DisturbanceConfig | None = None
     """The file's ``disturbances:`` section: used unless the world config sets disturbances."""
+    n_polygons: int = 0
+    """Building-like polygons (polygon clutter, ``world/clutter.py``) instead of circles: a generator
+    draws either circles or polygons, so with n_polygons > 0 n_static and n_moving must be 0."""
+    polygon_size_m: tuple[float, float] = (30.0, 90.0)
+    """Range of a clutter polygon's longer side."""
 
     @property
     def n_threats(self) -> int:
+        """Circle threats (the polygons have their own slots: ``n_polygons``)."""
         return self.n_static + self.n_moving
+
+    @property
+    def n_polygon_edges(self) -> int:
+        return self.n_polygons * CLUTTER_MAX_EDGES
 
 
 Scenario = FixedMap | GeneratorSpec
 
 MAX_THREATS = 500
 """Most threats of each kind a scenario file may ask for."""
+MAX_POLYGON_VERTICES = 5_000
+"""Most vertices of all the polygons of a scenario file together."""
 MAX_GRID = 10_000
 """Most path-check cells along the longer side of the arena."""
 MAX_SCENARIO_BYTES = 256 * 1024
@@ -131,6 +172,10 @@ PRESETS: dict[str, GeneratorSpec] = {
     "paper-5": GeneratorSpec(n_static=4, n_moving=1, name="paper-5"),
     "paper-10": GeneratorSpec(n_static=7, n_moving=3, name="paper-10"),
     "paper-15": GeneratorSpec(n_static=8, n_moving=7, name="paper-15"),
+    # polygon clutter (docs/polygons.md): random buildings in the paper's arena, boxes and clearances
+    "clutter-12": GeneratorSpec(n_static=0, n_moving=0, n_polygons=12, name="clutter-12"),
+    "clutter-24": GeneratorSpec(n_static=0, n_moving=0, n_polygons=24, polygon_size_m=(25.0, 70.0),
+                                name="clutter-24"),
 }
 
 
@@ -139,7 +184,7 @@ PRESETS: dict[str, GeneratorSpec] = {
 
 (G_X0LO, G_X0HI, G_Y0LO, G_Y0HI, G_XTLO, G_XTHI, G_YTLO, G_YTHI, G_NSTATIC, G_NMOVING, G_RMIN,
  G_RMAX, G_TSPEED, G_SCLEAR, G_TCLEAR, G_JITTER, G_V0, G_CELL, G_MARGIN, G_ARENA_X, G_ARENA_Y,
- G_MAXREDRAW, G_MAXDRAWS, G_SIZE) = range(24)
+ G_MAXREDRAW, G_MAXDRAWS, G_NPOLY, G_PSMIN, G_PSMAX, G_SIZE) = range(27)
 
 
 def pack_generator(spec: GeneratorSpec, initial_speed_mps: float) -> np.ndarray:
@@ -160,6 +205,8 @@ def pack_generator(spec: GeneratorSpec, initial_speed_mps: float) -> np.ndarray:
     g[G_ARENA_Y] = spec.arena.width_m
     g[G_MAXREDRAW] = spec.max_threat_redraws
     g[G_MAXDRAWS] = spec.max_draws
+    g[G_NPOLY] = spec.n_polygons
+    g[G_PSMIN], g[G_PSMAX] = spec.polygon_size_m
     return g
 
 
@@ -415,16 +462,155 @@ def _draw_batch_serial(u, idx, g, pos, speed, heading, target, threat_pos, threa
                               threat_radius, counts[j])
 
 
+CLUTTER_MAX_EDGES = 8
+"""Edges of the largest clutter building (a U, or a block round a courtyard)."""
+
+
+@nb.njit(cache=True, nogil=True)
+def _building(kind, length, depth, wing, out) -> int:
+    """The local vertices of a building-like polygon (centred, longer side along x) into out (8, 2):
+    0 a block, 1 an L, 2 a U (both concave), 3 a block round a courtyard (vertices 4-7: the hole,
+    clockwise). Returns the shell's vertex count."""
+    hx = 0.5 * length
+    hy = 0.5 * depth
+    t = wing * min(length, depth)
+    if kind == 0 or kind == 3:
+        xs = (-hx, hx, hx, -hx)
+        ys = (-hy, -hy, hy, hy)
+        for m in range(4):
+            out[m, 0] = xs[m]
+            out[m, 1] = ys[m]
+        if kind == 3:
+            for m in range(4):  # the courtyard, inset by the wing and run clockwise
+                out[4 + m, 0] = xs[3 - m] * (1.0 - t / hx)
+                out[4 + m, 1] = ys[3 - m] * (1.0 - t / hy)
+        return 4
+    if kind == 1:
+        xs1 = (-hx, hx, hx, -hx + t, -hx + t, -hx)
+        ys1 = (-hy, -hy, -hy + t, -hy + t, hy, hy)
+        for m in range(6):
+            out[m, 0] = xs1[m]
+            out[m, 1] = ys1[m]
+        return 6
+    xs2 = (-hx, hx, hx, hx - t, hx - t, -hx + t, -hx + t, -hx)
+    ys2 = (-hy, -hy, hy, hy, -hy + t, -hy + t, hy, hy)
+    for m in range(8):
+        out[m, 0] = xs2[m]
+        out[m, 1] = ys2[m]
+    return 8
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_clutter_one(u, g, i, pos, speed, heading, target, poly_edges, poly_first, poly_bound, counts) -> int:
+    """``_draw_one`` for polygon clutter: start and target as there, then ``n_polygons`` buildings
+    (a kind, a longer side in polygon_size_m, a depth of 0.4-1 of it, a wing of 0.3-0.45 of the
+    shorter side, any rotation, anywhere; one whose enclosing circle comes within the clearance of
+    the start or the target is redrawn), kept when ``polygons.grid_path_exists`` finds a path."""
+    n_poly = int(g[G_NPOLY])
+    ax = g[G_ARENA_X]
+    ay = g[G_ARENA_Y]
+    cur = np.zeros(1, dtype=np.int64)
+    n_u = u.shape[0]
+    local = np.zeros((CLUTTER_MAX_EDGES, 2))
+    no_centres = np.zeros((0, 2))
+    no_radii = np.zeros(0)
+    counts[:] = 0
+    edges = poly_edges[i]
+    first = poly_first[i]
+    bound = poly_bound[i]
+    for _ in range(int(g[G_MAXDRAWS])):
+        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * _uniform(u, cur)
+        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * _uniform(u, cur)
+        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * _uniform(u, cur)
+        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * _uniform(u, cur)
+        jitter = g[G_JITTER] * (2.0 * _uniform(u, cur) - 1.0)
+        ok = True
+        e = 0
+        for k in range(n_poly):
+            if cur[0] > n_u:
+                return _RAN_OUT
+            placed = False
+            for _attempt in range(int(g[G_MAXREDRAW])):
+                length = g[G_PSMIN] + (g[G_PSMAX] - g[G_PSMIN]) * _uniform(u, cur)
+                depth = length * (0.4 + 0.6 * _uniform(u, cur))
+                wing = 0.3 + 0.15 * _uniform(u, cur)
+                kind = min(3, int(4.0 * _uniform(u, cur)))
+                rot = 2.0 * math.pi * _uniform(u, cur)
+                cx = ax * _uniform(u, cur)
+                cy = ay * _uniform(u, cur)
+                rad = 0.5 * math.hypot(length, depth)
+                if (math.hypot(cx - sx, cy - sy) - rad >= g[G_SCLEAR]
+                        and math.hypot(cx - tx, cy - ty) - rad >= g[G_TCLEAR]):
+                    placed = True
+                    break
+                counts[2] += 1
+            if not placed:
+                ok = False
+                break
+            n_shell = _building(kind, length, depth, wing, local)
+            c = math.cos(rot)
+            sn = math.sin(rot)
+            first[k] = e
+            for ring in range(2 if kind == 3 else 1):
+                v0 = 0 if ring == 0 else n_shell
+                for m in range(n_shell):
+                    a = v0 + m
+                    b = v0 + (m + 1) % n_shell
+                    edges[e, 0] = cx + c * local[a, 0] - sn * local[a, 1]
+                    edges[e, 1] = cy + sn * local[a, 0] + c * local[a, 1]
+                    edges[e, 2] = cx + c * local[b, 0] - sn * local[b, 1]
+                    edges[e, 3] = cy + sn * local[b, 0] + c * local[b, 1]
+                    e += 1
+            bound[k, 0] = cx
+            bound[k, 1] = cy
+            bound[k, 2] = rad * (1.0 + 1e-9) + 1e-9
+        if cur[0] > n_u:
+            return _RAN_OUT
+        if ok:
+            for k in range(n_poly, bound.shape[0]):
+                bound[k, 2] = 0.0
+            first[n_poly:] = e
+            if grid_path_exists(sx, sy, tx, ty, no_centres, no_radii, edges, first, bound, ax, ay,
+                                g[G_CELL], g[G_MARGIN]):
+                pos[i, 0] = sx
+                pos[i, 1] = sy
+                target[i, 0] = tx
+                target[i, 1] = ty
+                heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
+                speed[i] = g[G_V0]
+                counts[0] = 1
+                return _OK
+        counts[1] += 1
+    return _FAILED
+
+
+@nb.njit(cache=True, parallel=True)
+def _draw_clutter_batch(u, idx, g, pos, speed, heading, target, poly_edges, poly_first, poly_bound, counts, status):
+    for j in nb.prange(idx.shape[0]):
+        status[j] = _draw_clutter_one(u[j], g, idx[j], pos, speed, heading, target, poly_edges, poly_first,
+                                      poly_bound, counts[j])
+
+
+@nb.njit(cache=True)
+def _draw_clutter_batch_serial(u, idx, g, pos, speed, heading, target, poly_edges, poly_first, poly_bound, counts,
+                               status):
+    for j in range(idx.shape[0]):
+        status[j] = _draw_clutter_one(u[j], g, idx[j], pos, speed, heading, target, poly_edges, poly_first,
+                                      poly_bound, counts[j])
+
+
 def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray, pos: np.ndarray,
                  speed: np.ndarray, heading: np.ndarray, target: np.ndarray, threat_pos: np.ndarray,
-                 threat_vel: np.ndarray, threat_radius: np.ndarray, stats: np.ndarray, name: str) -> None:
+                 threat_vel: np.ndarray, threat_radius: np.ndarray, stats: np.ndarray, name: str,
+                 polygons: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
     """Draw a fresh solvable layout into row i of the state arrays for every i in idx.
 
     Sub-env i takes a block of LAYOUT_BLOCK uniform numbers from its own Generator rngs[i] (and
     doubles it, from the same stream, in the rare case that the draw needs more), so its layouts
     depend on its seed alone, not on the batch, the order or the number of cores. The draws run on
     all cores. stats (int64, 3) accumulates [accepted layouts, draws rejected by the path check,
-    threat redraws].
+    threat redraws]. A polygon-clutter generator (n_polygons > 0) draws into ``polygons``, the
+    (poly_edges, poly_first, poly_bound) arrays, and leaves the circle arrays alone.
     """
     m = idx.size
     u = np.empty((m, LAYOUT_BLOCK))
@@ -432,14 +618,19 @@ def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray
         rngs[i].random(out=u[j])
     counts = np.zeros((m, 3), dtype=np.int64)
     status = np.zeros(m, dtype=np.int8)
-    kernel = _draw_batch if m >= PARALLEL_MIN_LAYOUTS else _draw_batch_serial
-    arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
-    kernel(u, idx, g, *arrays, counts, status)
+    if g[G_NPOLY] > 0:
+        assert polygons is not None
+        kernel, serial = _draw_clutter_batch, _draw_clutter_batch_serial
+        arrays = (pos, speed, heading, target, *polygons)
+    else:
+        kernel, serial = _draw_batch, _draw_batch_serial
+        arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
+    (kernel if m >= PARALLEL_MIN_LAYOUTS else serial)(u, idx, g, *arrays, counts, status)
     for j in np.flatnonzero(status == _RAN_OUT):
         block = u[j]
         while status[j] == _RAN_OUT:
             block = np.concatenate([block, rngs[idx[j]].random(block.size)])
-            _draw_batch_serial(block[None], idx[j:j + 1], g, *arrays, counts[j:j + 1], status[j:j + 1])
+            serial(block[None], idx[j:j + 1], g, *arrays, counts[j:j + 1], status[j:j + 1])
     if (status == _FAILED).any():
         raise UserError(f"scenario {name}: no solvable layout in {int(g[G_MAXDRAWS])} draws; "
                         "loosen the generator settings")
@@ -451,6 +642,7 @@ class _LayoutDraws:
 
     def __init__(self, spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> None:
         k = spec.n_threats
+        self.polygons = polygon_arrays(1, spec.n_polygons, spec.n_polygon_edges)
         self.spec = spec
         self.rngs = [np.random.default_rng(seed)]
         self.params = pack_generator(spec, initial_speed_mps)
@@ -462,7 +654,18 @@ class _LayoutDraws:
 
     def next(self) -> None:
         draw_layouts(self.rngs, self._idx, self.params, self.pos, self.speed, self.heading, self.target,
-                     self.tpos, self.tvel, self.trad, self.stats, self.spec.name)
+                     self.tpos, self.tvel, self.trad, self.stats, self.spec.name, self.polygons)
+
+
+def polygon_arrays(n_envs: int, n_polygons: int, n_edges: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Empty (poly_edges, poly_first, poly_bound) arrays of a batch (one slot at least of each)."""
+    n_p, n_e = max(1, n_polygons), max(1, n_edges)
+    return np.zeros((n_envs, n_e, 4)), np.zeros((n_envs, n_p + 1), np.int64), np.zeros((n_envs, n_p, 3))
+
+
+def map_polygon_arrays(m: FixedMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A fixed map's polygons packed for one env (``polygons.pack_polygons``)."""
+    return pack_polygons([(p.shell, p.holes) for p in m.polygon_threats])
 
 
 def rejection_stats(spec: GeneratorSpec, n_scenarios: int, seed: int = 0) -> dict[str, float]:
@@ -495,6 +698,8 @@ def sample_map(spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) 
         moving_threats=tuple(threats[spec.n_static:]),
         arena=spec.arena,
         name=f"{spec.name}-seed{seed}",
+        polygon_threats=tuple(PolygonThreat(shell, tuple(holes))
+                              for shell, holes in unpack_polygons(*(a[0] for a in d.polygons))),
     )
 
 
@@ -585,8 +790,14 @@ def _layout_to_dict(scenario: Scenario) -> dict[str, Any]:
         }
         if scenario.speed_mps is not None:
             out["start"]["speed_mps"] = scenario.speed_mps
+        if scenario.polygon_threats:
+            out["polygon_threats"] = [
+                {"shell": [list(v) for v in p.shell], **({"holes": [[list(v) for v in h] for h in p.holes]}
+                                                        if p.holes else {})}
+                for p in scenario.polygon_threats]
         return out
     s = scenario
+    polygons = {"polygons": s.n_polygons, "polygon_size_m": list(s.polygon_size_m)} if s.n_polygons else {}
     return {
         "kind": "generator",
         "name": s.name,
@@ -605,6 +816,7 @@ def _layout_to_dict(scenario: Scenario) -> dict[str, Any]:
         "max_threat_redraws": s.max_threat_redraws,
         "max_draws": s.max_draws,
         "verified": s.verified,
+        **polygons,
     }
 
 
@@ -615,10 +827,15 @@ def save_scenario(scenario: Scenario, path: str | Path) -> None:
 
 def map_is_solvable(m: FixedMap, margin_m: float = GeneratorSpec.path_margin_m,
                     cell_m: float = GeneratorSpec.grid_cell_m) -> bool:
-    """The generator's path check applied to a fixed map's layout at t = 0."""
+    """The generator's path check applied to a fixed map's layout at t = 0 (with polygons: the
+    grid check of ``polygons.grid_path_exists``, which also counts the circles)."""
     threats = m.static_threats + m.moving_threats
     centres = np.array([[t.x_m, t.y_m] for t in threats], dtype=float).reshape(-1, 2)
     radii = np.array([t.radius_m for t in threats], dtype=float)
+    if m.polygon_threats:
+        return bool(grid_path_exists(m.start_xy_m[0], m.start_xy_m[1], m.target_xy_m[0], m.target_xy_m[1],
+                                     centres, radii, *map_polygon_arrays(m), m.arena.length_m, m.arena.width_m,
+                                     cell_m, margin_m))
     return bool(path_exists(m.start_xy_m[0], m.start_xy_m[1], m.target_xy_m[0], m.target_xy_m[1],
                             centres, radii, m.arena.length_m, m.arena.width_m, cell_m, margin_m))
 
@@ -716,7 +933,8 @@ def _read_arena(r: _Reader, data: dict) -> Arena:
 
 
 def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
-    r.mapping(data, "", {"kind", "name", "arena", "start", "target", "static_threats", "moving_threats"})
+    r.mapping(data, "", {"kind", "name", "arena", "start", "target", "static_threats", "moving_threats",
+                         "polygon_threats"})
     arena = _read_arena(r, data)
     ax, ay = arena.length_m, arena.width_m
     if "start" not in data:
@@ -758,14 +976,96 @@ def _read_map(r: _Reader, data: dict, default_name: str) -> FixedMap:
     name = data.get("name", default_name)
     if not isinstance(name, str):
         r.fail("name", f"must be a string, got {show(name)}")
+    polygons = _read_polygons(r, data, arena, start, target)
     return FixedMap(start, target, heading, speed, threats("static_threats", False),
-                    threats("moving_threats", True), arena, name)
+                    threats("moving_threats", True), arena, name, polygon_threats=polygons)
+
+
+def _read_polygons(r: _Reader, data: dict, arena: Arena, start, target) -> tuple[PolygonThreat, ...]:
+    """The ``polygon_threats:`` list: each ``{shell: [[x, y], ...], holes: [[[x, y], ...], ...]}``,
+    validated by ``validate_polygon`` and kept inside the arena and off the start and the target."""
+    items = data.get("polygon_threats", []) or []
+    if not isinstance(items, list):
+        r.fail("polygon_threats", f"must be a list, got {type(items).__name__}")
+    if len(items) > MAX_THREATS:
+        r.fail("polygon_threats", f"has {len(items)} polygons, more than {MAX_THREATS}")
+    out: list[PolygonThreat] = []
+    total = 0
+    for j, item in enumerate(items):
+        p = f"polygon_threats[{j}]"
+        d = r.mapping(item, p, {"shell", "holes"})
+        if "shell" not in d:
+            r.fail(_join(p, "shell"), "is missing")
+        holes = d.get("holes", []) or []
+        if not isinstance(holes, list):
+            r.fail(_join(p, "holes"), f"must be a list of rings, got {type(holes).__name__}")
+        rings = [_read_ring(r, d["shell"], _join(p, "shell"))]
+        rings += [_read_ring(r, h, f"{p}.holes[{m}]") for m, h in enumerate(holes)]
+        total += sum(len(ring) for ring in rings)
+        if total > MAX_POLYGON_VERTICES:
+            r.fail("polygon_threats", f"has more than {MAX_POLYGON_VERTICES} vertices in all")
+        poly = validate_polygon(rings[0], rings[1:], lambda why, p=p: r.fail(p, why))
+        for x, y in poly.shell:  # a zone may cross the border, but not reach absurdly far
+            if not (-MAX_ARENA_M <= x <= 2 * MAX_ARENA_M and -MAX_ARENA_M <= y <= 2 * MAX_ARENA_M):
+                r.fail(_join(p, "shell"), f"vertex ({x:g}, {y:g}) lies farther than {MAX_ARENA_M:g} m "
+                                          "outside the arena")
+        for label, point in (("start", start), ("target", target)):
+            if polygon_distance(poly, point) <= 0.0:
+                r.fail(p, f"covers the {label} point")
+        out.append(poly)
+    return tuple(out)
+
+
+def _read_ring(r: _Reader, value: Any, path: str) -> list[tuple[float, float]]:
+    """A ring of [x, y] pairs in metres (closed or not: a last vertex equal to the first is dropped)."""
+    if not isinstance(value, list):
+        r.fail(path, f"must be a list of [x, y] vertices, got {type(value).__name__}")
+    ring = []
+    for m, v in enumerate(value):
+        pair = [_as_number(e) for e in v] if isinstance(v, (list, tuple)) and len(v) == 2 else None
+        if pair is None or any(e is None or not math.isfinite(e) for e in pair):
+            r.fail(f"{path}[{m}]", f"must be a vertex [x, y] of two finite numbers, got {show(v)}")
+        ring.append((float(pair[0]), float(pair[1])))
+    if len(ring) > 1 and ring[0] == ring[-1]:
+        ring.pop()
+    if len(ring) < 3:
+        r.fail(path, f"has {len(ring)} distinct vertices; a ring needs at least 3")
+    return ring
+
+
+def validate_polygon(shell, holes, fail) -> PolygonThreat:
+    """A valid polygon from a shell ring and hole rings (open or closed), or ``fail(why)`` with a
+    one-line reason: shapely (GEOS) decides validity (no self-intersection, holes inside their shell
+    and apart, no zero area); the orientation is normalised (shell counter-clockwise, holes
+    clockwise), so the rings' given direction never matters."""
+    import shapely
+    from shapely.geometry import Polygon
+    from shapely.geometry.polygon import orient
+
+    poly = Polygon(shell, holes)
+    if not poly.is_valid:
+        fail(f"is not a valid polygon ({shapely.is_valid_reason(poly)})")
+    if poly.area <= 0.0:
+        fail("has zero area")
+    poly = orient(poly, 1.0)
+
+    def ring(r) -> Ring:
+        return tuple((float(x), float(y)) for x, y in r.coords[:-1])
+
+    return PolygonThreat(ring(poly.exterior), tuple(ring(h) for h in poly.interiors))
+
+
+def polygon_distance(poly: PolygonThreat, point) -> float:
+    """Signed distance from a point to the polygon (negative inside), by the physics' own function."""
+    edges, first, _ = pack_polygons([(poly.shell, poly.holes)])
+    return float(polygon_signed_distance(float(point[0]), float(point[1]), edges, 0, int(first[1])))
 
 
 def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     known = {"kind", "name", "arena", "start_box", "target_box", "static_threats", "moving_threats",
              "radius_m", "threat_speed_mps", "start_clearance_m", "target_clearance_m",
-             "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws", "verified"}
+             "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws", "verified",
+             "polygons", "polygon_size_m"}
     r.mapping(data, "", known)
     base = GeneratorSpec()
     arena = _read_arena(r, data)
@@ -787,8 +1087,8 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     if radius[0] <= 0:
         r.fail("radius_m", f"must be > 0, got {list(radius)!r}")
     spec = GeneratorSpec(
-        n_static=r.integer(data, "static_threats", "", base.n_static, hi=MAX_THREATS),
-        n_moving=r.integer(data, "moving_threats", "", base.n_moving, hi=MAX_THREATS),
+        n_static=r.integer(data, "static_threats", "", 0 if data.get("polygons") else base.n_static, hi=MAX_THREATS),
+        n_moving=r.integer(data, "moving_threats", "", 0 if data.get("polygons") else base.n_moving, hi=MAX_THREATS),
         radius_range_m=radius,
         threat_speed_mps=r.number(data, "threat_speed_mps", "", base.threat_speed_mps, lo=0, hi=MAX_SPEED_MPS),
         start_box_m=box("start_box", base.start_box_m),
@@ -804,5 +1104,10 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
         verified=verified,
         arena=arena,
         name=name,
+        n_polygons=r.integer(data, "polygons", "", base.n_polygons, hi=MAX_THREATS),
+        polygon_size_m=r.interval(data, "polygon_size_m", "", base.polygon_size_m, 1.0, MAX_ARENA_M),
     )
+    if spec.n_polygons and spec.n_threats:
+        r.fail("polygons", "a generator draws circles or polygons, not both: set static_threats and "
+                           "moving_threats to 0 with polygons")
     return spec
