@@ -8,7 +8,7 @@
     hppo-uav evaluate ... --sweep wind_mps=0,2,4,6 [--disturb ray_noise_frac=0.1]   robustness sweep
     hppo-uav render --scenario S --out flight.png [--gif [PATH]]
     hppo-uav replay RUN_OR_POLICY|planner|reactive|shipped [--scenario S] [--seed K] [--compare A,B] --out flight.html
-    hppo-uav scenario stats|sample|check ...
+    hppo-uav scenario stats|sample|check|import-geojson ...
     hppo-uav export RUN_OR_POLICY --out DIR   ONNX graphs and contract.json (needs the export extra)
     hppo-uav reproduce --budget smoke|paper|long --out DIR [--backend local|ray [--address HOST:PORT]]
 
@@ -150,6 +150,15 @@ def _build_parser() -> argparse.ArgumentParser:
     sa.add_argument("--force", action="store_true", help="overwrite an existing file")
     ch = ssub.add_parser("check", help="validate a scenario file and check that a path exists")
     ch.add_argument("file", help="scenario YAML")
+    gj = ssub.add_parser("import-geojson", help="a GeoJSON file of no-fly zones, start and target as a fixed "
+                         "map (docs/polygons.md)")
+    gj.add_argument("file", help="GeoJSON: Polygon/MultiPolygon features, Points with role start/target")
+    gj.add_argument("--out", required=True, help="YAML file to write")
+    gj.add_argument("--margin", type=float, default=50.0, help="arena margin around the features, m (default 50)")
+    gj.add_argument("--arena", default=None, metavar="LENGTH,WIDTH",
+                    help="arena size in m, features centred and zones cut at its border (default: bounding box "
+                         "plus margin)")
+    gj.add_argument("--force", action="store_true", help="overwrite an existing file")
 
     rp = sub.add_parser("reproduce", help="the paper's Tables 3-5 and Figs. 8-15: train, test, tabulate, draw "
                         "(resumable; docs/reproduce.md)")
@@ -332,17 +341,52 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         save_scenario(m, out)
         print(f"wrote {out}: {m.name}, {len(m.static_threats)} static + {len(m.moving_threats)} moving threats")
         return 0
+    if args.scenario_command == "import-geojson":
+        return _import_geojson(args)
     scenario = load_scenario(args.file)
     if isinstance(scenario, FixedMap):
         ok = map_is_solvable(scenario)
-        print(f"{args.file}: valid fixed map '{scenario.name}', {scenario.n_threats} threats; "
+        polygons = f" + {scenario.n_polygons} polygon" if scenario.n_polygons else ""
+        print(f"{args.file}: valid fixed map '{scenario.name}', {scenario.n_threats} circle{polygons} threats; "
               f"{'a path exists' if ok else 'NO path from start to target'} at t = 0 "
               f"({GeneratorSpec.grid_cell_m:g} m grid, {GeneratorSpec.path_margin_m:g} m margin)")
         return 0 if ok else 1
     stats = rejection_stats(scenario, 20, seed=0)
+    polygons = f" + {scenario.n_polygons} polygon" if scenario.n_polygons else ""
     print(f"{args.file}: valid generator '{scenario.name}', {scenario.n_static} static + "
-          f"{scenario.n_moving} moving threats; 20 solvable layouts drawn, "
+          f"{scenario.n_moving} moving{polygons} threats; 20 solvable layouts drawn, "
           f"{100 * stats['rejected_share']:.0f} % of draws rejected")
+    return 0
+
+
+def _import_geojson(args: argparse.Namespace) -> int:
+    """``scenario import-geojson``: everything is read and validated before the file is written."""
+    import math
+
+    from hppo_uav.world.gis import import_geojson
+    from hppo_uav.world.scenario import map_is_solvable, save_scenario
+
+    out = Path(args.out)
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise UserError(f"--out {out}: must end in .yaml or .yml")
+    if out.exists() and not args.force:
+        raise UserError(f"--out {out}: exists; pass --force to overwrite it")
+    if not (math.isfinite(args.margin) and args.margin >= 0):
+        raise UserError(f"--margin must be a finite number >= 0, got {args.margin!r}")
+    arena = None
+    if args.arena is not None:
+        try:
+            arena = tuple(float(v) for v in args.arena.split(","))
+        except ValueError:
+            arena = ()
+        if len(arena) != 2 or not all(math.isfinite(v) and v > 0 for v in arena):
+            raise UserError(f"--arena must be LENGTH,WIDTH in metres (two numbers > 0), got {args.arena!r}")
+    m = import_geojson(args.file, margin_m=args.margin, arena_m=arena)
+    _writable_dir(out.parent, "--out")
+    save_scenario(m, out)
+    print(f"wrote {out}: {m.name}, {m.n_polygons} polygon threats ({m.n_polygon_edges} edges), arena "
+          f"{m.arena.length_m:.0f} x {m.arena.width_m:.0f} m; "
+          f"{'a path exists' if map_is_solvable(m) else 'NO path from start to target'} at t = 0")
     return 0
 
 
