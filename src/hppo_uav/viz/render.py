@@ -1,6 +1,6 @@
 """Pictures of a recorded flight, in the style of the paper's Fig. 13 (map) and Fig. 14 (animation).
 
-Static threats are grey discs, moving threats orange discs with a dashed outline where they started
+Static threats are grey discs (polygon threats grey polygons, holes left open), moving threats orange discs with a dashed outline where they started
 and a thin line of their track, the UAV path is red, the start a green triangle and the target a
 blue star inside a dashed circle of the arrival radius. Everything is drawn with the Agg backend on
 a private ``Figure`` (never pyplot), so it needs no display and is safe to call from threads.
@@ -18,7 +18,8 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Polygon, Rectangle
+from matplotlib.patches import Circle, PathPatch, Polygon, Rectangle
+from matplotlib.path import Path as MplPath
 from matplotlib.transforms import ScaledTranslation
 from PIL import Image
 
@@ -69,6 +70,17 @@ def _title(flight: Flight, t: int) -> str:
     return " · ".join(parts)
 
 
+def _polygon_patch(shell, holes) -> PathPatch:
+    """A polygon threat with its holes as one patch (a compound path: holes are left empty)."""
+    vertices, codes = [], []
+    for ring in (shell, *holes):
+        ring = np.asarray(ring, dtype=float).reshape(-1, 2)
+        vertices += [*ring, ring[0]]
+        codes += [MplPath.MOVETO] + [MplPath.LINETO] * (len(ring) - 1) + [MplPath.CLOSEPOLY]
+    return PathPatch(MplPath(vertices, codes), facecolor=STATIC_COLOR, edgecolor=STATIC_EDGE, linewidth=0.8,
+                     alpha=0.9, zorder=2)
+
+
 class _Scene:
     """The artists of one flight on one Axes; ``update(t)`` moves the time-dependent ones to step t."""
 
@@ -95,6 +107,8 @@ class _Scene:
         for k in np.flatnonzero(~moving):
             ax.add_patch(Circle(tuple(xy[0, k]), radii[k], facecolor=STATIC_COLOR, edgecolor=STATIC_EDGE,
                                 linewidth=0.8, alpha=0.9, zorder=2)).set_clip_path(arena)
+        for shell, holes in flight.polygons:
+            ax.add_patch(_polygon_patch(shell, holes)).set_clip_path(arena)
         self.moving_discs: list[Circle] = []
         self.tracks: list[Line2D] = []
         for k in self.moving_idx:

@@ -54,6 +54,8 @@ class Flight:
     """(T,) steps into the sub-goal's interval at each step (0: the high level chose it then)."""
     subgoal_interval: int = 0
     """M, the longest interval of one sub-goal in steps (0: no sub-goals)."""
+    polygons: tuple = ()
+    """The static polygon threats, each (shell, holes): vertex rings (open, in metres)."""
 
     @property
     def steps(self) -> int:
