@@ -1,8 +1,9 @@
 """Pictures of a recorded flight, in the style of the paper's Fig. 13 (map) and Fig. 14 (animation).
 
-Static threats are grey discs (polygon threats grey polygons, holes left open), moving threats orange discs with a dashed outline where they started
-and a thin line of their track, the UAV path is red, the start a green triangle and the target a
-blue star inside a dashed circle of the arrival radius. Everything is drawn with the Agg backend on
+Static threats are grey discs (polygon threats grey polygons, holes left open), moving threats
+orange discs with a dashed outline where they started and a thin line of their track, the UAV path
+is red, the start a green triangle and the target a blue star inside a dashed circle of the arrival
+radius. Everything is drawn with the Agg backend on
 a private ``Figure`` (never pyplot), so it needs no display and is safe to call from threads.
 Files are written atomically: a failed write leaves any earlier file untouched and no partial file.
 """

@@ -141,7 +141,8 @@ def _read_features(path: Path, where: str):
             heading = props.get("heading_deg")
             if heading is not None and (isinstance(heading, bool) or not isinstance(heading, (int, float))
                                         or not math.isfinite(heading)):
-                raise UserError(f"{where}: {label}.properties.heading_deg: must be a finite number, got {show(heading)}")
+                raise UserError(f"{where}: {label}.properties.heading_deg: must be a finite number, "
+                                f"got {show(heading)}")
             points.append((role, _position(coords, f"{label}.geometry.coordinates", where), heading))
         elif kind == "Polygon":
             zones.append((label, _rings(coords, f"{label}.geometry.coordinates", where)))
