@@ -183,32 +183,46 @@ def layout_first_contact(i, px, py, dx, dy, poly_edges, poly_first, poly_bound) 
 
 @_jit
 def layout_clearance(i, px, py, dx, dy, poly_edges, poly_first, poly_bound, below: float) -> float:
-    """The smaller of ``below`` and the closest approach of env i's segment p + s d to its polygons."""
+    """The smaller of ``below`` and the closest approach of env i's segment p + s d to its polygons.
+
+    Two passes, so that few polygons cost their edges: the distance to each polygon's first vertex
+    bounds its clearance from above, the distance to its enclosing circle from below; only the
+    polygons whose lower bound beats the best upper bound are measured exactly."""
     best = below
     edges = poly_edges[i]
-    for p in range(poly_bound.shape[1]):
+    qx = px + dx
+    qy = py + dy
+    for p in range(poly_bound.shape[1]):  # 1. upper bounds
+        if poly_bound[i, p, 2] > 0.0:
+            e = poly_first[i, p]
+            best = min(best, point_segment_distance(edges[e, 0], edges[e, 1], px, py, qx, qy))
+    for p in range(poly_bound.shape[1]):  # 2. exact where the lower bound is below the best
         r = poly_bound[i, p, 2]
         if r <= 0.0:
             continue
-        cx = poly_bound[i, p, 0]
-        cy = poly_bound[i, p, 1]
-        fx = px - cx
-        fy = py - cy
-        a = dx * dx + dy * dy
-        s = 0.0
-        if a > 0.0:
-            s = min(1.0, max(0.0, -(fx * dx + fy * dy) / a))
-        if math.hypot(fx + s * dx, fy + s * dy) - r >= best:
-            continue  # the enclosing circle is already farther than the best
+        if point_segment_distance(poly_bound[i, p, 0], poly_bound[i, p, 1], px, py, qx, qy) - r >= best:
+            continue
         best = min(best, polygon_segment_clearance(px, py, dx, dy, edges, poly_first[i, p], poly_first[i, p + 1]))
     return best
+
+
+@_jit
+def _edges_first_crossing(px, py, dx, dy, edges, e0, e1) -> float:
+    """The first s in [0, 1] where p + s d crosses one of edges[e0:e1] (2: none), p outside."""
+    s_hit = _NO_HIT
+    for e in range(e0, e1):
+        s = segment_edge_crossing(px, py, dx, dy, edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3])
+        if s < s_hit:
+            s_hit = s
+    return s_hit
 
 
 @_jit
 def layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, poly_edges, poly_first, poly_bound,
                 obs, col0, vel0, rich) -> None:
     """Shorten env i's ray ranges (obs[i, col0 + r], raw metres) to its polygons; a polygon is
-    static, so a ray it ends sets the ray's threat-velocity slots (rich observation) to zero."""
+    static, so a ray it ends sets the ray's threat-velocity slots (rich observation) to zero.
+    Whether the UAV is inside a polygon (every ray 0) is asked once per polygon, not per ray."""
     edges = poly_edges[i]
     for p in range(poly_bound.shape[1]):
         r_b = poly_bound[i, p, 2]
@@ -216,17 +230,20 @@ def layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, poly_edges, poly_first
             continue
         cx = poly_bound[i, p, 0]
         cy = poly_bound[i, p, 1]
-        if math.hypot(x - cx, y - cy) - r_b >= big_l:
+        if (x - cx) * (x - cx) + (y - cy) * (y - cy) >= (big_l + r_b) * (big_l + r_b):
             continue
         e0 = poly_first[i, p]
         e1 = poly_first[i, p + 1]
+        inside = -1  # not yet asked
         for r in range(ray_cos.shape[0]):
             ux = cb * ray_cos[r] - sb * ray_sin[r]
             uy = sb * ray_cos[r] + cb * ray_sin[r]
             reach = obs[i, col0 + r]
-            if _circle_skips(x, y, ux * reach, uy * reach, cx, cy, r_b):
+            if reach <= 0.0 or _circle_skips(x, y, ux * reach, uy * reach, cx, cy, r_b):
                 continue
-            s = polygon_first_contact(x, y, ux * big_l, uy * big_l, edges, e0, e1)
+            if inside < 0:
+                inside = 1 if polygon_contains(x, y, edges, e0, e1) else 0
+            s = 0.0 if inside == 1 else _edges_first_crossing(x, y, ux * big_l, uy * big_l, edges, e0, e1)
             if s <= 1.0 and s * big_l < reach:
                 obs[i, col0 + r] = s * big_l
                 if rich:
@@ -236,13 +253,44 @@ def layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, poly_edges, poly_first
 
 @_jit
 def layout_signed_distance(i, p, x, y, poly_edges, poly_first, poly_bound, beyond: float) -> float:
-    """Signed distance from (x, y) to env i's polygon p, or any value >= ``beyond`` when its
-    enclosing circle already lies that far (the avoidance bookkeeping only asks "within the
-    engage range?")."""
-    d_c = math.hypot(x - poly_bound[i, p, 0], y - poly_bound[i, p, 1]) - poly_bound[i, p, 2]
-    if d_c >= beyond:
-        return d_c
+    """Signed distance from (x, y) to env i's polygon p, or ``beyond`` itself when its enclosing
+    circle already lies that far (the avoidance bookkeeping only asks "within the engage range?")."""
+    fx = x - poly_bound[i, p, 0]
+    fy = y - poly_bound[i, p, 1]
+    reach = beyond + poly_bound[i, p, 2]
+    if reach >= 0.0 and fx * fx + fy * fy >= reach * reach:
+        return beyond
     return polygon_signed_distance(x, y, poly_edges[i], poly_first[i, p], poly_first[i, p + 1])
+
+
+@_jit
+def layout_start(i, x, y, poly_edges, poly_first, poly_bound, poly_engaged, poly_avoided, engage) -> None:
+    """The polygons' avoidance bookkeeping after a reset, as the circles': a polygon already
+    within the engage range at the start never pays R_p (marked avoided without a reward)."""
+    for p in range(poly_bound.shape[1]):
+        poly_engaged[i, p] = False
+        poly_avoided[i, p] = (poly_bound[i, p, 2] > 0.0
+                              and layout_signed_distance(i, p, x, y, poly_edges, poly_first, poly_bound,
+                                                         engage) < engage)
+
+
+@_jit
+def layout_avoidance(i, x, y, poly_edges, poly_first, poly_bound, poly_engaged, poly_avoided, engage,
+                     arrived) -> int:
+    """The polygons' part of R_p after a step ending at (x, y), as the circles': a polygon whose
+    edge comes within the engage range is engaged; an engaged one is avoided when left behind
+    beyond the range, or on arrival. Returns how many were avoided in this step."""
+    n = 0
+    for p in range(poly_bound.shape[1]):
+        if poly_bound[i, p, 2] <= 0.0 or poly_avoided[i, p]:
+            continue
+        edge = layout_signed_distance(i, p, x, y, poly_edges, poly_first, poly_bound, engage)
+        if edge < engage:
+            poly_engaged[i, p] = True
+        if poly_engaged[i, p] and (edge >= engage or arrived):
+            poly_avoided[i, p] = True
+            n += 1
+    return n
 
 
 # ---------------------------------------------------------------------------------------------
