@@ -66,6 +66,7 @@ import numpy as np
 
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.polygons import PolygonLayout, layout_first_contact, polygon_signed_distance
 
 SOLVED, UNSOLVABLE, NOT_FOUND = "solved", "unsolvable", "not found"
 OUTCOMES = (SOLVED, UNSOLVABLE, NOT_FOUND)
@@ -190,12 +191,14 @@ _SUB = 4
 
 
 @nb.njit(cache=True)
-def _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
+def _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell, nx, ny,
+                   arena_x, arena_y):
     """Cells (nx, ny) where no point of the arena lies outside the union of the open discs: every
     one of the cell's _SUB^2 sub-squares lies wholly outside the arena or wholly inside some disc
     (its centre is within the disc's radius less the sub-square's half diagonal). A sufficient
     test, so a blocked cell is certainly blocked. (The arena matters: a circle that reaches past
-    the border closes the way along it.)"""
+    the border closes the way along it.) Polygon threats block the cells that lie wholly within
+    ``inflate`` m of them (the centre's signed distance at most inflate less the half diagonal)."""
     blocked = np.zeros((nx, ny), np.bool_)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     sub = cell / _SUB
@@ -241,16 +244,31 @@ def _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
                     if not covered:
                         break
                 blocked[a, b] = covered
+    for p in range(poly_bound.shape[0]):
+        r = poly_bound[p, 2]
+        if r <= 0.0:
+            continue
+        reach = r + inflate
+        cx = poly_bound[p, 0]
+        cy = poly_bound[p, 1]
+        for a in range(max(0, int((cx - reach) / cell)), min(nx, int((cx + reach) / cell) + 1)):
+            for b in range(max(0, int((cy - reach) / cell)), min(ny, int((cy + reach) / cell) + 1)):
+                if not blocked[a, b] and polygon_signed_distance(
+                        (a + 0.5) * cell, (b + 0.5) * cell, poly_edges, poly_first[p], poly_first[p + 1]) \
+                        <= inflate - half_diag:
+                    blocked[a, b] = True
     return blocked
 
 
 @nb.njit(cache=True)
-def _distance_field(tx, ty, r_arr, static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
+def _distance_field(tx, ty, r_arr, static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell,
+                    nx, ny, arena_x, arena_y):
     """Grid distance from each cell centre to the arrival circle around the static threats
     (8-connected Dijkstra over the cells not wholly inside their union; inf where none joins),
     converted to a lower bound on the path length from any point of the cell (see the module
     docstring)."""
-    blocked = _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y)
+    blocked = _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell, nx, ny,
+                             arena_x, arena_y)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     dist = np.full((nx, ny), np.inf)
     heap = [(0.0, 0, 0)]
@@ -315,18 +333,19 @@ def _now():
 
 
 @nb.njit(cache=True)
-def _segment_clear(x, y, tx, ty, static_pos, static_radius):
-    """Does the straight segment to the target keep outside every static threat?"""
+def _segment_clear(x, y, tx, ty, static_pos, static_radius, poly_edges, poly_first, poly_bound):
+    """Does the straight segment to the target keep outside every static threat (polygons included)?"""
     for j in range(static_radius.shape[0]):
         d = physics.segment_min_distance(x - static_pos[j, 0], y - static_pos[j, 1], tx - x, ty - y)
         if d <= static_radius[j]:
             return False
-    return True
+    return layout_first_contact(0, x, y, tx - x, ty - y, poly_edges, poly_first, poly_bound) > 1.0
 
 
 @nb.njit(cache=True)
 def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos, speed, heading,
-                  steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear):
+                  steps, tgt, tpos, tvel, trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event,
+                  clear):
     """The analytic expansion: from the one-row world's state, turn toward the target as hard as the
     limits allow (slowing while it lies more than 0.6 rad off the nose) until the flight ends
     (``event[0]``: arrival, or a collision, the border, the time). The actions go to ``shot`` from row
@@ -340,7 +359,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
         shot[s, 0] = act[0, 0]
         shot[s, 1] = act[0, 1]
         physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                          trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                          trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
         s += 1
         g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
         if event[0] != physics.EV_NONE:
@@ -348,7 +367,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
 
 
 @nb.njit(cache=True)
-def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius,
+def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius, polys,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, wait_every_steps, wait_shot_every, time_left_s):
     """Hybrid A* from (x0, y0, v0, b0) at step t0 (``field`` on cells of ``cell`` m; the state key
@@ -456,11 +475,12 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             break
         expansions += 1
         # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
-        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius):
+        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius,
+                                                                polys.edges, polys.first, polys.bound):
             load(i)
             s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos,
-                                 speed, heading, steps, tgt, tpos, tvel, trad, engaged, avoided, obs, reward, terms,
-                                 cost, term, trunc, event, clear)
+                                 speed, heading, steps, tgt, tpos, tvel, trad, engaged, avoided, polys, obs, reward,
+                                 terms, cost, term, trunc, event, clear)
             if event[0] == physics.EV_ARRIVAL:
                 return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
             next_shot = expansions + shot_every
@@ -484,7 +504,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                             shot[s, 0] = -1.0
                             shot[s, 1] = side
                             physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
-                                              tpos, tvel, trad, engaged, avoided, obs, reward, terms, cost, term,
+                                              tpos, tvel, trad, engaged, avoided, polys, obs, reward, terms, cost, term,
                                               trunc, event, clear)
                             s += 1
                             g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
@@ -503,7 +523,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                         wt = steps[0]
                         s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin,
                                                front, pos, speed, heading, steps, tgt, tpos, tvel, trad, engaged,
-                                               avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                                               avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
                         if event[0] == physics.EV_ARRIVAL:
                             return True, i, parent[:n], prim_of[:n], used[:n], shot[:s2], expansions, g2, _now() - start
                         pos[0, 0] = wx
@@ -528,7 +548,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                 px = pos[0, 0]
                 py = pos[0, 1]
                 physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                                  trad, engaged, avoided, obs, reward, terms, cost, term, trunc, event, clear)
+                                  trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
                 s += 1
                 g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                 ev = event[0]
@@ -569,6 +589,11 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     return False, -1, parent[:n], prim_of[:n], used[:n], shot[:0], expansions, np.inf, _now() - start
 
 
+def _no_polygons() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One env's polygon arrays with no polygon (one empty slot)."""
+    return tuple(a[0] for a in PolygonLayout.zeros(1)[:3])
+
+
 class Planner:
     """Plans for one world configuration and arena; :meth:`plan` takes any full state."""
 
@@ -594,25 +619,34 @@ class Planner:
         self._field_key: bytes | None = None
         self._field: np.ndarray | None = None
 
-    def distance_field(self, target, static_pos, static_radius) -> np.ndarray:
+    def distance_field(self, target, static_pos, static_radius, polygons=None, inflate_m: float = 0.0) -> np.ndarray:
         """The heuristic's distance field of a layout (nx, ny), cached for the last layout: a
         lower bound on the path length from each cell to the arrival circle; inf where no chain of
-        cells not certainly inside the static threats joins the cell to it."""
-        key = np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
+        cells not certainly inside the static threats joins the cell to it. ``polygons`` (one env's
+        edges, first, bound) block the cells wholly within ``inflate_m`` of them."""
+        polygons = _no_polygons() if polygons is None else polygons
+        key = (np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
+               + b"".join(np.ascontiguousarray(a).tobytes() for a in polygons) + np.float64(inflate_m).tobytes())
         if key != self._field_key:
             self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
-                                          static_pos, static_radius, self.settings.cell_m, self._nx, self._ny,
+                                          static_pos, static_radius, *polygons, float(inflate_m),
+                                          self.settings.cell_m, self._nx, self._ny,
                                           self._params[physics.P_ARENA_X], self._params[physics.P_ARENA_Y])
             self._field_key = key
         assert self._field is not None
         return self._field
 
     def plan(self, pos, speed: float, heading: float, target, threat_pos, threat_vel, threat_radius,
-             step: int = 0) -> Plan:
+             step: int = 0, polygons=None) -> Plan:
         """Plan from a full state: the UAV's position, speed and heading at ``step``, the target,
-        and every threat's position, velocity and radius at that step (radius 0: an empty slot).
-        Works from any mid-flight state (a teacher's query): the threats move on from there as the
-        world moves them."""
+        and every threat's position, velocity and radius at that step (radius 0: an empty slot),
+        and the static polygon threats (``polygons``: one env's edges, first and bound arrays, as a
+        ``PolygonLayout`` row holds them). Works from any mid-flight state (a teacher's query): the
+        threats move on from there as the world moves them.
+
+        With polygons, the distance field blocks the cells within the safety margin of them, so
+        plans keep clear of walls where they can; where that closes every way, the field of the
+        polygons themselves is used (and only it proves a layout unsolvable)."""
         s = self.settings
         t_start = time.perf_counter()
         threat_pos = np.ascontiguousarray(threat_pos, np.float64)
@@ -627,6 +661,10 @@ class Planner:
         real = threat_radius > 0.0
         if np.any(real & (np.hypot(threat_pos[:, 0] - x, threat_pos[:, 1] - y) < threat_radius)):
             return done(UNSOLVABLE, "start inside a threat")
+        polygons = _no_polygons() if polygons is None else tuple(np.ascontiguousarray(a) for a in polygons)
+        edges, first, bound = polygons
+        if layout_first_contact(0, x, y, 0.0, 0.0, edges[None], first[None], bound[None]) <= 1.0:
+            return done(UNSOLVABLE, "start inside a threat")
         left_s = (self.config.max_steps - step) * self.config.dt_s
         reach = math.hypot(float(target[0]) - x, float(target[1]) - y) - self.config.arrival_radius_m
         if reach > self.config.max_speed_mps * left_s:
@@ -634,11 +672,16 @@ class Planner:
         static = real & ~np.any(threat_vel != 0.0, axis=1)
         static_pos = np.ascontiguousarray(threat_pos[static])
         static_radius = np.ascontiguousarray(threat_radius[static])
-        field = self.distance_field(target, static_pos, static_radius)
         a = min(self._nx - 1, max(0, int(x / s.cell_m)))
         b = min(self._ny - 1, max(0, int(y / s.cell_m)))
+        field = self.distance_field(target, static_pos, static_radius, polygons,
+                                    self.config.safety_margin_m if bound[:, 2].any() else 0.0)
+        if not math.isfinite(field[a, b]) and bound[:, 2].any():
+            field = self.distance_field(target, static_pos, static_radius, polygons, 0.0)
         if not math.isfinite(field[a, b]):
             return done(UNSOLVABLE, "disconnected")
+        row = PolygonLayout(edges[None], first[None], bound[None], np.zeros((1, len(bound)), np.bool_),
+                            np.ones((1, len(bound)), np.bool_))
         searched_s = 0.0
         total = 0
         found = False
@@ -649,7 +692,7 @@ class Planner:
             t_bin = s.time_bin_steps if time_keyed else 0
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
                 self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
-                int(step), tgt, threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
+                int(step), tgt, threat_pos, threat_vel, threat_radius, row, static_pos, static_radius, field, s.cell_m,
                 self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time",
                 float(weight), int(budget), s.shot_every, s.wait_every_steps if time_keyed else 0, wait_every,
                 s.time_limit_s - searched_s)
@@ -678,7 +721,7 @@ class Planner:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
         b = env.batch
         return self.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
-                         b.threat_radius[0], int(b.steps[0]))
+                         b.threat_radius[0], int(b.steps[0]), tuple(a[0] for a in b.polys[:3]))
 
 
 class PlannerController:

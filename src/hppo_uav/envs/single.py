@@ -13,6 +13,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.flight import Flight
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
+from hppo_uav.world.polygons import unpack_polygons
 from hppo_uav.world.scenario import Scenario
 
 
@@ -111,6 +112,7 @@ class ManeuverEnv(gym.Env):
             reward_terms=np.array(h["terms"], dtype=np.float64).reshape(-1, len(TERM_NAMES)),
             reward_weights=np.array(self.config.reward.weights, dtype=np.float64),
             actions=np.array(h["action"], dtype=np.float64).reshape(-1, 2),
+            polygons=tuple(unpack_polygons(*(a[0] for a in b.polys[:3]))),
         )
 
     def render(self):

@@ -20,7 +20,16 @@ from hppo_uav.errors import UserError
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import TERM_NAMES
-from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_layouts, load_scenario, pack_generator
+from hppo_uav.world.polygons import PolygonLayout
+from hppo_uav.world.scenario import (
+    FixedMap,
+    GeneratorSpec,
+    Scenario,
+    draw_layouts,
+    load_scenario,
+    map_polygon_arrays,
+    pack_generator,
+)
 
 
 def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
@@ -132,6 +141,8 @@ class ManeuverVectorEnv(VectorEnv):
         self.threat_radius = np.zeros((n, k))
         self._engaged = np.zeros((n, k), dtype=np.bool_)
         self._avoided = np.zeros((n, k), dtype=np.bool_)
+        self.polys = PolygonLayout.zeros(n, self.scenario.n_polygons, self.scenario.n_polygon_edges)
+        """The static polygon threats of each sub-env (one empty slot when the scenario has none)."""
         self._obs = np.zeros((n, cfg.observation_size()), dtype=np.float32)
         self._reward = np.zeros(n, dtype=np.float32)
         self._terms = np.zeros((n, len(TERM_NAMES)), dtype=np.float32)
@@ -163,6 +174,7 @@ class ManeuverVectorEnv(VectorEnv):
         else:
             self._gen = None
             self._map_state = _map_arrays(self.scenario, cfg, k)
+            self._map_polygons = map_polygon_arrays(self.scenario)
 
     # -- Gymnasium API ----------------------------------------------------------------------
 
@@ -208,13 +220,13 @@ class ManeuverVectorEnv(VectorEnv):
                       else physics.step_disturbed_kernel_serial)
             kernel(active, actions, p._params, p._dist_params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
                    p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
-                   p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
+                   p._engaged, p._avoided, p.polys, p._obs, p._reward, p._terms, p._cost,
                    p._terminated, p._truncated, p._event, p._clearance,
                    p._dist_rng, p.wind_mps, p.gust_mps, p._delay_buffer, p._applied)
         else:
             self._step_kernel(active, actions, p._params, p._ray_cos, p._ray_sin, p._front, p.pos, p.speed,
                               p.heading, p.steps, p.target, p.threat_pos, p.threat_vel, p.threat_radius,
-                              p._engaged, p._avoided, p._obs, p._reward, p._terms, p._cost,
+                              p._engaged, p._avoided, p.polys, p._obs, p._reward, p._terms, p._cost,
                               p._terminated, p._truncated, p._event, p._clearance)
         if pending.size:
             self._reset_envs(pending)
@@ -265,13 +277,20 @@ class ManeuverVectorEnv(VectorEnv):
         if self._rngs is None:
             self._seed(self._default_seed)
         assert self._rngs is not None
-        arrays = {name.lstrip("_"): getattr(self, name).copy() for name in self._state_arrays()}
+        arrays = {name.lstrip("_"): self._array(name).copy() for name in self._state_arrays()}
         return arrays, [rng.bit_generator.state for rng in self._rngs]
 
     _DISTURBANCE_ARRAYS = ("_dist_rng", "wind_mps", "gust_mps", "_delay_buffer")
 
+    _POLYGON_ARRAYS = ("poly_edges", "poly_first", "poly_bound", "poly_engaged", "poly_avoided")
+
     def _state_arrays(self) -> tuple[str, ...]:
-        return self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
+        return (self._STATE_ARRAYS + (self._DISTURBANCE_ARRAYS if self.disturbed else ())
+                + (self._POLYGON_ARRAYS if self.scenario.n_polygons else ()))
+
+    def _array(self, name: str) -> np.ndarray:
+        """A state array by its name in ``get_state`` (poly_*: a field of ``polys``)."""
+        return getattr(self.polys, name[len("poly_"):]) if name.startswith("poly_") else getattr(self, name)
 
     def set_state(self, arrays: dict[str, np.ndarray], rng_states: list[dict]) -> None:
         """Restore what ``get_state`` returned (shapes must match this env's)."""
@@ -281,7 +300,7 @@ class ManeuverVectorEnv(VectorEnv):
             if name.lstrip("_") not in arrays:
                 raise ValueError(f"state lacks array {name.lstrip('_')} (saved without disturbances?)")
             value = np.asarray(arrays[name.lstrip("_")])
-            target = getattr(self, name)
+            target = self._array(name)
             if value.shape != target.shape:
                 raise ValueError(f"state array {name.lstrip('_')} has shape {value.shape}, expected {target.shape}")
             target[...] = value
@@ -320,7 +339,7 @@ class ManeuverVectorEnv(VectorEnv):
                     break
                 draw_layouts(self._rngs, np.array([i]), self._gen, self.pos, self.speed, self.heading, self.target,
                              self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                             self.scenario.name)
+                             self.scenario.name, self.polys[:3])
             else:
                 raise UserError(f"scenario {self.scenario.name}: no layout the planner solves in "
                                 f"{self.VERIFY_DRAWS} draws; loosen the generator settings or drop verified")
@@ -332,7 +351,7 @@ class ManeuverVectorEnv(VectorEnv):
             assert self._rngs is not None
             draw_layouts(self._rngs, idx, self._gen, self.pos, self.speed, self.heading, self.target,
                          self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                         self.scenario.name)
+                         self.scenario.name, self.polys[:3])
             if self.scenario.verified:
                 self._keep_verified(idx)
         else:
@@ -344,6 +363,9 @@ class ManeuverVectorEnv(VectorEnv):
             self.threat_pos[idx] = tpos
             self.threat_vel[idx] = tvel
             self.threat_radius[idx] = trad
+            if self.scenario.n_polygons:
+                for mine, theirs in zip(self.polys[:3], self._map_polygons, strict=True):
+                    mine[idx] = theirs
         self.steps[idx] = 0
         self._needs_reset[idx] = False
         small = idx.size < physics.PARALLEL_MIN_BATCH
@@ -351,13 +373,13 @@ class ManeuverVectorEnv(VectorEnv):
             observe = physics.observe_disturbed_kernel_serial if small else physics.observe_disturbed_kernel
             observe(idx.astype(np.int64), self._params, self._dist_params, self._ray_cos, self._ray_sin, self._front,
                     self.pos, self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
-                    self.threat_radius, self._engaged, self._avoided, self._obs,
+                    self.threat_radius, self._engaged, self._avoided, self.polys, self._obs,
                     self._dist_rng, self.wind_mps, self.gust_mps, self._delay_buffer)
             return
         observe = physics.observe_kernel_serial if small else physics.observe_kernel
         observe(idx.astype(np.int64), self._params, self._ray_cos, self._ray_sin, self._front, self.pos,
                 self.speed, self.heading, self.steps, self.target, self.threat_pos, self.threat_vel,
-                self.threat_radius, self._engaged, self._avoided, self._obs)
+                self.threat_radius, self._engaged, self._avoided, self.polys, self._obs)
 
     def _info_values(self) -> dict[str, Any]:
         """This step's info values for every sub-env (copies of the output buffers)."""

@@ -9,6 +9,11 @@ State of a batch of N UAVs with up to K threat circles each (radius 0 marks an e
     target (N, 2) m, threat_pos (N, K, 2) m, threat_vel (N, K, 2) m/s, threat_radius (N, K) m,
     engaged (N, K) bool, avoided (N, K) bool  (bookkeeping of the avoidance reward R_p).
 
+Static polygon threats (``polys``, a ``polygons.PolygonLayout``; concave ones and holes included)
+sit beside the circles: their rays, swept contact, clearance and avoidance bookkeeping are the
+functions of ``hppo_uav.world.polygons``, called from the step below (a batch without polygons
+has one empty slot, and its numbers are those of the circle world bit for bit).
+
 Geometry is exact: a step flies the straight segment of eq. (4); each threat moves linearly during
 the step, and contact is the first root of |relative segment| = R (swept test, so a 15 m step
 cannot tunnel through a 10 m threat). Rays are exact ray-circle intersections.
@@ -24,6 +29,13 @@ import numba as nb
 import numpy as np
 
 from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.polygons import (
+    layout_avoidance,
+    layout_clearance,
+    layout_first_contact,
+    layout_rays,
+    layout_start,
+)
 
 # Events that end an episode (info["event"]).
 EV_NONE, EV_ARRIVAL, EV_COLLISION, EV_OUT_OF_BOUNDS, EV_TIMEOUT = 0, 1, 2, 3, 4
@@ -160,7 +172,7 @@ def ray_circle_distance(px: float, py: float, ux: float, uy: float,
 
 @_jit
 def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                 threat_pos, threat_vel, threat_radius, obs) -> float:
+                 threat_pos, threat_vel, threat_radius, polys, obs) -> float:
     """Write env i's observation row and return R_safe (section 4.1 and 4.3).
 
     paper: [x/X, y/Y, v/Vmax, beta/pi, t/T | l_1/L .. l_n/L | xt/X, yt/Y, phi/pi]
@@ -212,6 +224,7 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
                     wy = threat_vel[i, k, 1]
                     obs[i, vel0 + 2 * r] = (wx * cb + wy * sb) / P[P_VMAX]
                     obs[i, vel0 + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
+    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, polys.edges, polys.first, polys.bound, obs, 5, vel0, rich)
     front_sum = 0.0
     n_front = 0
     rear_min = big_l
@@ -243,7 +256,7 @@ def _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
 
 @_jit
 def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-               threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+               threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs):
     """After a reset of env i: clear the avoidance bookkeeping and write the first observation.
     A threat whose edge is already within the engage range at the start never pays R_p: the UAV
     did not fly up to it (it is marked avoided without a reward)."""
@@ -252,8 +265,10 @@ def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, t
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
+    layout_start(i, pos[i, 0], pos[i, 1], polys.edges, polys.first, polys.bound, polys.engaged, polys.avoided,
+                 P[P_ENGAGE])
     _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                 threat_pos, threat_vel, threat_radius, obs)
+                 threat_pos, threat_vel, threat_radius, polys, obs)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,17 +277,17 @@ def _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, t
 
 @_jit
 def _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-              threat_pos, threat_vel, threat_radius, engaged, avoided,
+              threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
               obs, reward, terms, cost, terminated, truncated, event, clearance):
     """One step of dt for env i in still air (``_step_flown`` with no wind)."""
     _step_flown(i, actions, 0.0, 0.0, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                 obs, reward, terms, cost, terminated, truncated, event, clearance)
 
 
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: the still step pays no call
 def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                 obs, reward, terms, cost, terminated, truncated, event, clearance):
     """One step of dt for env i with the wind (wind_x, wind_y) m/s carrying it over ground."""
     dt = P[P_DT]
@@ -306,6 +321,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
             s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
                                       dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
             s_hit = min(s_hit, s)
+    s_hit = min(s_hit, layout_first_contact(i, x0, y0, dx, dy, polys.edges, polys.first, polys.bound))
     tx = target[i, 0]
     ty = target[i, 1]
     s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
@@ -347,6 +363,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
         if ux != 0.0 or uy != 0.0:
             threat_pos[i, k, 0], threat_vel[i, k, 0] = _fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
             threat_pos[i, k, 1], threat_vel[i, k, 1] = _fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
+    min_clear = layout_clearance(i, x0, y0, s_end * dx, s_end * dy, polys.edges, polys.first, polys.bound, min_clear)
 
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
@@ -359,7 +376,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
         ev = EV_TIMEOUT
 
     r_safe = _observe_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, obs)
+                          threat_pos, threat_vel, threat_radius, polys, obs)
 
     # Reward terms of section 4.3 (unweighted).
     d0 = math.hypot(x0 - tx, y0 - ty)
@@ -383,6 +400,10 @@ def _step_flown(i, actions, wind_x, wind_y, P, ray_cos, ray_sin, front_mask, pos
             if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
                 avoided[i, k] = True
                 r_p += P[P_AVOID]
+        left_behind = layout_avoidance(i, x1, y1, polys.edges, polys.first, polys.bound, polys.engaged,
+                                       polys.avoided, engage, ev == EV_ARRIVAL)
+        if left_behind > 0:
+            r_p += P[P_AVOID] * left_behind
     if ev == EV_ARRIVAL:
         r_s = P[P_ARRBONUS]
     elif ev != EV_NONE:
@@ -413,44 +434,44 @@ PARALLEL_MIN_BATCH = 64
 
 @nb.njit(cache=True, parallel=True)
 def observe_kernel(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs):
     """Start the episodes of the envs in idx (see ``_start_one``), on all cores."""
     for j in nb.prange(idx.shape[0]):
         _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs)
 
 
 @nb.njit(cache=True)
 def observe_kernel_serial(idx, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, engaged, avoided, obs):
+                          threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs):
     """``observe_kernel`` on one core."""
     for j in range(idx.shape[0]):
         _start_one(idx[j], P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                   threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+                   threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs)
 
 
 @nb.njit(cache=True, parallel=True)
 def step_kernel(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                 obs, reward, terms, cost, terminated, truncated, event, clearance):
     """Advance every env i with active[i] by one step of dt, writing all outputs in place, on all
     cores. Inactive envs keep their state; their outputs are left for the caller to fill."""
     for i in nb.prange(active.shape[0]):
         if active[i]:
             _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                      threat_pos, threat_vel, threat_radius, engaged, avoided,
+                      threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                       obs, reward, terms, cost, terminated, truncated, event, clearance)
 
 
 @nb.njit(cache=True)
 def step_kernel_serial(active, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                       threat_pos, threat_vel, threat_radius, engaged, avoided,
+                       threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                        obs, reward, terms, cost, terminated, truncated, event, clearance):
     """``step_kernel`` on one core."""
     for i in range(active.shape[0]):
         if active[i]:
             _step_one(i, actions, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                      threat_pos, threat_vel, threat_radius, engaged, avoided,
+                      threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                       obs, reward, terms, cost, terminated, truncated, event, clearance)
 
 
@@ -567,9 +588,9 @@ def _disturb_observation(i, P, D, rng, n_rays, pos, heading, target, obs):
             obs[i, j + 3] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
 
 
-@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")  # inlined: see _step_disturbed_one
+@_jit  # called, not inlined: numba 0.68 cannot inline a function with a NamedTuple argument (polys)
 def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                         threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                         threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs,
                          rng, wind, gust, delay_buffer):
     """``_start_one`` with the episode's disturbances drawn first: the wind, the gusts' first
     value (from their stationary distribution), an empty delay line, the threats' speeds and
@@ -604,15 +625,13 @@ def _start_disturbed_one(i, P, D, ray_cos, ray_sin, front_mask, pos, speed, head
             threat_vel[i, k, 0] = scale * (c * ux - s * uy)
             threat_vel[i, k, 1] = scale * (s * ux + c * uy)
     _start_one(i, P, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-               threat_pos, threat_vel, threat_radius, engaged, avoided, obs)
+               threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs)
     _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
 
 
-# Inlined into the batch kernels: as a call, its thirty-odd array arguments (each several words)
-# are passed on every env step, which cost more than the disturbances themselves.
-@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+@_jit  # called, not inlined: see _start_disturbed_one
 def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                        threat_pos, threat_vel, threat_radius, engaged, avoided,
+                        threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                         obs, reward, terms, cost, terminated, truncated, event, clearance,
                         rng, wind, gust, delay_buffer, applied):
     """``_step_one`` with the actuation delay, the wind and its gusts, and the sensor disturbances."""
@@ -634,56 +653,56 @@ def _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, spe
         gust[i, 0] = decay * gust[i, 0] + kick * gx
         gust[i, 1] = decay * gust[i, 1] + kick * gy
     _step_flown(i, applied, wind[i, 0] + gust[i, 0], wind[i, 1] + gust[i, 1], P, ray_cos, ray_sin, front_mask,
-                pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided,
+                pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                 obs, reward, terms, cost, terminated, truncated, event, clearance)
     _disturb_observation(i, P, D, rng, ray_cos.shape[0], pos, heading, target, obs)
 
 
 @nb.njit(cache=True, parallel=True)
 def observe_disturbed_kernel(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs,
                              rng, wind, gust, delay_buffer):
     """``observe_kernel`` with disturbances (``_start_disturbed_one``), on all cores."""
     for j in nb.prange(idx.shape[0]):
         _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs,
                              rng, wind, gust, delay_buffer)
 
 
 @nb.njit(cache=True)
 def observe_disturbed_kernel_serial(idx, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                    threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                                    threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs,
                                     rng, wind, gust, delay_buffer):
     """``observe_disturbed_kernel`` on one core."""
     for j in range(idx.shape[0]):
         _start_disturbed_one(idx[j], P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                             threat_pos, threat_vel, threat_radius, engaged, avoided, obs,
+                             threat_pos, threat_vel, threat_radius, engaged, avoided, polys, obs,
                              rng, wind, gust, delay_buffer)
 
 
 @nb.njit(cache=True, parallel=True)
 def step_disturbed_kernel(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                          threat_pos, threat_vel, threat_radius, engaged, avoided,
+                          threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                           obs, reward, terms, cost, terminated, truncated, event, clearance,
                           rng, wind, gust, delay_buffer, applied):
     """``step_kernel`` with disturbances (``_step_disturbed_one``), on all cores."""
     for i in nb.prange(active.shape[0]):
         if active[i]:
             _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                                 obs, reward, terms, cost, terminated, truncated, event, clearance,
                                 rng, wind, gust, delay_buffer, applied)
 
 
 @nb.njit(cache=True)
 def step_disturbed_kernel_serial(active, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps,
-                                 target, threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                 target, threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                                  obs, reward, terms, cost, terminated, truncated, event, clearance,
                                  rng, wind, gust, delay_buffer, applied):
     """``step_disturbed_kernel`` on one core."""
     for i in range(active.shape[0]):
         if active[i]:
             _step_disturbed_one(i, actions, P, D, ray_cos, ray_sin, front_mask, pos, speed, heading, steps, target,
-                                threat_pos, threat_vel, threat_radius, engaged, avoided,
+                                threat_pos, threat_vel, threat_radius, engaged, avoided, polys,
                                 obs, reward, terms, cost, terminated, truncated, event, clearance,
                                 rng, wind, gust, delay_buffer, applied)

@@ -19,9 +19,33 @@ kept apart from the circle code so that the two merge and read separately.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
+
+
+class PolygonLayout(NamedTuple):
+    """The polygon threats of a batch of N envs (row i: env i), handed to the kernels as one
+    argument (numba types a NamedTuple of arrays). A batch without polygons has one empty slot."""
+
+    edges: np.ndarray
+    """(N, E, 4) float64: each edge's end points x0, y0, x1, y1, m."""
+    first: np.ndarray
+    """(N, P + 1) int64: polygon p owns edges first[p] .. first[p + 1] - 1."""
+    bound: np.ndarray
+    """(N, P, 3) float64: each polygon's enclosing circle cx, cy, r, m (r = 0: an empty slot)."""
+    engaged: np.ndarray
+    """(N, P) bool: the UAV came within the engage range of the polygon (bookkeeping of R_p)."""
+    avoided: np.ndarray
+    """(N, P) bool: the polygon was left behind, or never counts (bookkeeping of R_p)."""
+
+    @classmethod
+    def zeros(cls, n: int, n_polygons: int = 0, n_edges: int = 0) -> PolygonLayout:
+        """Empty layouts of n envs with room for n_polygons polygons of n_edges edges in all."""
+        n_p, n_e = max(1, n_polygons), max(1, n_edges)
+        return cls(np.zeros((n, n_e, 4)), np.zeros((n, n_p + 1), np.int64), np.zeros((n, n_p, 3)),
+                   np.zeros((n, n_p), np.bool_), np.zeros((n, n_p), np.bool_))
 
 _NO_HIT = 2.0  # as physics._NO_HIT: "no contact within this segment" for s in [0, 1]
 _jit = nb.njit(cache=True, fastmath=False, nogil=True)
