@@ -14,7 +14,7 @@ from shapely.geometry import Point, box
 
 from hppo_uav.cli import shipped_policy
 from hppo_uav.controllers.greedy import GreedyAvoidController
-from hppo_uav.controllers.planner import Planner, PlannerConfig, PlannerController, _blocked_cells
+from hppo_uav.controllers.planner import Planner, PlannerConfig, PlannerController, _blocked_cells, _no_polygons
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.evaluation import TEST_SEED_BASE
 from hppo_uav.learners.policy import TrainedPolicy
@@ -48,7 +48,7 @@ def test_blocked_cells_lie_inside_the_union_of_the_threats_and_close_its_junctio
     pos, rad = _static(m)
     cell = 10.0
     nx, ny = 101, 61
-    blocked = _blocked_cells(pos, rad, cell, nx, ny, 1000.0, 600.0)
+    blocked = _blocked_cells(pos, rad, *_no_polygons(), 0.0, cell, nx, ny, 1000.0, 600.0)
     union = shapely.union_all([Point(x, y).buffer(r, quad_segs=64) for (x, y), r in zip(pos, rad, strict=True)])
     shrunk = union.buffer(-0.2)  # the polygon's chords lie inside the circles: allow for them
     arena = box(0, 0, 1000, 600)
