@@ -138,10 +138,12 @@ def test_the_district_imports_with_geodesic_distances(tmp_path, capsys):
     assert min(xs) == pytest.approx(50.0, abs=1e-3) and max(xs) == pytest.approx(m.arena.length_m - 50.0, abs=1e-3)
     # a given arena: the features centred, zones cut at its border
     small = tmp_path / "small.yaml"
-    assert main(["scenario", "import-geojson", str(DISTRICT), "--out", str(small), "--arena", "980,560"]) == 0
+    assert main(["scenario", "import-geojson", str(DISTRICT), "--out", str(small), "--arena", "980,500"]) == 0
     cut = load_scenario(small)
-    assert cut.arena.length_m == 980.0
-    assert all(0 <= x <= 980 and 0 <= y <= 560 for p in cut.polygon_threats for x, y in p.shell)
+    assert cut.arena.length_m == 980.0 and cut.n_polygons == m.n_polygons
+    assert all(0 <= x <= 980 and 0 <= y <= 500 for p in cut.polygon_threats for x, y in p.shell)
+    assert sum(Polygon(p.shell, p.holes).area for p in cut.polygon_threats) < sum(
+        Polygon(p.shell, p.holes).area for p in m.polygon_threats)  # the zones at the border were cut
     capsys.readouterr()
 
 
@@ -217,7 +219,8 @@ def test_importer_flags_and_unreadable_files(tmp_path, capsys):
 
 
 def test_the_bundled_yaml_is_the_import_of_the_bundled_geojson(tmp_path, capsys):
+    """Imported into the paper's arena, so that policies trained on 1000 x 600 m fly it."""
     out = tmp_path / "d.yaml"
-    assert main(["scenario", "import-geojson", str(DISTRICT), "--out", str(out)]) == 0
+    assert main(["scenario", "import-geojson", str(DISTRICT), "--out", str(out), "--arena", "1000,600"]) == 0
     capsys.readouterr()
     assert yaml.safe_load(out.read_text()) == yaml.safe_load((ROOT / "scenarios" / "district.yaml").read_text())
