@@ -11,6 +11,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pyproj
 import pytest
 import shapely
@@ -224,3 +225,42 @@ def test_the_bundled_yaml_is_the_import_of_the_bundled_geojson(tmp_path, capsys)
     assert main(["scenario", "import-geojson", str(DISTRICT), "--out", str(out), "--arena", "1000,600"]) == 0
     capsys.readouterr()
     assert yaml.safe_load(out.read_text()) == yaml.safe_load((ROOT / "scenarios" / "district.yaml").read_text())
+
+
+# -- pictures --------------------------------------------------------------------------------
+
+
+def test_render_draws_polygons_with_their_holes(tmp_path):
+    """The district's flight (reactive controller) as PNG and GIF: the cloister's courtyard is left
+    open (its centre pixel is not grey) while its wall and the other buildings are grey."""
+    from PIL import Image
+
+    from hppo_uav import ManeuverEnv
+    from hppo_uav.controllers.greedy import GreedyAvoidController
+    from hppo_uav.rollout import fly
+    from hppo_uav.viz.render import _figure, save_gif, save_png
+
+    env = ManeuverEnv(str(ROOT / "scenarios" / "district.yaml"))
+    flight = fly(env, GreedyAvoidController(env.config), seed=0)
+    assert len(flight.polygons) == 9 and sum(len(h) for _, h in flight.polygons) == 1
+    png = save_png(flight, tmp_path / "d.png")
+    gif = save_gif(flight, tmp_path / "d.gif", max_frames=5)
+    assert Image.open(png).size[0] > 100 and Image.open(gif).n_frames == 5
+    fig, canvas, scene = _figure(flight, dpi=100)
+    canvas.draw()
+    ax = scene.ax
+    shell, holes = next(p for p in flight.polygons if p[1])
+    grey = np.array([0x9a, 0x9a, 0x9a])
+
+    def pixel(xy):
+        px, py = ax.transData.transform(xy)
+        rgb = np.asarray(canvas.buffer_rgba())[..., :3]
+        return rgb[rgb.shape[0] - int(py), int(px)]
+
+    hole_centre = np.mean(holes[0], axis=0)
+    corner = np.asarray(shell[0])
+    nearest = min(np.asarray(holes[0]), key=lambda v: float(np.hypot(*(v - corner))))
+    wall = 0.5 * (corner + nearest)  # between a shell corner and the hole's corner next to it
+    assert np.abs(pixel(hole_centre).astype(int) - grey).sum() > 60
+    assert np.abs(pixel(wall).astype(int) - grey).sum() < 60
+    assert "polygon threat" in [t.get_text() for t in ax.get_legend().get_texts()]

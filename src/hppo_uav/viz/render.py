@@ -140,9 +140,9 @@ class _Scene:
                            linewidth=0.6, zorder=8)
         ax.add_patch(self.uav)
         self.title = ax.set_title("", fontsize=10)
-        self._legend(bool((~moving).any()), bool(moving.any()))
+        self._legend(bool((~moving).any()), bool(moving.any()), bool(flight.polygons))
 
-    def _legend(self, has_static: bool, has_moving: bool) -> None:
+    def _legend(self, has_static: bool, has_moving: bool, has_polygons: bool = False) -> None:
         handles: list[Line2D] = []
 
         def entry(label: str, **kw: object) -> None:
@@ -150,6 +150,9 @@ class _Scene:
 
         if has_static:
             entry("static threat", marker="o", markersize=9, markerfacecolor=STATIC_COLOR,
+                  markeredgecolor=STATIC_EDGE)
+        if has_polygons:
+            entry("polygon threat", marker="s", markersize=9, markerfacecolor=STATIC_COLOR,
                   markeredgecolor=STATIC_EDGE)
         if has_moving:
             entry("moving threat", marker="o", markersize=9, markerfacecolor=MOVING_COLOR,
