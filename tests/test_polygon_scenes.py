@@ -246,7 +246,7 @@ def test_render_draws_polygons_with_their_holes(tmp_path):
     png = save_png(flight, tmp_path / "d.png")
     gif = save_gif(flight, tmp_path / "d.gif", max_frames=5)
     assert Image.open(png).size[0] > 100 and Image.open(gif).n_frames == 5
-    fig, canvas, scene = _figure(flight, dpi=100)
+    _fig, canvas, scene = _figure(flight, dpi=100)
     canvas.draw()
     ax = scene.ax
     shell, holes = next(p for p in flight.polygons if p[1])
