@@ -264,3 +264,66 @@ def test_render_draws_polygons_with_their_holes(tmp_path):
     assert np.abs(pixel(hole_centre).astype(int) - grey).sum() > 60
     assert np.abs(pixel(wall).astype(int) - grey).sum() < 60
     assert "polygon threat" in [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+# -- the world with polygons -----------------------------------------------------------------
+
+
+def _wall_map():
+    """A 1 m thick wall across the way at x = 500, and a block with a courtyard further on."""
+    from hppo_uav.world.scenario import FixedMap, PolygonThreat
+
+    wall = PolygonThreat(((500.0, 100.0), (501.0, 100.0), (501.0, 500.0), (500.0, 500.0)))
+    court = PolygonThreat(((700.0, 250.0), (800.0, 250.0), (800.0, 350.0), (700.0, 350.0)),
+                          (((720.0, 330.0), (780.0, 330.0), (780.0, 270.0), (720.0, 270.0)),))
+    return FixedMap(start_xy_m=(440.0, 300.0), target_xy_m=(950.0, 300.0), heading_deg=0.0, speed_mps=15.0,
+                    polygon_threats=(wall, court), name="wall")
+
+
+def test_the_world_collides_at_a_thin_wall_and_its_rays_see_it():
+    from hppo_uav import ManeuverVectorEnv
+
+    m = _wall_map()
+    env = ManeuverVectorEnv(2, m, max_speed_mps=15.0)
+    obs, _ = env.reset(seed=0)
+    layout = env.config.observation_layout()
+    rays = obs[0, layout["rays"]] * env.config.detection_range_m
+    ahead = int(np.argmin(np.abs(env.config.ray_offsets_rad)))
+    assert rays[ahead] == pytest.approx(60.0, abs=1e-4)  # float32 observation
+    events = []
+    for _ in range(10):
+        _, _, term, _, info = env.step(np.array([[1.0, 0.0], [1.0, 0.0]]))
+        events.append(int(info["event"][0]))
+        if term[0]:
+            break
+    assert events[-1] == 2 and len(events) == 4  # collision on the 4th 15 m step (x 485 -> 500)
+    assert env.pos[0, 0] == pytest.approx(500.0) and env._clearance[0] == pytest.approx(0.0)
+    assert env.polys.engaged[0, 0]
+
+
+def test_a_planned_flight_of_the_district_arrives_keeping_clear():
+    """The planner's plan, flown by the env, arrives; its cells blocked by polygons lie within the
+    margin of them (shapely buffer), and the flight keeps out of every polygon (shapely)."""
+    from hppo_uav import ManeuverEnv
+    from hppo_uav.controllers.planner import PlannerController, _blocked_cells, _no_polygons
+
+    env = ManeuverEnv(str(ROOT / "scenarios" / "district.yaml"))
+    obs, _ = env.reset(seed=0)
+    ctl = PlannerController(env)
+    done, info = False, {}
+    while not done:
+        obs, _, term, trunc, info = env.step(ctl(obs[None])[0])
+        done = term or trunc
+    assert info["event"] == "arrival" and ctl.plans[0].found
+    flight = env.flight()
+    zones = shapely.union_all([Polygon(s, h) for s, h in flight.polygons])
+    assert shapely.LineString(flight.positions_m).distance(zones) > 0.0
+    edges, first, bound = (a[0] for a in env.batch.polys[:3])
+    no_pos, no_rad = np.zeros((0, 2)), np.zeros(0)
+    blocked = _blocked_cells(no_pos, no_rad, edges, first, bound, 10.0, 10.0, 101, 61, 1000.0, 600.0)
+    near = zones.buffer(10.0 + 1e-6)
+    for a, b in zip(*np.nonzero(blocked), strict=True):
+        if a < 100 and b < 60:
+            assert near.contains(shapely.box(a * 10.0, b * 10.0, a * 10.0 + 10.0, b * 10.0 + 10.0))
+    assert blocked[:100, :60].sum() > 50
+    assert _no_polygons()[2].shape == (1, 3)
