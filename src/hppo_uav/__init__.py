@@ -13,7 +13,7 @@ from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.envs.vector import ManeuverVectorEnv
 from hppo_uav.world.config import RewardConfig, WorldConfig
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
-from hppo_uav.world.scenario import PRESETS, FixedMap, GeneratorSpec, Threat, load_scenario
+from hppo_uav.world.scenario import PRESETS, FixedMap, GeneratorSpec, PolygonThreat, Threat, load_scenario
 
 __version__ = "0.1.0"
 ENV_ID = "hppo_uav/Maneuver-v0"
@@ -52,6 +52,7 @@ __all__ = [
     "GeneratorSpec",
     "ManeuverEnv",
     "ManeuverVectorEnv",
+    "PolygonThreat",
     "RewardConfig",
     "Threat",
     "WorldConfig",

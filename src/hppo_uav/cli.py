@@ -339,7 +339,9 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         _writable_dir(out.parent, "--out")
         m = sample_map(spec, args.seed)
         save_scenario(m, out)
-        print(f"wrote {out}: {m.name}, {len(m.static_threats)} static + {len(m.moving_threats)} moving threats")
+        polygons = f" + {m.n_polygons} polygon" if m.n_polygons else ""
+        print(f"wrote {out}: {m.name}, {len(m.static_threats)} static + {len(m.moving_threats)} "
+              f"moving{polygons} threats")
         return 0
     if args.scenario_command == "import-geojson":
         return _import_geojson(args)

@@ -335,7 +335,8 @@ class ManeuverVectorEnv(VectorEnv):
         for i in idx:
             for _ in range(self.VERIFY_DRAWS):
                 if self._verifier.plan(self.pos[i], self.speed[i], self.heading[i], self.target[i], self.threat_pos[i],
-                                       self.threat_vel[i], self.threat_radius[i]).found:
+                                       self.threat_vel[i], self.threat_radius[i],
+                                       polygons=tuple(a[i] for a in self.polys[:3])).found:
                     break
                 draw_layouts(self._rngs, np.array([i]), self._gen, self.pos, self.speed, self.heading, self.target,
                              self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
