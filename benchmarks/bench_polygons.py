@@ -21,10 +21,6 @@ import json
 import math
 import os
 import platform
-import statistics
-import time
-
-import numpy as np
 
 BATCHES = (64, 256, 1024, 4096)
 
@@ -45,26 +41,6 @@ def polygon_map():
                     name="20 polygons x 8 vertices")
 
 
-def _measure(make_env, n_envs: int, env_steps: int, repeats: int = 3) -> tuple[float, float]:
-    """Median env-steps/s over repeats, and the mean episode length seen."""
-    env = make_env(n_envs)
-    env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-1, 1, size=(64, n_envs, 2))
-    for k in range(5):
-        env.step(actions[k])
-    steps = max(50, env_steps // n_envs)
-    rates, ended = [], 0
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for k in range(steps):
-            _, _, terminated, truncated, _ = env.step(actions[k % 64])
-            ended += int((terminated | truncated).sum())
-        rates.append(steps * n_envs / (time.perf_counter() - t0))
-    env.close()
-    return statistics.median(rates), repeats * steps * n_envs / max(ended, 1)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer steps (a smoke run)")
@@ -73,6 +49,7 @@ def main() -> None:
     budget = 200_000 if args.quick else 2_000_000
 
     import hppo_uav
+    from bench_env import _measure  # the same measurement as the circle world's (this folder)
     from hppo_uav.world.scenario import sample_map
 
     scenarios = {"20 polygons x 8 vertices": polygon_map(),

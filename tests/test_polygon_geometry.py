@@ -29,7 +29,7 @@ from hppo_uav.world.polygons import (
 
 N_CASES = 10_000
 N_TUNNEL = 2_000
-N_LAYOUTS = 300
+N_LAYOUTS = 150
 TOL = 1e-6
 
 

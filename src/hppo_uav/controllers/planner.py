@@ -66,7 +66,7 @@ import numpy as np
 
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
-from hppo_uav.world.polygons import PolygonLayout, layout_first_contact, polygon_signed_distance
+from hppo_uav.world.polygons import PolygonLayout, layout_first_contact, mark_cells_near
 
 SOLVED, UNSOLVABLE, NOT_FOUND = "solved", "unsolvable", "not found"
 OUTCOMES = (SOLVED, UNSOLVABLE, NOT_FOUND)
@@ -198,7 +198,7 @@ def _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound
     (its centre is within the disc's radius less the sub-square's half diagonal). A sufficient
     test, so a blocked cell is certainly blocked. (The arena matters: a circle that reaches past
     the border closes the way along it.) Polygon threats block the cells that lie wholly within
-    ``inflate`` m of them (the centre's signed distance at most inflate less the half diagonal)."""
+    ``inflate`` m of them (the centre's signed distance below inflate less the half diagonal)."""
     blocked = np.zeros((nx, ny), np.bool_)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     sub = cell / _SUB
@@ -244,19 +244,7 @@ def _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound
                     if not covered:
                         break
                 blocked[a, b] = covered
-    for p in range(poly_bound.shape[0]):
-        r = poly_bound[p, 2]
-        if r <= 0.0:
-            continue
-        reach = r + inflate
-        cx = poly_bound[p, 0]
-        cy = poly_bound[p, 1]
-        for a in range(max(0, int((cx - reach) / cell)), min(nx, int((cx + reach) / cell) + 1)):
-            for b in range(max(0, int((cy - reach) / cell)), min(ny, int((cy + reach) / cell) + 1)):
-                if not blocked[a, b] and polygon_signed_distance(
-                        (a + 0.5) * cell, (b + 0.5) * cell, poly_edges, poly_first[p], poly_first[p + 1]) \
-                        <= inflate - half_diag:
-                    blocked[a, b] = True
+    mark_cells_near(blocked, poly_edges, poly_first, poly_bound, cell, inflate - half_diag)
     return blocked
 
 

@@ -391,6 +391,28 @@ def _segment_keeps(px, py, dx, dy, centres, radii, edges, first, bound, reach) -
 
 
 @_jit
+def mark_cells_near(blocked, edges, first, bound, cell, within) -> None:
+    """Mark the cells (a, b) of ``blocked`` whose centre ((a + 0.5) cell, (b + 0.5) cell) has a signed
+    distance below ``within`` to one of the polygons (one env's edges, first and bound)."""
+    nx = blocked.shape[0]
+    ny = blocked.shape[1]
+    for p in range(bound.shape[0]):
+        r = bound[p, 2]
+        if r <= 0.0:
+            continue
+        reach = r + max(within, 0.0)
+        cx = bound[p, 0]
+        cy = bound[p, 1]
+        for a in range(max(0, int((cx - reach) / cell) - 1), min(nx, int((cx + reach) / cell) + 2)):
+            for b in range(max(0, int((cy - reach) / cell) - 1), min(ny, int((cy + reach) / cell) + 2)):
+                gx = (a + 0.5) * cell
+                gy = (b + 0.5) * cell
+                if (not blocked[a, b] and math.hypot(gx - cx, gy - cy) < reach
+                        and polygon_signed_distance(gx, gy, edges, first[p], first[p + 1]) < within):
+                    blocked[a, b] = True
+
+
+@_jit
 def grid_path_exists(sx, sy, tx, ty, centres, radii, edges, first, bound, arena_x, arena_y, cell, margin) -> bool:
     """Can the start reach the target keeping ``margin`` from every circle and polygon? Decided on a
     grid, as ``scenario.path_exists`` decides it for circles alone: a cell is free when its centre
@@ -413,20 +435,7 @@ def grid_path_exists(sx, sy, tx, ty, centres, radii, edges, first, bound, arena_
             for b in range(max(0, int((cy - reach) / cell) - 1), min(ny, int((cy + reach) / cell) + 2)):
                 if math.hypot((a + 0.5) * cell - cx, (b + 0.5) * cell - cy) < reach:
                     blocked[a, b] = True
-    for p in range(bound.shape[0]):
-        r = bound[p, 2]
-        if r <= 0.0:
-            continue
-        reach = r + margin
-        cx = bound[p, 0]
-        cy = bound[p, 1]
-        for a in range(max(0, int((cx - reach) / cell) - 1), min(nx, int((cx + reach) / cell) + 2)):
-            for b in range(max(0, int((cy - reach) / cell) - 1), min(ny, int((cy + reach) / cell) + 2)):
-                gx = (a + 0.5) * cell
-                gy = (b + 0.5) * cell
-                if (not blocked[a, b] and math.hypot(gx - cx, gy - cy) < reach
-                        and polygon_signed_distance(gx, gy, edges, first[p], first[p + 1]) < margin):
-                    blocked[a, b] = True
+    mark_cells_near(blocked, edges, first, bound, cell, margin)
     # the flood fill from the start's entry cells; the target's entry cells are marked first
     goal = np.zeros((nx, ny), np.bool_)
     seen = np.zeros((nx, ny), np.bool_)

@@ -383,6 +383,27 @@ def _uniform(u, cursor):
 
 
 @nb.njit(cache=True, nogil=True)
+def _draw_ends(u, cur, g):
+    """The start, the target and the heading error of a draw, from the uniform numbers u."""
+    sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * _uniform(u, cur)
+    sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * _uniform(u, cur)
+    tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * _uniform(u, cur)
+    ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * _uniform(u, cur)
+    return sx, sy, tx, ty, g[G_JITTER] * (2.0 * _uniform(u, cur) - 1.0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _place(i, g, sx, sy, tx, ty, jitter, pos, speed, heading, target) -> None:
+    """Env i starts at (sx, sy) facing the target (tx, ty), give or take the jitter, at V0."""
+    pos[i, 0] = sx
+    pos[i, 1] = sy
+    target[i, 0] = tx
+    target[i, 1] = ty
+    heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
+    speed[i] = g[G_V0]
+
+
+@nb.njit(cache=True, nogil=True)
 def _draw_one(u, g, i, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts) -> int:
     """Draw one solvable layout for env i from the uniform numbers u, in place.
 
@@ -397,11 +418,7 @@ def _draw_one(u, g, i, pos, speed, heading, target, threat_pos, threat_vel, thre
     n_u = u.shape[0]
     counts[:] = 0
     for _ in range(int(g[G_MAXDRAWS])):
-        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * _uniform(u, cur)
-        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * _uniform(u, cur)
-        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * _uniform(u, cur)
-        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * _uniform(u, cur)
-        jitter = g[G_JITTER] * (2.0 * _uniform(u, cur) - 1.0)
+        sx, sy, tx, ty, jitter = _draw_ends(u, cur, g)
         ok = True
         for k in range(n_threats):
             if cur[0] > n_u:
@@ -435,12 +452,7 @@ def _draw_one(u, g, i, pos, speed, heading, target, threat_pos, threat_vel, thre
                               ax, ay, g[G_CELL], g[G_MARGIN]):
             for k in range(n_threats, threat_radius.shape[1]):
                 threat_radius[i, k] = 0.0
-            pos[i, 0] = sx
-            pos[i, 1] = sy
-            target[i, 0] = tx
-            target[i, 1] = ty
-            heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
-            speed[i] = g[G_V0]
+            _place(i, g, sx, sy, tx, ty, jitter, pos, speed, heading, target)
             counts[0] = 1
             return _OK
         counts[1] += 1
@@ -519,11 +531,7 @@ def _draw_clutter_one(u, g, i, pos, speed, heading, target, poly_edges, poly_fir
     first = poly_first[i]
     bound = poly_bound[i]
     for _ in range(int(g[G_MAXDRAWS])):
-        sx = g[G_X0LO] + (g[G_X0HI] - g[G_X0LO]) * _uniform(u, cur)
-        sy = g[G_Y0LO] + (g[G_Y0HI] - g[G_Y0LO]) * _uniform(u, cur)
-        tx = g[G_XTLO] + (g[G_XTHI] - g[G_XTLO]) * _uniform(u, cur)
-        ty = g[G_YTLO] + (g[G_YTHI] - g[G_YTLO]) * _uniform(u, cur)
-        jitter = g[G_JITTER] * (2.0 * _uniform(u, cur) - 1.0)
+        sx, sy, tx, ty, jitter = _draw_ends(u, cur, g)
         ok = True
         e = 0
         for k in range(n_poly):
@@ -572,12 +580,7 @@ def _draw_clutter_one(u, g, i, pos, speed, heading, target, poly_edges, poly_fir
             first[n_poly:] = e
             if grid_path_exists(sx, sy, tx, ty, no_centres, no_radii, edges, first, bound, ax, ay,
                                 g[G_CELL], g[G_MARGIN]):
-                pos[i, 0] = sx
-                pos[i, 1] = sy
-                target[i, 0] = tx
-                target[i, 1] = ty
-                heading[i] = wrap_angle(math.atan2(ty - sy, tx - sx) + jitter)
-                speed[i] = g[G_V0]
+                _place(i, g, sx, sy, tx, ty, jitter, pos, speed, heading, target)
                 counts[0] = 1
                 return _OK
         counts[1] += 1
