@@ -297,8 +297,8 @@ def test_the_world_collides_at_a_thin_wall_and_its_rays_see_it():
         if term[0]:
             break
     assert events[-1] == 2 and len(events) == 4  # collision on the 4th 15 m step (x 485 -> 500)
-    assert env.pos[0, 0] == pytest.approx(500.0) and env._clearance[0] == pytest.approx(0.0)
-    assert env.polys.engaged[0, 0]
+    assert env.pos[0, 0] == pytest.approx(500.0) and env.outputs.clearance[0] == pytest.approx(0.0)
+    assert env.state.poly_engaged[0, 0]
 
 
 def test_a_planned_flight_of_the_district_arrives_keeping_clear():
@@ -318,7 +318,7 @@ def test_a_planned_flight_of_the_district_arrives_keeping_clear():
     flight = env.flight()
     zones = shapely.union_all([Polygon(s, h) for s, h in flight.polygons])
     assert shapely.LineString(flight.positions_m).distance(zones) > 0.0
-    edges, first, bound = (a[0] for a in env.batch.polys[:3])
+    edges, first, bound = (a[0] for a in env.batch.state.polygons)
     no_pos, no_rad = np.zeros((0, 2)), np.zeros(0)
     blocked = _blocked_cells(no_pos, no_rad, edges, first, bound, 10.0, 10.0, 101, 61, 1000.0, 600.0)
     near = zones.buffer(10.0 + 1e-6)

@@ -7,7 +7,7 @@ arena border, as the world moves them). Split as OMPL splits a planner:
 - **Motions and validity.** A node is a state (position, heading, speed, step) the world actually
   reaches. Its children are the primitives, an action (a, omega) held for ``hold_steps`` steps (and
   two loiters at V_min), each flown by the world's own step function
-  ``hppo_uav.world.physics._step_one`` against the threats' positions at that step: the speed,
+  ``hppo_uav.world.physics.step_one`` against the threats' positions at that step: the speed,
   turn-rate and overload limits, the swept collision test and the arena border are the
   simulator's, so a plan flies through the environment exactly as planned.
 - **Heuristic: the larger of two.** (a) The obstacle-aware distance: one Dijkstra distance field
@@ -56,6 +56,7 @@ of a layout is cached, so a replan costs only the search.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import time
@@ -66,7 +67,7 @@ import numpy as np
 
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
-from hppo_uav.world.polygons import PolygonLayout, layout_first_contact, mark_cells_near
+from hppo_uav.world.polygons import layout_first_contact, mark_cells_near
 
 SOLVED, UNSOLVABLE, NOT_FOUND = "solved", "unsolvable", "not found"
 OUTCOMES = (SOLVED, UNSOLVABLE, NOT_FOUND)
@@ -158,7 +159,7 @@ class Plan:
 
 
 @nb.njit(cache=True)
-def _threat_track(threat_pos, threat_vel, threat_radius, P, steps):
+def threat_track(threat_pos, threat_vel, threat_radius, P, steps):
     """Threat centres and velocities at each step 0..steps, moved as the world moves them."""
     k = threat_radius.shape[0]
     tp = np.zeros((steps + 1, k, 2))
@@ -175,8 +176,8 @@ def _threat_track(threat_pos, threat_vel, threat_radius, P, steps):
             x = tp[t, j, 0]
             y = tp[t, j, 1]
             if threat_radius[j] > 0.0 and (ux != 0.0 or uy != 0.0):
-                x, ux = physics._fold(x + ux * dt, ux, ax)
-                y, uy = physics._fold(y + uy * dt, uy, ay)
+                x, ux = physics.fold(x + ux * dt, ux, ax)
+                y, uy = physics.fold(y + uy * dt, uy, ay)
             tp[t + 1, j, 0] = x
             tp[t + 1, j, 1] = y
             tv[t + 1, j, 0] = ux
@@ -321,23 +322,23 @@ def _now():
 
 
 @nb.njit(cache=True)
-def _segment_clear(x, y, tx, ty, static_pos, static_radius, poly_edges, poly_first, poly_bound):
-    """Does the straight segment to the target keep outside every static threat (polygons included)?"""
+def _segment_clear(x, y, tx, ty, static_pos, static_radius, row):
+    """Does the straight segment to the target keep outside every static threat (the one-row
+    world's polygons included)?"""
     for j in range(static_radius.shape[0]):
         d = physics.segment_min_distance(x - static_pos[j, 0], y - static_pos[j, 1], tx - x, ty - y)
         if d <= static_radius[j]:
             return False
-    return layout_first_contact(0, x, y, tx - x, ty - y, poly_edges, poly_first, poly_bound) > 1.0
+    return layout_first_contact(0, x, y, tx - x, ty - y, row.poly_edges, row.poly_first, row.poly_bound) > 1.0
 
 
 @nb.njit(cache=True)
-def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos, speed, heading,
-                  steps, tgt, tpos, tvel, trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event,
-                  clear):
+def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out):
     """The analytic expansion: from the one-row world's state, turn toward the target as hard as the
     limits allow (slowing while it lies more than 0.6 rad off the nose) until the flight ends
     (``event[0]``: arrival, or a collision, the border, the time). The actions go to ``shot`` from row
     ``s``; returns the rows used and the cost ``g`` grown by the flight."""
+    pos, heading, event = row.pos, row.heading, out.event
     while True:
         px = pos[0, 0]
         py = pos[0, 1]
@@ -346,8 +347,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
         act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
         shot[s, 0] = act[0, 0]
         shot[s, 1] = act[0, 1]
-        physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                          trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
+        physics.step_one(0, act, P, rays, row, out)
         s += 1
         g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
         if event[0] != physics.EV_NONE:
@@ -355,7 +355,7 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_s
 
 
 @nb.njit(cache=True)
-def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, threat_vel, threat_radius, polys,
+def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_radius,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, wait_every_steps, wait_shot_every, time_left_s):
     """Hybrid A* from (x0, y0, v0, b0) at step t0 (``field`` on cells of ``cell`` m; the state key
@@ -374,11 +374,10 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     # The tightest turn over all speeds: the radius v / min(omega_max, n g / v) grows with v, so it is
     # V_min's; a little tighter still, as the steps' polygon can turn inside the circle.
     r_turn = 0.9 * max(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
-    tx = target[0]
-    ty = target[1]
+    tx = row.target[0, 0]
+    ty = row.target[0, 1]
     horizon = max(0, max_steps - t0)
-    tp, tv = _threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
-    k = threat_radius.shape[0]
+    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
     nx = field.shape[0]
     ny = field.shape[1]
     n_time = 1 if t_bin <= 0 else max_steps // t_bin + 1
@@ -397,28 +396,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
     used = np.empty(cap, np.int64)  # steps of the primitive flown (fewer on the arrival step)
     goal = np.zeros(cap, np.bool_)
     shot = np.zeros((horizon + 1, 2))
-    # One-row world arrays for the step function.
-    pos = np.zeros((1, 2))
-    speed = np.zeros(1)
-    heading = np.zeros(1)
-    steps = np.zeros(1, np.int64)
-    tgt = np.zeros((1, 2))
-    tgt[0, 0] = tx
-    tgt[0, 1] = ty
-    tpos = np.zeros((1, k, 2))
-    tvel = np.zeros((1, k, 2))
-    trad = np.zeros((1, k))
-    trad[0] = threat_radius
-    engaged = np.zeros((1, k), np.bool_)
-    avoided = np.ones((1, k), np.bool_)
-    obs = np.zeros((1, 5 + ray_cos.shape[0] * 3 + 4), np.float32)
-    reward = np.zeros(1, np.float32)
-    terms = np.zeros((1, 5), np.float32)
-    cost = np.zeros(1, np.float32)
-    term = np.zeros(1, np.bool_)
-    trunc = np.zeros(1, np.bool_)
-    event = np.zeros(1, np.int8)
-    clear = np.zeros(1)
+    # The one-row world the motions are flown in (``Planner.plan`` made it: the target, the radii).
+    pos, speed, heading, steps, tpos, tvel = row.pos, row.speed, row.heading, row.steps, row.threat_pos, row.threat_vel
+    event = out.event
     act = np.zeros((1, 2))
 
     def h(x, y, b):
@@ -463,12 +443,9 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             break
         expansions += 1
         # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
-        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius,
-                                                                polys.edges, polys.first, polys.bound):
+        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius, row):
             load(i)
-            s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin, front, pos,
-                                 speed, heading, steps, tgt, tpos, tvel, trad, engaged, avoided, polys, obs, reward,
-                                 terms, cost, term, trunc, event, clear)
+            s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out)
             if event[0] == physics.EV_ARRIVAL:
                 return True, i, parent[:n], prim_of[:n], used[:n], shot[:s], expansions, g, _now() - start
             next_shot = expansions + shot_every
@@ -491,9 +468,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                             act[0, 1] = side
                             shot[s, 0] = -1.0
                             shot[s, 1] = side
-                            physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt,
-                                              tpos, tvel, trad, engaged, avoided, polys, obs, reward, terms, cost, term,
-                                              trunc, event, clear)
+                            physics.step_one(0, act, P, rays, row, out)
                             s += 1
                             g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                             if event[0] != physics.EV_NONE:
@@ -509,9 +484,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
                         wv = speed[0]
                         wb = heading[0]
                         wt = steps[0]
-                        s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, ray_cos, ray_sin,
-                                               front, pos, speed, heading, steps, tgt, tpos, tvel, trad, engaged,
-                                               avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
+                        s2, g2 = _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out)
                         if event[0] == physics.EV_ARRIVAL:
                             return True, i, parent[:n], prim_of[:n], used[:n], shot[:s2], expansions, g2, _now() - start
                         pos[0, 0] = wx
@@ -535,8 +508,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
             while s < hold:
                 px = pos[0, 0]
                 py = pos[0, 1]
-                physics._step_one(0, act, P, ray_cos, ray_sin, front, pos, speed, heading, steps, tgt, tpos, tvel,
-                                  trad, engaged, avoided, polys, obs, reward, terms, cost, term, trunc, event, clear)
+                physics.step_one(0, act, P, rays, row, out)
                 s += 1
                 g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
                 ev = event[0]
@@ -579,7 +551,7 @@ def _search(P, ray_cos, ray_sin, front, x0, y0, v0, b0, t0, target, threat_pos, 
 
 def _no_polygons() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One env's polygon arrays with no polygon (one empty slot)."""
-    return tuple(a[0] for a in PolygonLayout.zeros(1)[:3])
+    return tuple(a[0] for a in physics.WorldState.zeros(1, 1).polygons)
 
 
 class Planner:
@@ -593,10 +565,10 @@ class Planner:
         # The planner needs no observation: a detection range of zero makes the step function skip
         # the ray casts (it never affects motion, collision or arrival).
         p[physics.P_RANGE] = 1e-9
-        self._params = p
-        self._ray_cos = np.ones(1)
-        self._ray_sin = np.zeros(1)
-        self._front = np.ones(1, np.bool_)
+        self.params = p
+        """The world's parameter vector (``physics.pack_params``) the motions are flown with."""
+        self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
+        self._obs_size = dataclasses.replace(config, n_rays=1).observation_size()
         prims = [(a, w, s.hold_steps) for a in s.accels for w in s.turns]
         if s.loiter_steps > 0:
             prims += [(-1.0, 1.0, s.loiter_steps), (-1.0, -1.0, s.loiter_steps)]
@@ -611,7 +583,7 @@ class Planner:
         """The heuristic's distance field of a layout (nx, ny), cached for the last layout: a
         lower bound on the path length from each cell to the arrival circle; inf where no chain of
         cells not certainly inside the static threats joins the cell to it. ``polygons`` (one env's
-        edges, first, bound) block the cells wholly within ``inflate_m`` of them."""
+        poly_edges, poly_first, poly_bound) block the cells wholly within ``inflate_m`` of them."""
         polygons = _no_polygons() if polygons is None else polygons
         key = (np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
                + b"".join(np.ascontiguousarray(a).tobytes() for a in polygons) + np.float64(inflate_m).tobytes())
@@ -619,7 +591,7 @@ class Planner:
             self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
                                           static_pos, static_radius, *polygons, float(inflate_m),
                                           self.settings.cell_m, self._nx, self._ny,
-                                          self._params[physics.P_ARENA_X], self._params[physics.P_ARENA_Y])
+                                          self.params[physics.P_ARENA_X], self.params[physics.P_ARENA_Y])
             self._field_key = key
         assert self._field is not None
         return self._field
@@ -628,9 +600,9 @@ class Planner:
              step: int = 0, polygons=None) -> Plan:
         """Plan from a full state: the UAV's position, speed and heading at ``step``, the target,
         and every threat's position, velocity and radius at that step (radius 0: an empty slot),
-        and the static polygon threats (``polygons``: one env's edges, first and bound arrays, as a
-        ``PolygonLayout`` row holds them). Works from any mid-flight state (a teacher's query): the
-        threats move on from there as the world moves them.
+        and the static polygon threats (``polygons``: one env's poly_edges, poly_first and
+        poly_bound, as a ``WorldState`` row holds them). Works from any mid-flight state (a teacher's
+        query): the threats move on from there as the world moves them.
 
         With polygons, the distance field blocks the cells within the safety margin of them, so
         plans keep clear of walls where they can; where that closes every way, the field of the
@@ -668,8 +640,6 @@ class Planner:
             field = self.distance_field(target, static_pos, static_radius, polygons, 0.0)
         if not math.isfinite(field[a, b]):
             return done(UNSOLVABLE, "disconnected")
-        row = PolygonLayout(edges[None], first[None], bound[None], np.zeros((1, len(bound)), np.bool_),
-                            np.ones((1, len(bound)), np.bool_))
         searched_s = 0.0
         total = 0
         found = False
@@ -678,9 +648,10 @@ class Planner:
             weight, budget, time_keyed, key_cell = search[:4]
             wait_every = int(search[4]) if len(search) == 5 else 32
             t_bin = s.time_bin_steps if time_keyed else 0
+            row, out = self._one_row(tgt, threat_radius, polygons)
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
-                self._params, self._ray_cos, self._ray_sin, self._front, x, y, float(speed), float(heading),
-                int(step), tgt, threat_pos, threat_vel, threat_radius, row, static_pos, static_radius, field, s.cell_m,
+                self.params, self._rays, row, out, x, y, float(speed), float(heading),
+                int(step), threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
                 self._prims, float(key_cell), s.heading_bins, s.speed_bins, t_bin, s.objective == "time",
                 float(weight), int(budget), s.shot_every, s.wait_every_steps if time_keyed else 0, wait_every,
                 s.time_limit_s - searched_s)
@@ -705,11 +676,25 @@ class Planner:
                     expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight),
                     clock_stopped=clock_stopped)
 
+    def _one_row(self, target: np.ndarray, threat_radius: np.ndarray,
+                 polygons: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[physics.WorldState, physics.StepOutputs]:
+        """A one-env world with the layout's target, threat radii and polygons, every threat already
+        avoided (the planner scores no reward), and its outputs."""
+        edges, _, bound = polygons
+        row = physics.WorldState.zeros(1, threat_radius.shape[0], 0.0, bound.shape[0], edges.shape[0])
+        row.target[0] = target
+        row.threat_radius[0] = threat_radius
+        for mine, theirs in zip(row.polygons, polygons, strict=True):
+            mine[0] = theirs
+        row.avoided[:] = True
+        row.poly_avoided[:] = True
+        return row, physics.StepOutputs.zeros(1, self._obs_size)
+
     def plan_env(self, env) -> Plan:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
         b = env.batch
         return self.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
-                         b.threat_radius[0], int(b.steps[0]), tuple(a[0] for a in b.polys[:3]))
+                         b.threat_radius[0], int(b.steps[0]), tuple(a[0] for a in b.state.polygons))
 
 
 class PlannerController:

@@ -112,7 +112,7 @@ class ManeuverEnv(gym.Env):
             reward_terms=np.array(h["terms"], dtype=np.float64).reshape(-1, len(TERM_NAMES)),
             reward_weights=np.array(self.config.reward.weights, dtype=np.float64),
             actions=np.array(h["action"], dtype=np.float64).reshape(-1, 2),
-            polygons=tuple(unpack_polygons(*(a[0] for a in b.polys[:3]))),
+            polygons=tuple(unpack_polygons(*(a[0] for a in b.state.polygons))),
         )
 
     def render(self):

@@ -28,7 +28,7 @@ from hppo_uav.files import write_atomic
 from hppo_uav.settings import bracket_depth
 from hppo_uav.stats import wilson_interval
 from hppo_uav.world.config import DisturbanceConfig, WorldConfig
-from hppo_uav.world.physics import segment_min_distance, wrap_angle
+from hppo_uav.world.physics import WorldState, segment_min_distance, wrap_angle
 from hppo_uav.world.polygons import grid_path_exists, pack_polygons, polygon_signed_distance, unpack_polygons
 
 
@@ -645,7 +645,7 @@ class _LayoutDraws:
 
     def __init__(self, spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) -> None:
         k = spec.n_threats
-        self.polygons = polygon_arrays(1, spec.n_polygons, spec.n_polygon_edges)
+        self.polygons = WorldState.zeros(1, 1, 0.0, spec.n_polygons, spec.n_polygon_edges).polygons
         self.spec = spec
         self.rngs = [np.random.default_rng(seed)]
         self.params = pack_generator(spec, initial_speed_mps)
@@ -658,12 +658,6 @@ class _LayoutDraws:
     def next(self) -> None:
         draw_layouts(self.rngs, self._idx, self.params, self.pos, self.speed, self.heading, self.target,
                      self.tpos, self.tvel, self.trad, self.stats, self.spec.name, self.polygons)
-
-
-def polygon_arrays(n_envs: int, n_polygons: int, n_edges: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Empty (poly_edges, poly_first, poly_bound) arrays of a batch (one slot at least of each)."""
-    n_p, n_e = max(1, n_polygons), max(1, n_edges)
-    return np.zeros((n_envs, n_e, 4)), np.zeros((n_envs, n_p + 1), np.int64), np.zeros((n_envs, n_p, 3))
 
 
 def map_polygon_arrays(m: FixedMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
