@@ -66,6 +66,7 @@ import numpy as np
 
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.polygons import layout_first_contact, mark_cells_near
 
 SOLVED, UNSOLVABLE, NOT_FOUND = "solved", "unsolvable", "not found"
 OUTCOMES = (SOLVED, UNSOLVABLE, NOT_FOUND)
@@ -190,12 +191,14 @@ _SUB = 4
 
 
 @nb.njit(cache=True)
-def _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
+def _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell, nx, ny,
+                   arena_x, arena_y):
     """Cells (nx, ny) where no point of the arena lies outside the union of the open discs: every
     one of the cell's _SUB^2 sub-squares lies wholly outside the arena or wholly inside some disc
     (its centre is within the disc's radius less the sub-square's half diagonal). A sufficient
     test, so a blocked cell is certainly blocked. (The arena matters: a circle that reaches past
-    the border closes the way along it.)"""
+    the border closes the way along it.) Polygon threats block the cells that lie wholly within
+    ``inflate`` m of them (the centre's signed distance below inflate less the half diagonal)."""
     blocked = np.zeros((nx, ny), np.bool_)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     sub = cell / _SUB
@@ -241,16 +244,19 @@ def _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
                     if not covered:
                         break
                 blocked[a, b] = covered
+    mark_cells_near(blocked, poly_edges, poly_first, poly_bound, cell, inflate - half_diag)
     return blocked
 
 
 @nb.njit(cache=True)
-def _distance_field(tx, ty, r_arr, static_pos, static_radius, cell, nx, ny, arena_x, arena_y):
+def _distance_field(tx, ty, r_arr, static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell,
+                    nx, ny, arena_x, arena_y):
     """Grid distance from each cell centre to the arrival circle around the static threats
     (8-connected Dijkstra over the cells not wholly inside their union; inf where none joins),
     converted to a lower bound on the path length from any point of the cell (see the module
     docstring)."""
-    blocked = _blocked_cells(static_pos, static_radius, cell, nx, ny, arena_x, arena_y)
+    blocked = _blocked_cells(static_pos, static_radius, poly_edges, poly_first, poly_bound, inflate, cell, nx, ny,
+                             arena_x, arena_y)
     half_diag = 0.5 * math.sqrt(2.0) * cell
     dist = np.full((nx, ny), np.inf)
     heap = [(0.0, 0, 0)]
@@ -315,13 +321,14 @@ def _now():
 
 
 @nb.njit(cache=True)
-def _segment_clear(x, y, tx, ty, static_pos, static_radius):
-    """Does the straight segment to the target keep outside every static threat?"""
+def _segment_clear(x, y, tx, ty, static_pos, static_radius, row):
+    """Does the straight segment to the target keep outside every static threat (the one-row
+    world's polygons included)?"""
     for j in range(static_radius.shape[0]):
         d = physics.segment_min_distance(x - static_pos[j, 0], y - static_pos[j, 1], tx - x, ty - y)
         if d <= static_radius[j]:
             return False
-    return True
+    return layout_first_contact(0, x, y, tx - x, ty - y, row.poly_edges, row.poly_first, row.poly_bound) > 1.0
 
 
 @nb.njit(cache=True)
@@ -435,7 +442,7 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
             break
         expansions += 1
         # 2. Analytic expansion: with the target in sight past the static threats, fly a pursuit shot.
-        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius):
+        if expansions >= next_shot and _segment_clear(nxs[i], nys[i], tx, ty, static_pos, static_radius, row):
             load(i)
             s, g = _pursuit_shot(0, ngs[i], tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out)
             if event[0] == physics.EV_ARRIVAL:
@@ -541,6 +548,11 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
     return False, -1, parent[:n], prim_of[:n], used[:n], shot[:0], expansions, np.inf, _now() - start
 
 
+def _no_polygons() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One env's polygon arrays with no polygon (one empty slot)."""
+    return tuple(a[0] for a in physics.WorldState.zeros(1, 1).polygons)
+
+
 class Planner:
     """Plans for one world configuration and arena; :meth:`plan` takes any full state."""
 
@@ -563,25 +575,34 @@ class Planner:
         self._field_key: bytes | None = None
         self._field: np.ndarray | None = None
 
-    def distance_field(self, target, static_pos, static_radius) -> np.ndarray:
+    def distance_field(self, target, static_pos, static_radius, polygons=None, inflate_m: float = 0.0) -> np.ndarray:
         """The heuristic's distance field of a layout (nx, ny), cached for the last layout: a
         lower bound on the path length from each cell to the arrival circle; inf where no chain of
-        cells not certainly inside the static threats joins the cell to it."""
-        key = np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
+        cells not certainly inside the static threats joins the cell to it. ``polygons`` (one env's
+        poly_edges, poly_first, poly_bound) block the cells wholly within ``inflate_m`` of them."""
+        polygons = _no_polygons() if polygons is None else polygons
+        key = (np.asarray(target, np.float64).tobytes() + static_pos.tobytes() + static_radius.tobytes()
+               + b"".join(np.ascontiguousarray(a).tobytes() for a in polygons) + np.float64(inflate_m).tobytes())
         if key != self._field_key:
             self._field = _distance_field(float(target[0]), float(target[1]), self.config.arrival_radius_m,
-                                          static_pos, static_radius, self.settings.cell_m, self._nx, self._ny,
+                                          static_pos, static_radius, *polygons, float(inflate_m),
+                                          self.settings.cell_m, self._nx, self._ny,
                                           self.params[physics.P_ARENA_X], self.params[physics.P_ARENA_Y])
             self._field_key = key
         assert self._field is not None
         return self._field
 
     def plan(self, pos, speed: float, heading: float, target, threat_pos, threat_vel, threat_radius,
-             step: int = 0) -> Plan:
+             step: int = 0, polygons=None) -> Plan:
         """Plan from a full state: the UAV's position, speed and heading at ``step``, the target,
-        and every threat's position, velocity and radius at that step (radius 0: an empty slot).
-        Works from any mid-flight state (a teacher's query): the threats move on from there as the
-        world moves them."""
+        and every threat's position, velocity and radius at that step (radius 0: an empty slot),
+        and the static polygon threats (``polygons``: one env's poly_edges, poly_first and
+        poly_bound, as a ``WorldState`` row holds them). Works from any mid-flight state (a teacher's
+        query): the threats move on from there as the world moves them.
+
+        With polygons, the distance field blocks the cells within the safety margin of them, so
+        plans keep clear of walls where they can; where that closes every way, the field of the
+        polygons themselves is used (and only it proves a layout unsolvable)."""
         s = self.settings
         t_start = time.perf_counter()
         threat_pos = np.ascontiguousarray(threat_pos, np.float64)
@@ -596,6 +617,10 @@ class Planner:
         real = threat_radius > 0.0
         if np.any(real & (np.hypot(threat_pos[:, 0] - x, threat_pos[:, 1] - y) < threat_radius)):
             return done(UNSOLVABLE, "start inside a threat")
+        polygons = _no_polygons() if polygons is None else tuple(np.ascontiguousarray(a) for a in polygons)
+        edges, first, bound = polygons
+        if layout_first_contact(0, x, y, 0.0, 0.0, edges[None], first[None], bound[None]) <= 1.0:
+            return done(UNSOLVABLE, "start inside a threat")
         left_s = (self.config.max_steps - step) * self.config.dt_s
         reach = math.hypot(float(target[0]) - x, float(target[1]) - y) - self.config.arrival_radius_m
         if reach > self.config.max_speed_mps * left_s:
@@ -603,9 +628,12 @@ class Planner:
         static = real & ~np.any(threat_vel != 0.0, axis=1)
         static_pos = np.ascontiguousarray(threat_pos[static])
         static_radius = np.ascontiguousarray(threat_radius[static])
-        field = self.distance_field(target, static_pos, static_radius)
         a = min(self._nx - 1, max(0, int(x / s.cell_m)))
         b = min(self._ny - 1, max(0, int(y / s.cell_m)))
+        field = self.distance_field(target, static_pos, static_radius, polygons,
+                                    self.config.safety_margin_m if bound[:, 2].any() else 0.0)
+        if not math.isfinite(field[a, b]) and bound[:, 2].any():
+            field = self.distance_field(target, static_pos, static_radius, polygons, 0.0)
         if not math.isfinite(field[a, b]):
             return done(UNSOLVABLE, "disconnected")
         searched_s = 0.0
@@ -616,7 +644,7 @@ class Planner:
             weight, budget, time_keyed, key_cell = search[:4]
             wait_every = int(search[4]) if len(search) == 5 else 32
             t_bin = s.time_bin_steps if time_keyed else 0
-            row, out = self._one_row(tgt, threat_radius)
+            row, out = self._one_row(tgt, threat_radius, polygons)
             found, gi, parent, prim, used, shot, expansions, cost, spent_s = _search(
                 self.params, self._rays, row, out, x, y, float(speed), float(heading),
                 int(step), threat_pos, threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m,
@@ -644,20 +672,25 @@ class Planner:
                     expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight),
                     clock_stopped=clock_stopped)
 
-    def _one_row(self, target: np.ndarray, threat_radius: np.ndarray) -> tuple[physics.WorldState, physics.StepOutputs]:
-        """A one-env world with the layout's target and threat radii, every threat already avoided (the
-        planner scores no reward), and its outputs."""
-        row = physics.WorldState.zeros(1, threat_radius.shape[0])
+    def _one_row(self, target: np.ndarray, threat_radius: np.ndarray,
+                 polygons: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[physics.WorldState, physics.StepOutputs]:
+        """A one-env world with the layout's target, threat radii and polygons, every threat already
+        avoided (the planner scores no reward), and its outputs."""
+        edges, _, bound = polygons
+        row = physics.WorldState.zeros(1, threat_radius.shape[0], 0.0, bound.shape[0], edges.shape[0])
         row.target[0] = target
         row.threat_radius[0] = threat_radius
+        for mine, theirs in zip(row.polygons, polygons, strict=True):
+            mine[0] = theirs
         row.avoided[:] = True
+        row.poly_avoided[:] = True
         return row, physics.StepOutputs.zeros(1, self._obs_size)
 
     def plan_env(self, env) -> Plan:
         """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
         b = env.batch
         return self.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
-                         b.threat_radius[0], int(b.steps[0]))
+                         b.threat_radius[0], int(b.steps[0]), tuple(a[0] for a in b.state.polygons))
 
 
 class PlannerController:

@@ -20,7 +20,15 @@ from hppo_uav.errors import UserError
 from hppo_uav.world import physics
 from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import TERM_NAMES
-from hppo_uav.world.scenario import FixedMap, GeneratorSpec, Scenario, draw_layouts, load_scenario, pack_generator
+from hppo_uav.world.scenario import (
+    FixedMap,
+    GeneratorSpec,
+    Scenario,
+    draw_layouts,
+    load_scenario,
+    map_polygon_arrays,
+    pack_generator,
+)
 
 
 def resolve_config(config: WorldConfig | dict[str, Any] | None, overrides: dict[str, Any]) -> WorldConfig:
@@ -125,7 +133,8 @@ class ManeuverVectorEnv(VectorEnv):
         self._rays = physics.Rays.of(cfg)
         self._verifier = None
         """The planner that checks the layouts of a ``verified`` generator (made at its first use)."""
-        self.state = physics.WorldState.zeros(n, k, cfg.initial_speed_mps)
+        self.state = physics.WorldState.zeros(n, k, cfg.initial_speed_mps, self.scenario.n_polygons,
+                                              self.scenario.n_polygon_edges)
         """The world's arrays (``physics.WorldState``); ``pos``, ``speed`` and the others are its fields."""
         self.outputs = physics.StepOutputs.zeros(n, cfg.frame_size())
         """The last step's outputs (``physics.StepOutputs``), written in place."""
@@ -154,6 +163,7 @@ class ManeuverVectorEnv(VectorEnv):
         else:
             self._gen = None
             self._map_state = _map_arrays(self.scenario, cfg, k)
+            self._map_polygons = map_polygon_arrays(self.scenario)
 
     # -- Gymnasium API ----------------------------------------------------------------------
 
@@ -254,6 +264,8 @@ class ManeuverVectorEnv(VectorEnv):
         """The arrays of ``get_state`` by their saved names (the names of the earlier checkpoints)."""
         arrays = {**self.state._asdict(), "obs": self.outputs.obs, "needs_reset": self._needs_reset,
                   "generator_stats": self.generator_stats}
+        if not self.scenario.n_polygons:  # a circle world saves what it saved before polygons came
+            arrays = {name: a for name, a in arrays.items() if not name.startswith("poly_")}
         if self.disturbed:
             d = self.disturbance_state
             arrays |= {"dist_rng": d.rng, "wind_mps": d.wind, "gust_mps": d.gust, "delay_buffer": d.delay_buffer}
@@ -303,11 +315,12 @@ class ManeuverVectorEnv(VectorEnv):
         for i in idx:
             for _ in range(self.VERIFY_DRAWS):
                 if self._verifier.plan(self.pos[i], self.speed[i], self.heading[i], self.target[i], self.threat_pos[i],
-                                       self.threat_vel[i], self.threat_radius[i]).found:
+                                       self.threat_vel[i], self.threat_radius[i],
+                                       polygons=tuple(a[i] for a in self.state.polygons)).found:
                     break
                 draw_layouts(self._rngs, np.array([i]), self._gen, self.pos, self.speed, self.heading, self.target,
                              self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                             self.scenario.name)
+                             self.scenario.name, self.state.polygons)
             else:
                 raise UserError(f"scenario {self.scenario.name}: no layout the planner solves in "
                                 f"{self.VERIFY_DRAWS} draws; loosen the generator settings or drop verified")
@@ -319,7 +332,7 @@ class ManeuverVectorEnv(VectorEnv):
             assert self._rngs is not None
             draw_layouts(self._rngs, idx, self._gen, self.pos, self.speed, self.heading, self.target,
                          self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                         self.scenario.name)
+                         self.scenario.name, self.state.polygons)
             if self.scenario.verified:
                 self._keep_verified(idx)
         else:
@@ -331,6 +344,9 @@ class ManeuverVectorEnv(VectorEnv):
             self.threat_pos[idx] = tpos
             self.threat_vel[idx] = tvel
             self.threat_radius[idx] = trad
+            if self.scenario.n_polygons:
+                for mine, theirs in zip(self.state.polygons, self._map_polygons, strict=True):
+                    mine[idx] = theirs
         self.steps[idx] = 0
         self._needs_reset[idx] = False
         small = idx.size < physics.PARALLEL_MIN_BATCH

@@ -5,14 +5,19 @@ Everything that moves, senses, collides or scores lives here, once. The Gymnasiu
 
 The state of a batch of N UAVs with up to K threat circles each is one ``WorldState`` (a
 NamedTuple of arrays: pos, speed, heading, steps, target, threat_pos, threat_vel, threat_radius,
-and the bookkeeping of the avoidance reward R_p, engaged and avoided); a step writes one
+and the bookkeeping of the avoidance reward R_p, engaged and avoided; then the static polygon
+threats, poly_*, and their bookkeeping); a step writes one
 ``StepOutputs`` (obs, reward, terms, cost, terminated, truncated, event, clearance). ``step_one``
 steps one env of a batch; the batch kernels loop it over the envs, the planner flies its motions
 with it.
 
 Geometry is exact: a step flies the straight segment of eq. (4); each threat moves linearly during
 the step, and contact is the first root of |relative segment| = R (swept test, so a 15 m step
-cannot tunnel through a 10 m threat). Rays are exact ray-circle intersections.
+cannot tunnel through a 10 m threat). Rays are exact ray-circle intersections. Polygon threats
+(concave, with holes) sit beside the circles: their rays, swept contact (every edge tested: no
+tunnelling through a thin wall), clearance and avoidance bookkeeping are the functions of
+``hppo_uav.world.polygons``, called from the step below; a batch without polygons has one empty
+slot, and its numbers are those of the circle world bit for bit.
 
 With ``NUMBA_DISABLE_JIT=1`` the same code runs as plain Python (the benchmark's naive loop).
 """
@@ -27,6 +32,13 @@ import numba as nb
 import numpy as np
 
 from hppo_uav.world.config import TERM_NAMES, WorldConfig
+from hppo_uav.world.polygons import (
+    layout_avoidance,
+    layout_clearance,
+    layout_first_contact,
+    layout_rays,
+    layout_start,
+)
 
 # Events that end an episode (info["event"]).
 EV_NONE, EV_ARRIVAL, EV_COLLISION, EV_OUT_OF_BOUNDS, EV_TIMEOUT = 0, 1, 2, 3, 4
@@ -70,13 +82,33 @@ class WorldState(NamedTuple):
     """(N, K) bool: the UAV came within the engage range of the threat (bookkeeping of R_p)."""
     avoided: np.ndarray
     """(N, K) bool: the threat was left behind, or never counts (bookkeeping of R_p)."""
+    # The static polygon threats (``hppo_uav.world.polygons``): P polygon slots of E edges in all
+    # per env; a batch without polygons has one empty slot of each.
+    poly_edges: np.ndarray
+    """(N, E, 4) float64: each edge's end points x0, y0, x1, y1, m (every ring closed, holes included)."""
+    poly_first: np.ndarray
+    """(N, P + 1) int64: polygon p owns edges poly_first[p] .. poly_first[p + 1] - 1."""
+    poly_bound: np.ndarray
+    """(N, P, 3) float64: each polygon's enclosing circle cx, cy, r, m (r = 0: an empty slot)."""
+    poly_engaged: np.ndarray
+    """(N, P) bool: the UAV came within the engage range of the polygon (bookkeeping of R_p)."""
+    poly_avoided: np.ndarray
+    """(N, P) bool: the polygon was left behind, or never counts (bookkeeping of R_p)."""
 
     @classmethod
-    def zeros(cls, n: int, k: int, speed: float = 0.0) -> WorldState:
-        """A batch of n envs with k threat slots, all zero but the speed."""
+    def zeros(cls, n: int, k: int, speed: float = 0.0, n_polygons: int = 0, n_edges: int = 0) -> WorldState:
+        """A batch of n envs with k threat slots and room for n_polygons polygons of n_edges edges in
+        all (one slot of each at least), all zero but the speed."""
+        p, e = max(1, n_polygons), max(1, n_edges)
         return cls(np.zeros((n, 2)), np.full(n, float(speed)), np.zeros(n), np.zeros(n, np.int64), np.zeros((n, 2)),
                    np.zeros((n, k, 2)), np.zeros((n, k, 2)), np.zeros((n, k)), np.zeros((n, k), np.bool_),
-                   np.zeros((n, k), np.bool_))
+                   np.zeros((n, k), np.bool_), np.zeros((n, e, 4)), np.zeros((n, p + 1), np.int64),
+                   np.zeros((n, p, 3)), np.zeros((n, p), np.bool_), np.zeros((n, p), np.bool_))
+
+    @property
+    def polygons(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(poly_edges, poly_first, poly_bound): the polygons' geometry, as the generator draws it."""
+        return self.poly_edges, self.poly_first, self.poly_bound
 
 
 class StepOutputs(NamedTuple):
@@ -395,6 +427,8 @@ def _observe_one(i, P, rays, state, obs) -> float:
                     obs[i, o_vel + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
                 if closing:  # (UAV velocity - threat velocity) along the ray
                     obs[i, o_close + r] = ((speed[i] * cb - wx) * ux + (speed[i] * sb - wy) * uy) / P[P_VMAX]
+    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state.poly_edges, state.poly_first, state.poly_bound,
+                obs, o_rays, o_vel, rich, o_close, speed[i] / P[P_VMAX])
     front_sum = 0.0
     n_front = 0
     rear_min = big_l
@@ -438,6 +472,8 @@ def _start_one(i, P, rays, state, obs):
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
+    layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound, state.poly_engaged,
+                 state.poly_avoided, P[P_ENGAGE])
     _observe_one(i, P, rays, state, obs)
 
 
@@ -504,6 +540,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
                                       dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
             s_hit = min(s_hit, s)
+    s_hit = min(s_hit, layout_first_contact(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound))
     tx = target[i, 0]
     ty = target[i, 1]
     s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
@@ -545,6 +582,8 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
         if ux != 0.0 or uy != 0.0:
             threat_pos[i, k, 0], threat_vel[i, k, 0] = fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
             threat_pos[i, k, 1], threat_vel[i, k, 1] = fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
+    min_clear = layout_clearance(i, x0, y0, s_end * dx, s_end * dy, state.poly_edges, state.poly_first,
+                                 state.poly_bound, min_clear)
 
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
@@ -585,6 +624,10 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
                 avoided[i, k] = True
                 r_p += P[P_AVOID]
+        left_behind = layout_avoidance(i, x1, y1, state.poly_edges, state.poly_first, state.poly_bound,
+                                       state.poly_engaged, state.poly_avoided, engage, ev == EV_ARRIVAL)
+        if left_behind > 0:
+            r_p += P[P_AVOID] * left_behind
     if ev == EV_ARRIVAL:
         r_s = P[P_ARRBONUS]
     elif ev != EV_NONE:
@@ -621,9 +664,9 @@ PARALLEL_MIN_BATCH = 64
 """Batches from this size use the multi-core kernels."""
 
 # numba slices a tuple by literal bounds only, so the kernels below spell them: 3 arrays of the rays,
-# then 10 of the state, then 8 outputs (or the observation alone), then the disturbances'. A field
+# then 15 of the state, then 8 outputs (or the observation alone), then the disturbances'. A field
 # added to one of the tuples moves these bounds.
-assert (len(Rays._fields), len(WorldState._fields), len(StepOutputs._fields)) == (3, 10, 8), \
+assert (len(Rays._fields), len(WorldState._fields), len(StepOutputs._fields)) == (3, 15, 8), \
     "a tuple of the world gained a field: update the literal slice bounds of the batch kernels"
 
 
@@ -643,7 +686,7 @@ def kernel_arrays(*tuples) -> tuple:
 def observe_kernel(idx, P, *arrays):
     """Start the episodes of the envs in idx (see ``_start_one``), on all cores; ``arrays``:
     ``kernel_arrays(rays, state, obs)``."""
-    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:18]), arrays[18]
     for j in nb.prange(idx.shape[0]):
         _start_one(idx[j], P, rays, state, obs)
 
@@ -651,7 +694,7 @@ def observe_kernel(idx, P, *arrays):
 @nb.njit(cache=True)
 def observe_kernel_serial(idx, P, *arrays):
     """``observe_kernel`` on one core."""
-    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:18]), arrays[18]
     for j in range(idx.shape[0]):
         _start_one(idx[j], P, rays, state, obs)
 
@@ -661,7 +704,7 @@ def step_kernel(active, actions, P, *arrays):
     """Advance every env i with active[i] by one step of dt (``step_one``), writing all outputs in
     place, on all cores; ``arrays``: ``kernel_arrays(rays, state, out)``. Inactive envs keep their
     state; their outputs are left for the caller to fill."""
-    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:13]), StepOutputs(*arrays[13:])
+    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:18]), StepOutputs(*arrays[18:])
     for i in nb.prange(active.shape[0]):
         if active[i]:
             step_one(i, actions, P, rays, state, out)
@@ -670,7 +713,7 @@ def step_kernel(active, actions, P, *arrays):
 @nb.njit(cache=True)
 def step_kernel_serial(active, actions, P, *arrays):
     """``step_kernel`` on one core."""
-    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:13]), StepOutputs(*arrays[13:])
+    rays, state, out = Rays(*arrays[:3]), WorldState(*arrays[3:18]), StepOutputs(*arrays[18:])
     for i in range(active.shape[0]):
         if active[i]:
             step_one(i, actions, P, rays, state, out)
@@ -867,8 +910,8 @@ def _step_disturbed_one(i, actions, P, D, rays, state, out, dist):
 def observe_disturbed_kernel(idx, P, D, *arrays):
     """``observe_kernel`` with disturbances (``_start_disturbed_one``), on all cores; ``arrays``:
     ``kernel_arrays(rays, state, obs, dist)``."""
-    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
-    dist = DisturbanceState(*arrays[14:])
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:18]), arrays[18]
+    dist = DisturbanceState(*arrays[19:])
     for j in nb.prange(idx.shape[0]):
         _start_disturbed_one(idx[j], P, D, rays, state, obs, dist)
 
@@ -876,8 +919,8 @@ def observe_disturbed_kernel(idx, P, D, *arrays):
 @nb.njit(cache=True)
 def observe_disturbed_kernel_serial(idx, P, D, *arrays):
     """``observe_disturbed_kernel`` on one core."""
-    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:13]), arrays[13]
-    dist = DisturbanceState(*arrays[14:])
+    rays, state, obs = Rays(*arrays[:3]), WorldState(*arrays[3:18]), arrays[18]
+    dist = DisturbanceState(*arrays[19:])
     for j in range(idx.shape[0]):
         _start_disturbed_one(idx[j], P, D, rays, state, obs, dist)
 
@@ -900,8 +943,8 @@ def _step_disturbed_envs(lo, hi, active, actions, P, D, rays, state, out, dist):
 def step_disturbed_kernel(active, actions, P, D, *arrays):
     """``step_kernel`` with disturbances (``_step_disturbed_one``), on all cores, in chunks of
     ``_CHUNK`` envs; ``arrays``: ``kernel_arrays(rays, state, out, dist)``."""
-    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:13])
-    out, dist = StepOutputs(*arrays[13:21]), DisturbanceState(*arrays[21:])
+    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:18])
+    out, dist = StepOutputs(*arrays[18:26]), DisturbanceState(*arrays[26:])
     n = active.shape[0]
     for c in nb.prange((n + _CHUNK - 1) // _CHUNK):
         _step_disturbed_envs(c * _CHUNK, min(n, (c + 1) * _CHUNK), active, actions, P, D, rays, state, out, dist)
@@ -910,6 +953,6 @@ def step_disturbed_kernel(active, actions, P, D, *arrays):
 @nb.njit(cache=True)
 def step_disturbed_kernel_serial(active, actions, P, D, *arrays):
     """``step_disturbed_kernel`` on one core."""
-    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:13])
-    out, dist = StepOutputs(*arrays[13:21]), DisturbanceState(*arrays[21:])
+    rays, state = Rays(*arrays[:3]), WorldState(*arrays[3:18])
+    out, dist = StepOutputs(*arrays[18:26]), DisturbanceState(*arrays[26:])
     _step_disturbed_envs(0, active.shape[0], active, actions, P, D, rays, state, out, dist)
