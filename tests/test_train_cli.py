@@ -107,3 +107,25 @@ def test_signal_saves_a_checkpoint_and_resume_finishes(tmp_path, sig):
     assert 0 < meta["global_step"] < 200000
     rows = (out / "metrics.csv").read_text().splitlines()
     assert len(rows) - 1 == meta["iteration"]
+
+
+def test_suspect_settings_are_one_line_warnings_that_say_why(tmp_path, capsys):
+    from hppo_uav.learners.run_config import train_config
+    from hppo_uav.learners.train import SuspectSettingWarning, Trainer
+
+    fine = train_config("hppo", "paper-5", 0, 4096, [])
+    assert fine.suspect_settings() == []  # the defaults warn of nothing
+    odd = train_config("hppo", "paper-5", 0, 64, ["num_envs=3", "num_steps=10", "low_pretrain_steps=64"])
+    whys = odd.suspect_settings()
+    assert len(whys) == 3 and all("\n" not in w for w in whys)
+    assert "the last minibatch holds 6 of 8 samples" in whys[0]  # 30 samples in 4 minibatches: 8, 8, 8, 6
+    assert "shorter than subgoals.interval = 20" in whys[1]
+    assert "high level is never trained" in whys[2]
+    # flat PPO has no sub-goals: only the minibatch warning applies
+    assert len(train_config("ppo", "paper-5", 0, 64, ["num_envs=3", "num_steps=10"]).suspect_settings()) == 1
+    with pytest.warns(SuspectSettingWarning, match="last minibatch"):
+        Trainer(odd, tmp_path / "lib")
+    assert main(["train", "--algo", "hppo", "--steps", "64", "--out", str(tmp_path / "cli"), "--quiet",
+                 "--set", "num_envs=3", "--set", "num_steps=10", "--set", "low_pretrain_steps=64"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("hppo-uav: warning: ")]
+    assert [line.removeprefix("hppo-uav: warning: ") for line in err] == whys

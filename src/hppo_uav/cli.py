@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import NoReturn
@@ -395,9 +396,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
     from hppo_uav.learners.ppo import NonFiniteError
-    from hppo_uav.learners.train import Interrupted, Trainer
+    from hppo_uav.learners.train import Interrupted, SuspectSettingWarning, Trainer
 
-    trainer = Trainer(cfg, out, resume=resume)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SuspectSettingWarning)
+        trainer = Trainer(cfg, out, resume=resume)
+    for w in caught:  # one line each, saying why (as Stable-Baselines3 warns)
+        if issubclass(w.category, SuspectSettingWarning):
+            print(f"hppo-uav: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     total = cfg.iterations * cfg.batch_steps
     if total != cfg.total_steps:
         print(f"hppo-uav: note: {cfg.total_steps:,} steps rounded up to {total:,}, whole batches of "

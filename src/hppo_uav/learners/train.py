@@ -19,6 +19,7 @@ import math
 import signal
 import subprocess
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -113,6 +114,26 @@ class TrainConfig:
         self.high.check("high")
         self.subgoals.check()
 
+    def suspect_settings(self) -> list[str]:
+        """Settings that are legal but probably not meant (Stable-Baselines3 warns of the same kind),
+        each as one line saying why. The Trainer issues them as SuspectSettingWarning."""
+        out = []
+        n = self.batch_steps
+        mb = max(1, math.ceil(n / self.low.num_minibatches))
+        if n % mb:
+            level = "low" if self.algo == "hppo" else "flat PPO"
+            out.append(f"{level}: the last minibatch holds {n % mb} of {mb} samples (num_envs x num_steps = {n} "
+                       f"split into low.num_minibatches = {self.low.num_minibatches}): its gradient step is "
+                       "noisier than the others; a multiple of num_minibatches avoids it")
+        if self.algo == "hppo" and self.num_steps < self.subgoals.interval:
+            out.append(f"num_steps = {self.num_steps} is shorter than subgoals.interval = {self.subgoals.interval}: "
+                       "most sub-goal intervals span two rollouts, so each high-level update sees few finished "
+                       "intervals")
+        if self.algo == "hppo" and self.low_pretrain_steps >= self.total_steps:
+            out.append(f"low_pretrain_steps = {self.low_pretrain_steps:,} >= total_steps = {self.total_steps:,}: "
+                       "every step is pretraining with random sub-goals, so the high level is never trained")
+        return out
+
     @property
     def batch_steps(self) -> int:
         return self.num_envs * self.num_steps
@@ -188,11 +209,17 @@ METRIC_KEYS = ("value_loss", "policy_loss", "entropy", "old_approx_kl", "approx_
                "explained_variance")
 
 
+class SuspectSettingWarning(UserWarning):
+    """A setting that is legal but probably not meant (``TrainConfig.suspect_settings``)."""
+
+
 class Trainer:
     """Trains one configuration into one run folder; ``resume=True`` continues its checkpoint."""
 
     def __init__(self, cfg: TrainConfig, out_dir: str | Path, resume: bool = False) -> None:
         cfg.check()
+        for why in cfg.suspect_settings():
+            warnings.warn(why, SuspectSettingWarning, stacklevel=2)
         self.cfg = cfg
         self.out = Path(out_dir)
         self.hier = cfg.algo == "hppo"
