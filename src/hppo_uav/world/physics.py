@@ -290,6 +290,33 @@ def ray_circle_distance(px: float, py: float, ux: float, uy: float,
 
 
 # ---------------------------------------------------------------------------------------------
+# The polygon threats' part of a step, each a call taken only when env i has polygons: the arrays are
+# taken out of the state inside the call, so a circle world's step pays nothing for them.
+
+
+@_jit
+def _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, vel0, rich) -> None:
+    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state.poly_edges, state.poly_first, state.poly_bound,
+                obs, 5, vel0, rich)
+
+
+@_jit
+def _polygon_contact(i, x0, y0, dx, dy, state) -> float:
+    return layout_first_contact(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound)
+
+
+@_jit
+def _polygon_clearance(i, x0, y0, dx, dy, state, below) -> float:
+    return layout_clearance(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound, below)
+
+
+@_jit
+def _polygon_avoidance(i, x1, y1, state, engage, arrived) -> int:
+    return layout_avoidance(i, x1, y1, state.poly_edges, state.poly_first, state.poly_bound, state.poly_engaged,
+                            state.poly_avoided, engage, arrived)
+
+
+# ---------------------------------------------------------------------------------------------
 # Sensing and observation.
 
 
@@ -349,8 +376,8 @@ def _observe_one(i, P, rays, state, obs) -> float:
                     wy = threat_vel[i, k, 1]
                     obs[i, vel0 + 2 * r] = (wx * cb + wy * sb) / P[P_VMAX]
                     obs[i, vel0 + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
-    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state.poly_edges, state.poly_first, state.poly_bound,
-                obs, 5, vel0, rich)
+    if state.poly_bound[i, 0, 2] > 0.0:  # polygons fill their slots from the first: none here if it is empty
+        _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, vel0, rich)
     front_sum = 0.0
     n_front = 0
     rear_min = big_l
@@ -392,8 +419,9 @@ def _start_one(i, P, rays, state, obs):
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
-    layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound, state.poly_engaged,
-                 state.poly_avoided, P[P_ENGAGE])
+    if state.poly_bound[i, 0, 2] > 0.0:
+        layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound,
+                     state.poly_engaged, state.poly_avoided, P[P_ENGAGE])
     _observe_one(i, P, rays, state, obs)
 
 
@@ -449,7 +477,9 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
                                       dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
             s_hit = min(s_hit, s)
-    s_hit = min(s_hit, layout_first_contact(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound))
+    polygons = state.poly_bound[i, 0, 2] > 0.0  # polygons fill their slots from the first
+    if polygons:
+        s_hit = min(s_hit, _polygon_contact(i, x0, y0, dx, dy, state))
     tx = target[i, 0]
     ty = target[i, 1]
     s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
@@ -491,8 +521,8 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
         if ux != 0.0 or uy != 0.0:
             threat_pos[i, k, 0], threat_vel[i, k, 0] = fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
             threat_pos[i, k, 1], threat_vel[i, k, 1] = fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
-    min_clear = layout_clearance(i, x0, y0, s_end * dx, s_end * dy, state.poly_edges, state.poly_first,
-                                 state.poly_bound, min_clear)
+    if polygons:
+        min_clear = _polygon_clearance(i, x0, y0, s_end * dx, s_end * dy, state, min_clear)
 
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
@@ -528,10 +558,10 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
                 avoided[i, k] = True
                 r_p += P[P_AVOID]
-        left_behind = layout_avoidance(i, x1, y1, state.poly_edges, state.poly_first, state.poly_bound,
-                                       state.poly_engaged, state.poly_avoided, engage, ev == EV_ARRIVAL)
-        if left_behind > 0:
-            r_p += P[P_AVOID] * left_behind
+        if polygons:
+            left_behind = _polygon_avoidance(i, x1, y1, state, engage, ev == EV_ARRIVAL)
+            if left_behind > 0:
+                r_p += P[P_AVOID] * left_behind
     if ev == EV_ARRIVAL:
         r_s = P[P_ARRBONUS]
     elif ev != EV_NONE:
