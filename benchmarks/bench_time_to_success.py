@@ -1,12 +1,15 @@
 """Time to solution: wall-clock seconds of training until a learner first reaches a success rate.
 
     python benchmarks/bench_time_to_success.py [--algos ppo hppo sac] [--scenario paper-5] [--target 0.8]
-        [--every 40960] [--episodes 200] [--max-steps 1500000] [--seed 0] [--threads 1] [--set KEY=VALUE]
+        [--every 40960] [--episodes 200] [--max-steps N] [--seed 0] [--threads 1] [--set KEY=VALUE]
         [--json OUT.json]
 
-Each learner trains with its defaults (``--set`` changes a setting of every learner that has it,
-e.g. ``low.update_epochs=4``; ``--set-ALGO`` only of that one). Every ``--every`` env steps its current policy is
-written and flown on ``--episodes`` validation scenarios (seeds from
+Each learner trains with its defaults, on the schedule of a run of ``--max-steps`` steps (default:
+the scenario's paper budget, 303,104 steps on paper-5 for our learners: the learning rate anneals
+to zero over the run, so a longer budget is another schedule, not the same run continued).
+``--set`` changes a setting of every learner that has it, e.g. ``low.update_epochs=4``;
+``--set-ALGO`` only of that one. Every ``--every`` env steps its current policy is written and flown
+on ``--episodes`` validation scenarios (seeds from
 hppo_uav.evaluation.VALIDATION_SEED_BASE: drawn like the training layouts, never the test set); the
 training clock stops while it is tested. The first evaluation at or above ``--target`` ends the
 learner's run: it reports the training seconds and env steps to that point, and then flies that
@@ -30,7 +33,7 @@ from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.evaluation import TEST_SEED_BASE, VALIDATION_SEED_BASE, evaluate
 from hppo_uav.learners import SB3_ALGOS
 from hppo_uav.learners.policy import TrainedPolicy
-from hppo_uav.learners.run_config import train_config
+from hppo_uav.learners.run_config import PAPER_BUDGETS, train_config
 from hppo_uav.threads import limit_threads
 
 
@@ -101,7 +104,7 @@ def main() -> None:
     p.add_argument("--target", type=float, default=0.8)
     p.add_argument("--every", type=int, default=40_960, help="env steps between evaluations")
     p.add_argument("--episodes", type=int, default=200, help="validation scenarios per evaluation")
-    p.add_argument("--max-steps", type=int, default=1_500_000)
+    p.add_argument("--max-steps", type=int, default=None, help="the run's budget (default: the paper's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1, help="torch and numba threads (default 1)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -114,7 +117,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for algo in args.algos:
             sets = [*args.set, *getattr(args, f"set_{algo.replace('-', '_')}"), f"torch_threads={args.threads}"]
-            cfg = train_config(algo, args.scenario, args.seed, args.max_steps, sets)
+            steps = args.max_steps or PAPER_BUDGETS.get(args.scenario, 300_000)
+            cfg = train_config(algo, args.scenario, args.seed, steps, sets)
             folder = Path(tmp) / algo
             folder.mkdir()
             print(f"{algo}: training on {args.scenario}, tested every {args.every:,} steps on {args.episodes} "

@@ -338,6 +338,34 @@ def ray_border_distance(px: float, py: float, ux: float, uy: float, length: floa
 
 
 # ---------------------------------------------------------------------------------------------
+# The polygon threats' part of a step, each a call taken only when env i has polygons: the arrays are
+# taken out of the state inside the call, so a circle world's step pays nothing for them.
+
+
+@_jit
+def _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, col0, vel0, rich, close0,
+                  speed_frac) -> None:
+    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state.poly_edges, state.poly_first, state.poly_bound,
+                obs, col0, vel0, rich, close0, speed_frac)
+
+
+@_jit
+def _polygon_contact(i, x0, y0, dx, dy, state) -> float:
+    return layout_first_contact(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound)
+
+
+@_jit
+def _polygon_clearance(i, x0, y0, dx, dy, state, below) -> float:
+    return layout_clearance(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound, below)
+
+
+@_jit
+def _polygon_avoidance(i, x1, y1, state, engage, arrived) -> int:
+    return layout_avoidance(i, x1, y1, state.poly_edges, state.poly_first, state.poly_bound, state.poly_engaged,
+                            state.poly_avoided, engage, arrived)
+
+
+# ---------------------------------------------------------------------------------------------
 # Sensing and observation.
 
 
@@ -427,8 +455,9 @@ def _observe_one(i, P, rays, state, obs) -> float:
                     obs[i, o_vel + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
                 if closing:  # (UAV velocity - threat velocity) along the ray
                     obs[i, o_close + r] = ((speed[i] * cb - wx) * ux + (speed[i] * sb - wy) * uy) / P[P_VMAX]
-    layout_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state.poly_edges, state.poly_first, state.poly_bound,
-                obs, o_rays, o_vel, rich, o_close, speed[i] / P[P_VMAX])
+    if state.poly_bound[i, 0, 2] > 0.0:  # polygons fill their slots from the first: none here if it is empty
+        _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, o_rays, o_vel, rich, o_close,
+                      speed[i] / P[P_VMAX])
     front_sum = 0.0
     n_front = 0
     rear_min = big_l
@@ -472,8 +501,9 @@ def _start_one(i, P, rays, state, obs):
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
-    layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound, state.poly_engaged,
-                 state.poly_avoided, P[P_ENGAGE])
+    if state.poly_bound[i, 0, 2] > 0.0:
+        layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound,
+                     state.poly_engaged, state.poly_avoided, P[P_ENGAGE])
     _observe_one(i, P, rays, state, obs)
 
 
@@ -540,7 +570,9 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
                                       dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
             s_hit = min(s_hit, s)
-    s_hit = min(s_hit, layout_first_contact(i, x0, y0, dx, dy, state.poly_edges, state.poly_first, state.poly_bound))
+    polygons = state.poly_bound[i, 0, 2] > 0.0  # polygons fill their slots from the first
+    if polygons:
+        s_hit = min(s_hit, _polygon_contact(i, x0, y0, dx, dy, state))
     tx = target[i, 0]
     ty = target[i, 1]
     s_arr = segment_first_contact(x0 - tx, y0 - ty, dx, dy, P[P_ARRIVE])
@@ -582,8 +614,8 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
         if ux != 0.0 or uy != 0.0:
             threat_pos[i, k, 0], threat_vel[i, k, 0] = fold(threat_pos[i, k, 0] + ux * dt, ux, ax)
             threat_pos[i, k, 1], threat_vel[i, k, 1] = fold(threat_pos[i, k, 1] + uy * dt, uy, ay)
-    min_clear = layout_clearance(i, x0, y0, s_end * dx, s_end * dy, state.poly_edges, state.poly_first,
-                                 state.poly_bound, min_clear)
+    if polygons:
+        min_clear = _polygon_clearance(i, x0, y0, s_end * dx, s_end * dy, state, min_clear)
 
     x1 = x0 + s_end * dx
     y1 = y0 + s_end * dy
@@ -624,10 +656,10 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             if engaged[i, k] and (edge >= engage or ev == EV_ARRIVAL):
                 avoided[i, k] = True
                 r_p += P[P_AVOID]
-        left_behind = layout_avoidance(i, x1, y1, state.poly_edges, state.poly_first, state.poly_bound,
-                                       state.poly_engaged, state.poly_avoided, engage, ev == EV_ARRIVAL)
-        if left_behind > 0:
-            r_p += P[P_AVOID] * left_behind
+        if polygons:
+            left_behind = _polygon_avoidance(i, x1, y1, state, engage, ev == EV_ARRIVAL)
+            if left_behind > 0:
+                r_p += P[P_AVOID] * left_behind
     if ev == EV_ARRIVAL:
         r_s = P[P_ARRBONUS]
     elif ev != EV_NONE:
