@@ -7,7 +7,7 @@ episode, with every committed run of the other controllers on the same scenarios
 
 For each preset: the planner controller is tested by ``evaluate`` on test seeds 2^32 .. 2^32 + 999
 (exactly as ``hppo-uav evaluate --algo planner`` does), and its outcome counts (solved, unsolvable,
-not found) get 95% Wilson intervals. Against ``results/paper/records/*/eval.json`` (H-PPO, PPO,
+not found) get 95% Wilson intervals. Against ``results/paper-first-defaults/records/*/eval.json`` (H-PPO, PPO,
 SAC, DDPG and the reactive controller, every seed; runs of another world, the V_max sweep, left
 out) it counts the scenarios some controller arrives on and the planner has no plan for (the
 target is zero); ``--summarize`` adds each method's optimality gap on every scenario both solved.
@@ -27,7 +27,7 @@ from typing import Any
 
 PRESETS = ("paper-5", "paper-10", "paper-15")
 EPISODES = 1000
-RECORDS = Path(__file__).resolve().parents[3] / "results" / "paper" / "records"
+RECORDS = Path(__file__).resolve().parents[3] / "results" / "paper-first-defaults" / "records"
 
 
 def _plan_preset(job: tuple[str, str, int]) -> dict[str, Any]:
