@@ -342,6 +342,13 @@ def ray_border_distance(px: float, py: float, ux: float, uy: float, length: floa
 # taken out of the state inside the call, so a circle world's step pays nothing for them.
 
 
+@nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _has_polygons(state, i) -> bool:
+    """Whether env i has polygon threats: they fill their slots from the first, so an empty first
+    slot means none (a circle world's step then skips every polygon call)."""
+    return state.poly_bound[i, 0, 2] > 0.0
+
+
 @_jit
 def _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, col0, vel0, rich, close0,
                   speed_frac) -> None:
@@ -455,7 +462,7 @@ def _observe_one(i, P, rays, state, obs) -> float:
                     obs[i, o_vel + 2 * r + 1] = (-wx * sb + wy * cb) / P[P_VMAX]
                 if closing:  # (UAV velocity - threat velocity) along the ray
                     obs[i, o_close + r] = ((speed[i] * cb - wx) * ux + (speed[i] * sb - wy) * uy) / P[P_VMAX]
-    if state.poly_bound[i, 0, 2] > 0.0:  # polygons fill their slots from the first: none here if it is empty
+    if _has_polygons(state, i):
         _polygon_rays(i, x, y, cb, sb, ray_cos, ray_sin, big_l, state, obs, o_rays, o_vel, rich, o_close,
                       speed[i] / P[P_VMAX])
     front_sum = 0.0
@@ -501,7 +508,7 @@ def _start_one(i, P, rays, state, obs):
         edge = math.hypot(pos[i, 0] - threat_pos[i, k, 0], pos[i, 1] - threat_pos[i, k, 1]) - rad
         engaged[i, k] = False
         avoided[i, k] = rad > 0.0 and edge < P[P_ENGAGE]
-    if state.poly_bound[i, 0, 2] > 0.0:
+    if _has_polygons(state, i):
         layout_start(i, pos[i, 0], pos[i, 1], state.poly_edges, state.poly_first, state.poly_bound,
                      state.poly_engaged, state.poly_avoided, P[P_ENGAGE])
     _observe_one(i, P, rays, state, obs)
@@ -570,7 +577,7 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             s = segment_first_contact(x0 - threat_pos[i, k, 0], y0 - threat_pos[i, k, 1],
                                       dx - threat_vel[i, k, 0] * dt, dy - threat_vel[i, k, 1] * dt, rad)
             s_hit = min(s_hit, s)
-    polygons = state.poly_bound[i, 0, 2] > 0.0  # polygons fill their slots from the first
+    polygons = _has_polygons(state, i)
     if polygons:
         s_hit = min(s_hit, _polygon_contact(i, x0, y0, dx, dy, state))
     tx = target[i, 0]
