@@ -67,15 +67,15 @@ class PhaseTimedTrainer(Trainer):
     def _collect_flat(self) -> dict:
         return self._timed(self.collect_s, super()._collect_flat)
 
-    def _collect_hier(self) -> dict:
-        return self._timed(self.collect_s, super()._collect_hier)
+    def _collect_hier(self, s):
+        return self._timed(self.collect_s, super()._collect_hier, s)
 
-    def _update(self, stats: dict) -> dict[str, float]:
+    def _update(self, stats: dict, carried):
         t0 = time.perf_counter()
         self.matmul_gflops.append(matmul_gflops(repeats=20))
         self.probe_s.append(time.perf_counter() - t0)
         cpu0 = time.process_time()
-        out = self._timed(self.update_s, super()._update, stats)
+        out = self._timed(self.update_s, super()._update, stats, carried)
         self.update_cpu_s.append(time.process_time() - cpu0)
         return out
 
