@@ -193,3 +193,36 @@ def test_a_blocked_column_only_closes_the_way_between_start_and_target():
     open_ = FixedMap((50.0, 300.0), (950.0, 300.0), static_threats=tuple(behind), arena=Arena())
     assert not map_is_solvable(closed)
     assert map_is_solvable(open_)
+
+
+def _bench_train():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_train.py"
+    spec = importlib.util.spec_from_file_location("bench_train", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.parametrize("algo", ["ppo", "hppo"])
+def test_the_training_benchmark_times_each_phase_of_both_learners(tmp_path, algo):
+    """benchmarks/bench_train.py overrides the trainer's collection and update: it must keep up
+    with their signatures (it once crashed on H-PPO) and time one of each per iteration."""
+    bench = _bench_train()
+    small = PPOConfig(hidden=(16,), update_epochs=1, num_minibatches=2)
+    cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=3 * 4 * 24, seed=0, num_envs=4, num_steps=24,
+                      low=small, high=PPOConfig(hidden=(8,), update_epochs=1), torch_threads=1)
+    trainer = bench.PhaseTimedTrainer(cfg, tmp_path)
+    ends: list[float] = []
+    trainer.run(lambda step, row: ends.append(bench.time.perf_counter()))
+    assert len(ends) == len(trainer.collect_s) == len(trainer.update_s) == len(trainer.matmul_gflops) == 3
+    for j in range(1, 3):
+        assert 0 < trainer.collect_s[j] + trainer.update_s[j] < ends[j] - ends[j - 1]
+    assert all(wall > 0 and cpu > 0 for wall, cpu in trainer.matmul_gflops)
+    # One 16-wide hidden layer: forward, weight gradient and (past the first layer) input gradient,
+    # 2 FLOPs per multiply-add, actor (d -> 16 -> 2) and critic (d -> 16 -> 1), 96 samples, one epoch.
+    d = trainer.low.model.obs_dim
+    per_sample = 2 * ((16 * d + 32) * 2 + 32) + 2 * ((16 * d + 16) * 2 + 16)
+    assert bench.update_flops(trainer) == per_sample * 96
