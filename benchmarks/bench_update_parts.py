@@ -8,7 +8,8 @@ median over rounds of the CPU microseconds (time.process_time) per call, so a ma
 other jobs disturbs it little. Parts of a minibatch step of 1,024 samples:
 
 - the networks' forward and backward passes (``MLPPass``, both networks), and the same matmul work
-  at the rate of a bare 1024 x 256 x 256 product (the probe of bench_train.py);
+  at the rate of a bare 1024 x 256 x 256 product (the probe of bench_train.py); one of the passes'
+  large products of each kind, their skinny first and last layers, their elementwise work;
 - the PPO loss on the networks' outputs, forward and backward (autograd), and with ``--compile``
   the same loss through ``torch.compile`` (its compile time printed);
 - the fused Adam step, the gradient-norm clipping.
@@ -105,8 +106,20 @@ def main() -> None:
                 h = outs[j]
         return run
 
+    h, g = torch.randn(ROWS, 256).relu_(), torch.randn(ROWS, 256)
+    w, bias, out, gw = torch.randn(256, 256), torch.randn(256), torch.empty(ROWS, 256), torch.empty(256, 256)
+    w_in, w_out, b_out, out2 = torch.randn(256, OBS), torch.randn(ACT, 256), torch.randn(ACT), torch.empty(ROWS, ACT)
     parts = {
         "minibatch: both networks' passes": (run_passes, 20),
+        "one large product: forward (addmm, 1024 x 256 x 256)": (lambda: torch.addmm(bias, h, w.t(), out=out), 20),
+        "one large product: weight gradient": (lambda: torch.mm(g.t(), h, out=gw), 20),
+        "one large product: input gradient": (lambda: torch.mm(g, w, out=out), 20),
+        "skinny: first layer forward (18 inputs)": (lambda: torch.addmm(bias, x, w_in.t(), out=out), 100),
+        "skinny: last layer forward (2 outputs)": (lambda: torch.addmm(b_out, h, w_out.t(), out=out2), 100),
+        "elementwise: ReLU in place (1024 x 256)": (lambda: out.relu_(), 100),
+        "elementwise: ReLU backward in place": (
+            lambda: torch.ops.aten.threshold_backward.grad_input(g, h, 0, grad_input=g), 100),
+        "elementwise: bias gradient (column sum)": (lambda: torch.sum(g, 0), 100),
         "minibatch: the passes' matmul work at the probe's rate": (lambda: a @ b, 20),
         "minibatch: loss forward + backward (autograd)": (loss_step(loss_of), 100),
         "minibatch: fused Adam step": (lambda: learner.optimizer.step(), 100),
