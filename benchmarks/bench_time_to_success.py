@@ -2,7 +2,8 @@
 
     python benchmarks/bench_time_to_success.py [--algos ppo hppo sac] [--scenario paper-5] [--target 0.8]
         [--every 40960] [--episodes 200] [--max-steps N] [--seed 0] [--threads 1] [--set KEY=VALUE]
-        [--json OUT.json]
+        [--json OUT.json] [--full] [--plot OUT.png]
+    python benchmarks/bench_time_to_success.py --plot OUT.png --from RESULTS.json [RESULTS.json ...]
 
 Each learner trains with its defaults, on the schedule of a run of ``--max-steps`` steps (default:
 the scenario's paper budget, 303,104 steps on paper-5 for our learners: the learning rate anneals
@@ -16,6 +17,11 @@ learner's run: it reports the training seconds and env steps to that point, and 
 policy on the 1,000 test scenarios as a check (a 200-episode estimate has a 95% interval of about
 +-5.5 points at 80 %, and the first crossing of a noisy estimate is an optimistic read).
 
+``--full`` trains every learner to the end of its budget instead of stopping at the first crossing:
+the evaluations are then a learning curve (validation success against env steps and against
+training seconds), and ``--plot`` draws every learner's curve on one figure, two panels; ``--from``
+redraws it from the JSON files of earlier runs (their learners merged, a later file winning).
+
 SB3 learners (sac, ddpg, sb3-ppo) train with ``model.learn`` in chunks of ``--every`` steps on the
 project's batched world, exported by ``hppo_uav.learners.baselines.export_policy`` between chunks.
 """
@@ -25,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -40,6 +47,12 @@ from hppo_uav.threads import limit_threads
 def _score(policy_base: Path, scenario: str, episodes: int, seed: int) -> float:
     policy = TrainedPolicy.load(policy_base)
     return evaluate(ManeuverEnv(scenario, config=policy.world), policy, episodes, seed=seed).success_rate
+
+
+def _keep_hit(folder: Path) -> None:
+    """Keep the policy of the first crossing as ``hit.*`` (with --full training goes on past it)."""
+    for f in folder.glob("snapshot.*"):
+        shutil.copyfile(f, folder / ("hit" + f.suffix))
 
 
 def _run_ours(cfg, folder: Path, args) -> dict:
@@ -63,9 +76,11 @@ def _run_ours(cfg, folder: Path, args) -> dict:
         print(f"  {cfg.algo}: {step:>9,} steps, {state['train_s']:7.1f} s training: validation success "
               f"{100 * rate:.1f} %", flush=True)
         state["t0"] = time.perf_counter()
-        if rate >= args.target:
+        if rate >= args.target and state["hit"] is None:
             state["hit"] = evals[-1]
-            raise _Reached
+            _keep_hit(folder)
+            if not args.full:
+                raise _Reached
 
     try:
         trainer.run(progress)
@@ -90,11 +105,40 @@ def _run_sb3(cfg, folder: Path, args) -> dict:
         evals.append({"step": int(model.num_timesteps), "train_s": round(train_s, 2), "success": rate})
         print(f"  {cfg.algo}: {model.num_timesteps:>9,} steps, {train_s:7.1f} s training: validation success "
               f"{100 * rate:.1f} %", flush=True)
-        if rate >= args.target:
+        if rate >= args.target and hit is None:
             hit = evals[-1]
-            break
+            _keep_hit(folder)
+            if not args.full:
+                break
     env.close()
     return {"evals": evals, "reached": hit}
+
+
+def plot_curves(results: dict, scenario: str, out: Path, target: float) -> None:
+    """Validation success against env steps (left) and training seconds (right), one line per learner."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for algo, r in results.items():
+        ev = r["evals"]
+        if not ev:
+            continue
+        for ax, key in zip(axes, ("step", "train_s"), strict=True):
+            ax.plot([e[key] for e in ev], [100 * e["success"] for e in ev], marker="o", ms=3, label=algo)
+    for ax, xlabel in zip(axes, ("env steps", "training seconds (this machine, 1 thread)"), strict=True):
+        ax.axhline(100 * target, color="grey", lw=0.8, ls="--")
+        ax.set_xlabel(xlabel)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("validation success % (200 scenarios)")
+    axes[0].legend(loc="lower right")
+    fig.suptitle(f"{scenario}: learning curves")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -111,7 +155,22 @@ def main() -> None:
     for algo in ("ppo", "hppo", "sac", "ddpg", "sb3-ppo"):
         p.add_argument(f"--set-{algo}", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--json", default=None, help="also write the results here")
+    p.add_argument("--full", action="store_true", help="train to the end of the budget (a learning curve)")
+    p.add_argument("--plot", default=None, help="draw the learning curves into this PNG")
+    p.add_argument("--from", dest="from_json", nargs="+", default=None, metavar="RESULTS.json",
+                   help="with --plot: only redraw from these result files")
     args = p.parse_args()
+    if args.from_json:
+        if not args.plot:
+            p.error("--from needs --plot")
+        merged: dict = {}
+        for f in args.from_json:
+            try:
+                merged.update(json.loads(Path(f).read_text()))
+            except (OSError, ValueError) as e:
+                p.exit(2, f"bench_time_to_success: cannot read {f}: {e}\n")
+        plot_curves(merged, args.scenario, Path(args.plot), args.target)
+        return
     limit_threads(args.threads)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -125,7 +184,7 @@ def main() -> None:
                   f"validation scenarios", flush=True)
             r = (_run_sb3 if algo in SB3_ALGOS else _run_ours)(cfg, folder, args)
             if r["reached"] is not None:
-                r["test_success"] = _score(folder / "snapshot", args.scenario, 1000, TEST_SEED_BASE)
+                r["test_success"] = _score(folder / "hit", args.scenario, 1000, TEST_SEED_BASE)
             r["settings"] = sets
             results[algo] = r
     print(f"\n{platform.node()}, {args.scenario}, target {100 * args.target:.0f} % on {args.episodes} validation "
@@ -144,6 +203,8 @@ def main() -> None:
                   f"{100 * r['test_success']:.1f} |")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+    if args.plot:
+        plot_curves(results, args.scenario, Path(args.plot), args.target)
 
 
 if __name__ == "__main__":
