@@ -19,6 +19,8 @@ def test_demo_writes_table_png_and_gif(tmp_path, capsys):
     assert main(["demo", "--episodes", "4", "--out", str(tmp_path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["controller"] == "shipped"
+    shipped = json.loads((Path(__file__).resolve().parents[1] / "src/hppo_uav/policies/paper-5.json").read_text())
+    assert result["policy_commit"] == shipped["commit"] and f"commit {shipped['commit']}" in result["policy"]
     assert result["episodes"] == 4
     assert sum(result["events"].values()) == 4
     assert 0.0 <= result["success_rate"] <= 1.0

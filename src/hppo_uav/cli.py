@@ -249,10 +249,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ctl = TrainedPolicy.load(shipped_policy(args.scenario))
         env = _policy_env(ctl, args.scenario)
         who = f"Shipped {ctl.describe()}"
+        made = {"policy": ctl.describe(), "policy_commit": ctl.meta.get("commit")}
     else:
         env = ManeuverEnv(args.scenario)
         ctl = _controller(args.controller, env.config)
         who = f"Scripted {args.controller} controller"
+        made = {}
     seed = TEST_SEED_BASE + args.seed
     result = _evaluate_with_bar(env, ctl, episodes, seed)
     # The picture: the first test flight that arrives (the first one, if none does).
@@ -268,7 +270,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     png = save_png(flight, out / "demo.png")
     gif = save_gif(flight, out / "demo.gif")
     if args.json:
-        print(json.dumps({"scenario": env.scenario.name, "controller": args.controller, **result.as_dict(),
+        print(json.dumps({"scenario": env.scenario.name, "controller": args.controller, **made, **result.as_dict(),
                           "png": str(png), "gif": str(gif)}, indent=2))
         return 0
     _print_result(f"{who} on {env.scenario.name} ({episodes} test episodes, test seeds "

@@ -197,5 +197,7 @@ class TrainedPolicy:
 
     def describe(self) -> str:
         steps = self.meta.get("global_step")
+        commit = self.meta.get("commit")
+        made = f", made at commit {commit}" if isinstance(commit, str) and commit else ""
         return (f"{self.algo} policy, {steps:,} training steps on {self.scenario}, seed {self.meta['config']['seed']}"
-                if isinstance(steps, int) else f"{self.algo} policy")
+                f"{made}" if isinstance(steps, int) else f"{self.algo} policy{made}")
