@@ -4,6 +4,7 @@ that every plan flies through the simulator exactly as planned)."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -81,12 +82,12 @@ def test_the_planner_solves_every_fixed_map_and_flies_it(path):
 
 def test_the_planner_waits_while_a_moving_threat_covers_the_target():
     """scenarios/moving-threat-covers-target.yaml: a moving threat drifts across the target and
-    covers the whole arrival circle from step 25 to 125. The time-free search alone finds no plan
+    covers the whole arrival circle from step 25 to 125. The time-free search alone (no tree) finds no plan
     (its keys prune loitering in place); the planner's plan loiters far longer than the 460 m
     straight flight takes (31 s at V_max) and flies through the simulator to the target, its
     outcome set by the expansion budgets, not the clock."""
     env = ManeuverEnv(str(SCENARIOS / "moving-threat-covers-target.yaml"))
-    time_free = PlannerController(env, PlannerConfig(searches=PlannerConfig().searches[:1]))
+    time_free = PlannerController(env, PlannerConfig(searches=PlannerConfig().searches[:1], tree_extensions=0))
     fly(env, time_free)
     assert time_free.plans[0].status == "not found"
     ctl = PlannerController(env)
@@ -110,6 +111,60 @@ def test_where_the_reactive_controller_or_the_shipped_policy_arrives_the_planner
             others_arrived += 1
             assert planner.plans[0].found and flight.event == "arrival", (scenario, seed, others)
     assert others_arrived >= 8
+
+
+def _committed_arrivals(preset: str, j: int) -> list[str]:
+    """The committed runs (results/paper-first-defaults/records) that arrive on test scenario j of a preset."""
+    records = Path(__file__).resolve().parents[1] / "results" / "paper-first-defaults" / "records"
+    out = []
+    for path in sorted(records.glob(f"*-{preset}*/eval.json")):
+        r = json.loads(path.read_text())
+        if r["scenario"] == preset and "vmax" not in path.parent.name and r["per_episode"]["event"][j] == "arrival":
+            out.append(path.parent.name)
+    return out
+
+
+def test_the_tree_finds_the_gap_between_moving_threats_that_the_searches_miss():
+    """paper-5 test scenario 734: large moving threats close the way for a while; the hybrid A*
+    searches find no plan, committed runs arrive (their records are the oracle that a way exists).
+    The space-time tree's plan flies through the simulator to the target with its planned length,
+    and planning again gives the same actions."""
+    assert _committed_arrivals("paper-5", 734)
+    env = ManeuverEnv("paper-5")
+    env.reset(seed=TEST_SEED_BASE + 734)
+    searches = Planner(env.config, (1000.0, 600.0), PlannerConfig(tree_extensions=0)).plan_env(env)
+    assert searches.status == "not found" and searches.method == ""
+    planner = _planner(env)
+    plan = planner.plan_env(env)
+    assert plan.status == "solved" and plan.method == "tree" and not plan.clock_stopped
+    np.testing.assert_array_equal(planner.plan_env(env).actions, plan.actions)
+    length = 0.0
+    for action in plan.actions:
+        before = env.batch.pos[0].copy()
+        _, _, terminated, truncated, info = env.step(action)
+        length += float(np.hypot(*(env.batch.pos[0] - before)))
+        if terminated or truncated:
+            break
+    assert info["event"] == "arrival" and int(env.batch.steps[0]) == len(plan.actions)
+    assert length == pytest.approx(plan.length_m, rel=1e-9)
+
+
+def test_without_a_plan_the_controller_flies_the_fallback_that_lasts_longer():
+    """paper-15 test scenario 972 with small budgets, so there is no plan: the reactive controller
+    alone (flown by ``fly``, the oracle) collides; the controller, which tried its fallbacks in a
+    copy of the env, flies the one that survives longer, so its flight lasts at least as long."""
+    env = ManeuverEnv("paper-15")
+    seed = TEST_SEED_BASE + 972
+    reactive = fly(env, GreedyAvoidController(env.config), seed=seed)
+    assert reactive.event != "arrival"
+    ctl = PlannerController(env, PlannerConfig(searches=((1.5, 200, False, 10.0),), tree_extensions=2000,
+                                               tree_restarts=1))
+    flight = fly(env, ctl, seed=seed)
+    assert ctl.plans[0].status == "not found" and len(ctl.plans[0].fallback) > 0
+    assert ctl.fallbacks == ["branch"] and len(flight.positions_m) > len(reactive.positions_m)
+    assert ctl.fallback_arrives == [flight.event == "arrival"]
+    summary = ctl.summary()
+    assert summary["fallbacks"] == {"reactive": 0, "branch": 1} and summary["fallback"] == ["branch"]
 
 
 def test_a_closed_wall_and_a_start_inside_a_threat_are_proved_unsolvable():

@@ -33,14 +33,22 @@ arena border, as the world moves them). Split as OMPL splits a planner:
   (Phillips and Likhachev 2011, SIPP) that the fixed time bins of the keys miss.
 - **Searches** (``PlannerConfig.searches``), tried in turn until one finds a plan: a weighted A*
   (weight 1.5) whose duplicate-state key is time-free (cell, heading and speed bin: fast and
-  near-optimal), then two that also key on the time bin and try waiting shots, so plans may
-  loiter until a moving threat has passed: a weight-3 one with frequent waiting shots, then a
-  greedy one (weight 30). **Each is bounded by its expansion budget, which decides the outcome**,
-  so a scenario's outcome does not depend on the machine's load (5,000 + 20,000 + 20,000
-  expansions; the documented figures come from these budgets). A wall-clock safety net
-  (``time_limit_s``, 30 s, checked every 256 expansions; the clock starts inside the compiled
-  search, so compiling never counts) stops a search only on a machine slowed far beyond any
-  measured, and ``Plan.clock_stopped`` says so.
+  near-optimal), then a weight-3 one that also keys on the time bin and tries waiting shots, so
+  plans may loiter until a moving threat has passed. **Each is bounded by its expansion budget**
+  (5,000 + 5,000 expansions).
+- **A space-time tree** (``_tree``; ``PlannerConfig.tree_*``) when the searches find nothing: a
+  kinodynamic RRT (LaValle and Kuffner 2001) whose nodes are world states at their own step, grown
+  by pursuits of random sub-goals (some carried on until they reach it, as RRT-Connect does), and
+  loiters that wait in place, each flown by the world's step; every new leg tries a shot that
+  steers down the distance field to the target. The searches' keys merge states by time bins, so
+  they prune the one state that waits in the right place until a gap between moving threats opens;
+  the tree keeps every state it reaches and finds those gaps. Four trees of 10,000 extensions each,
+  with their own seeded generator (the same state gives the same plan). Its plan is a plan like the
+  searches' (``Plan.method`` says which found it); without one, its branch that survives longest
+  is ``Plan.fallback``. These budgets, not the clock, bound the work, so a scenario's outcome does
+  not depend on the machine's load. A wall-clock safety net (``time_limit_s``, 30 s, checked every
+  256 expansions; the clock starts inside the compiled search, so compiling never counts) stops the
+  work only on a machine slowed far beyond any measured, and ``Plan.clock_stopped`` says so.
 
 Outcomes (``Plan.status``): "solved" (a plan: proof that the scenario is solvable; its length is an
 upper bound on the shortest feasible path), "unsolvable" (proved: the start lies inside a threat,
@@ -49,6 +57,10 @@ certainly inside the static threats' union joins start and target, so no path ex
 the moving threats are added), and "not found" (neither: the budget ran out, or the lattice is too
 coarse, or only the moving threats close the way).
 
+Without a plan, ``PlannerController`` tries its fallbacks in a copy of the env before it flies
+one (the reactive controller, and the tree's longest branch followed by it): the first whose flight
+arrives, else the one that survives longer, so it does at least as well as the reactive controller.
+
 ``Planner.plan`` plans from any state (mid-flight: the current threat positions and velocities and
 the step count give the remaining threat motion), so it can label states for a learner; the field
 of a layout is cached, so a replan costs only the search.
@@ -56,6 +68,7 @@ of a layout is cached, so a replan costs only the search.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import time
@@ -92,17 +105,16 @@ class PlannerConfig:
     so plans may loiter until a moving threat has passed (0: time-free there too)."""
     objective: str = "length"
     """length (shortest path, the paper's range) or time (quickest arrival)."""
-    searches: tuple[tuple[float, ...], ...] = ((1.5, 5_000, False, 10.0), (3.0, 20_000, True, 20.0, 8),
-                                               (30.0, 20_000, True, 20.0, 32))
+    searches: tuple[tuple[float, ...], ...] = ((1.5, 5_000, False, 10.0), (3.0, 5_000, True, 20.0, 8))
     """The searches tried in turn until one finds a plan: (heuristic weight, expansion budget, keyed
     on time, cell of the duplicate-state key in m[, expansions between rounds of waiting shots,
     32 when left out]).
     The first is near-optimal (its path is within its weight of the lattice's shortest) and
     time-free (fast); the time-keyed ones also key states on the time bin and try waiting shots
     (see ``wait_every_steps``), so plans may loiter until a moving threat has passed: a moderately
-    weighted one (3) that tries waiting shots often, then a greedy one (30, coarse 20 m cells) that
-    looks for any plan, a proof of solvability. Their expansion budgets, not the clock, bound the
-    search, so a scenario's outcome does not depend on the machine's load."""
+    weighted one (3) that tries waiting shots often. What they leave the space-time tree takes on
+    (``tree_extensions``). Their expansion budgets, not the clock, bound the search, so a scenario's
+    outcome does not depend on the machine's load."""
     shot_every: int = 4
     """After a failed analytic expansion, the next is tried at least this many expansions later."""
     wait_every_steps: int = 6
@@ -113,6 +125,28 @@ class PlannerConfig:
     """A wall-clock safety net over all searches together (checked every 256 expansions), far above
     what the expansion budgets take: the budgets decide the outcome; a plan the clock stopped says
     so (``Plan.clock_stopped``)."""
+    tree_extensions: int = 10_000
+    """After the searches, a space-time tree (``_tree``: a kinodynamic RRT over sub-goal pursuits and
+    loiters, every node at its own step) grows by at most this many extensions (0: none). Its plan
+    is a plan like the searches' (flown by the world's step, so a proof of solvability); without
+    one, its branch that survives longest is ``Plan.fallback``."""
+    tree_segment_steps: int = 10
+    """Steps each extension of the tree flies."""
+    tree_goal_bias: float = 0.1
+    """Share of the tree's sub-goals that are the target itself."""
+    tree_wait_share: float = 0.2
+    """Share of the tree's extensions that loiter at V_min (wait in place) instead of pursuing."""
+    tree_connect_share: float = 0.25
+    """Share of the tree's pursuits that go on, segment after segment, until they reach the sub-goal
+    (RRT-Connect's greedy extension: long direct legs, as a learned policy flies them)."""
+    tree_field_shots: bool = True
+    """The tree's shots from nodes without the target in sight steer down the distance field (else
+    only nodes with the target in sight shoot)."""
+    tree_restarts: int = 4
+    """Trees grown in turn (seeds ``tree_seed``, ``tree_seed`` + 1, ..) until one arrives: a tree's
+    first branches shape all it grows later, so fresh trees find what one large tree misses."""
+    tree_seed: int = 1
+    """Seed of the tree's own generator: the same state and settings give the same plan."""
 
     def __post_init__(self) -> None:
         from hppo_uav.errors import UserError
@@ -131,6 +165,10 @@ class PlannerConfig:
             raise UserError("planner: cell_m must be > 0")
         if not self.time_limit_s > 0:
             raise UserError("planner: time_limit_s must be > 0")
+        if self.tree_extensions < 0 or self.tree_segment_steps < 1 or self.tree_restarts < 0:
+            raise UserError("planner: tree_extensions and tree_restarts must be >= 0, tree_segment_steps >= 1")
+        if not all(0.0 <= x <= 1.0 for x in (self.tree_goal_bias, self.tree_wait_share, self.tree_connect_share)):
+            raise UserError("planner: tree_goal_bias, tree_wait_share and tree_connect_share must lie in [0, 1]")
 
 
 @dataclass
@@ -151,6 +189,11 @@ class Plan:
     clock_stopped: bool = False
     """The wall-clock safety net (``PlannerConfig.time_limit_s``) ended the search before its
     expansion budgets did: this outcome depends on the machine's speed."""
+    method: str = ""
+    """What found the plan: "search" (one of the hybrid A* searches) or "tree" (the space-time tree)."""
+    fallback: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))
+    """Not found: the tree's branch that survives longest (its actions from the start state, flown by
+    the world's step without a collision), for a controller to fly before it falls back further."""
 
     @property
     def found(self) -> bool:
@@ -354,6 +397,43 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out
 
 
 @nb.njit(cache=True)
+def _field_shot(s, g, max_s, field, cell, tx, ty, static_pos, static_radius, w_max, dt, act, shot, P, rays, row, out):
+    """The pursuit shot where the target is in sight past the static threats; where it is not, it
+    steers down the distance field instead (at the lowest of 16 points three cells ahead), so a shot
+    also finds its way round walls. Gives up at row ``max_s`` (``event[0]`` then no arrival)."""
+    pos, heading, event = row.pos, row.heading, out.event
+    nx = field.shape[0]
+    ny = field.shape[1]
+    look = 3.0 * cell
+    while s < max_s:
+        px = pos[0, 0]
+        py = pos[0, 1]
+        if _segment_clear(px, py, tx, ty, static_pos, static_radius, row):
+            want = math.atan2(ty - py, tx - px)
+        else:
+            want = heading[0]
+            low = np.inf
+            for k in range(16):
+                th = 2.0 * math.pi * k / 16.0
+                a = int((px + look * math.cos(th)) / cell)
+                c = int((py + look * math.sin(th)) / cell)
+                if 0 <= a < nx and 0 <= c < ny and field[a, c] < low:
+                    low = field[a, c]
+                    want = th
+        err = physics.wrap_angle(want - heading[0])
+        act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
+        act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+        shot[s, 0] = act[0, 0]
+        shot[s, 1] = act[0, 1]
+        physics.step_one(0, act, P, rays, row, out)
+        s += 1
+        g += math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+        if event[0] != physics.EV_NONE:
+            return s, g
+    return s, g
+
+
+@nb.njit(cache=True)
 def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_radius,
             static_pos, static_radius, field, cell, prims, key_cell, n_head, n_speed, t_bin, by_time, weight, max_exp,
             shot_every, wait_every_steps, wait_shot_every, time_left_s):
@@ -548,6 +628,217 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
     return False, -1, parent[:n], prim_of[:n], used[:n], shot[:0], expansions, np.inf, _now() - start
 
 
+_BACK_OFF = 3
+"""A tree extension that ends in a threat or beyond the border keeps its state this many steps before."""
+_CONNECT = 8
+"""A tree's "connect" extension flies at most this many segments towards its sub-goal."""
+_LATE = 64
+"""The tree grows one extension in seven from one of its latest this many nodes in time."""
+
+
+@nb.njit(cache=True)
+def _uniform(rng):
+    """Park and Miller's minimal standard generator: the next state of ``rng[0]`` (in 1 .. 2^31 - 2)
+    as a float in (0, 1). Written out, so a tree's samples depend on nothing but its seed."""
+    rng[0] = rng[0] * 48271 % 2147483647
+    return rng[0] / 2147483647.0
+
+
+@nb.njit(cache=True)
+def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_radius, static_pos, static_radius,
+          field, cell, max_ext, seg_steps, goal_bias, wait_share, connect_share, field_shots, seed, time_left_s):
+    """A space-time tree (a kinodynamic RRT, LaValle and Kuffner 2001) from (x0, y0, v0, b0) at step
+    t0: each extension draws a sub-goal (the target with probability ``goal_bias``, else a uniform
+    point of the arena), takes the node nearest to it (or, one time in five, any node: states that
+    are later in time get their turn), and flies ``seg_steps`` steps from there through the world's
+    step: a pursuit of the sub-goal at full speed or at V_min, or (with probability ``wait_share``) a
+    loiter at V_min, left or right, which waits in place. A flight that ends in a threat, beyond the
+    border or out of time is dropped; a new node tries the pursuit shot to the target when the
+    straight line to it clears the static threats. Every node carries its step, so the moving
+    threats are where they will be: the tree finds the gaps in time that a search keyed on time bins
+    prunes. Returns (arrived, the actions to the goal, or else of the branch that survives longest,
+    their length in m, extensions, seconds spent)."""
+    start = _now()
+    deadline = start + time_left_s
+    max_steps = int(P[physics.P_MAXSTEPS])
+    dt = P[physics.P_DT]
+    w_max = P[physics.P_WMAX]
+    ax = P[physics.P_ARENA_X]
+    ay = P[physics.P_ARENA_Y]
+    vmin = P[physics.P_VMIN]
+    vmax = P[physics.P_VMAX]
+    tx = row.target[0, 0]
+    ty = row.target[0, 1]
+    horizon = max(0, max_steps - t0)
+    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
+    nx = field.shape[0]
+    ny = field.shape[1]
+    cap = 2 * max_ext + 1
+    nxs = np.empty(cap)
+    nys = np.empty(cap)
+    nvs = np.empty(cap)
+    nbs = np.empty(cap)
+    nts = np.empty(cap, np.int64)
+    ngs = np.empty(cap)
+    parent = np.empty(cap, np.int64)
+    seg_len = np.zeros(cap, np.int64)
+    acts = np.zeros((cap * seg_steps, 2))  # node n's segment: rows n * seg_steps ..
+    shot = np.zeros((horizon + 1, 2))
+    pos, speed, heading, steps, tpos, tvel = row.pos, row.speed, row.heading, row.steps, row.threat_pos, row.threat_vel
+    event = out.event
+    act = np.zeros((1, 2))
+    rng = np.array([seed % 2147483646 + 1], np.int64)
+    trail = np.zeros((seg_steps + 1, 5))  # the segment's states before each step: x, y, v, heading, cost
+    late = np.zeros(_LATE, np.int64)
+    n_late = 1
+    w_late = 1
+
+    def load(i):
+        pos[0, 0] = nxs[i]
+        pos[0, 1] = nys[i]
+        speed[0] = nvs[i]
+        heading[0] = nbs[i]
+        steps[0] = nts[i]
+        tpos[0] = tp[nts[i] - t0]
+        tvel[0] = tv[nts[i] - t0]
+        event[0] = physics.EV_NONE
+
+    def path(i, tail, g):
+        total = tail.shape[0]
+        j = i
+        while j > 0:
+            total += seg_len[j]
+            j = parent[j]
+        res = np.empty((total, 2))
+        end = total - tail.shape[0]
+        res[end:] = tail
+        j = i
+        while j > 0:
+            k = seg_len[j]
+            res[end - k:end] = acts[j * seg_steps:j * seg_steps + k]
+            end -= k
+            j = parent[j]
+        return res
+
+    nxs[0] = x0
+    nys[0] = y0
+    nvs[0] = v0
+    nbs[0] = b0
+    nts[0] = t0
+    ngs[0] = 0.0
+    parent[0] = -1
+    n = 1
+    longest = 0
+    ext = 0
+    while ext < max_ext and n < cap:
+        if ext % 256 == 255 and _now() > deadline:
+            break
+        ext += 1
+        # 1. A sub-goal and a way of flying to it.
+        if _uniform(rng) < goal_bias:
+            qx = tx
+            qy = ty
+        else:
+            qx = _uniform(rng) * ax
+            qy = _uniform(rng) * ay
+        u = _uniform(rng)
+        mode = 2 if u < wait_share else (1 if u < wait_share + 0.25 * (1.0 - wait_share) else 0)
+        side = 1.0 if _uniform(rng) < 0.5 else -1.0
+        # 2. The node to grow from: the nearest to the sub-goal, or one at random, or one of the latest.
+        u = _uniform(rng)
+        if u < 0.15:
+            i = min(n - 1, int(_uniform(rng) * n))
+        elif u < 0.3:
+            i = late[min(n_late - 1, int(_uniform(rng) * n_late))]
+        else:
+            i = 0
+            d_best = np.inf
+            for j in range(n):
+                d = (nxs[j] - qx) ** 2 + (nys[j] - qy) ** 2
+                if d < d_best:
+                    d_best = d
+                    i = j
+        # 3. Fly the extension through the world's step: one segment, or (a "connect", a share
+        # ``connect_share`` of the pursuits) segment after segment towards the sub-goal until within
+        # reach of it, a node after each.
+        chunks = _CONNECT if mode != 2 and _uniform(rng) < connect_share else 1
+        chunks = min(chunks, cap - n)
+        load(i)
+        g = ngs[i]
+        cur = i
+        for _ in range(chunks):
+            base = n * seg_steps
+            s = 0
+            while s < seg_steps:
+                px = pos[0, 0]
+                py = pos[0, 1]
+                trail[s, 0] = px
+                trail[s, 1] = py
+                trail[s, 2] = speed[0]
+                trail[s, 3] = heading[0]
+                trail[s, 4] = g
+                if mode == 2:
+                    act[0, 0] = -1.0
+                    act[0, 1] = side
+                else:
+                    err = physics.wrap_angle(math.atan2(qy - py, qx - px) - heading[0])
+                    act[0, 0] = 1.0 if mode == 0 and abs(err) <= 0.6 else -1.0
+                    act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+                acts[base + s, 0] = act[0, 0]
+                acts[base + s, 1] = act[0, 1]
+                physics.step_one(0, act, P, rays, row, out)
+                s += 1
+                g += math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+                if event[0] != physics.EV_NONE:
+                    break
+            bad = event[0] != physics.EV_NONE and event[0] != physics.EV_ARRIVAL
+            if bad:
+                # The flight ends badly: keep the state a few steps before, whence another way may go on.
+                s -= _BACK_OFF
+                if s < 1:
+                    break
+                nxs[n] = trail[s, 0]
+                nys[n] = trail[s, 1]
+                nvs[n] = trail[s, 2]
+                nbs[n] = trail[s, 3]
+                nts[n] = nts[cur] + s
+                ngs[n] = trail[s, 4]
+            else:
+                nxs[n] = pos[0, 0]
+                nys[n] = pos[0, 1]
+                nvs[n] = speed[0]
+                nbs[n] = heading[0]
+                nts[n] = steps[0]
+                ngs[n] = g
+            parent[n] = cur
+            seg_len[n] = s
+            cur = n
+            n += 1
+            if event[0] == physics.EV_ARRIVAL:
+                return True, path(cur, shot[:0], g), g, ext, _now() - start
+            if nts[cur] > nts[longest]:
+                longest = cur
+            # the latest nodes in time: a ring of the last _LATE nodes within two segments of the latest step
+            if nts[cur] >= nts[longest] - 2 * seg_steps:
+                late[w_late % _LATE] = cur
+                w_late += 1
+                n_late = min(w_late, _LATE)
+            if bad or math.hypot(qx - pos[0, 0], qy - pos[0, 1]) < 0.5 * seg_steps * vmax * dt:
+                break
+        if cur == i:
+            continue
+        # 4. The shot to the target from the extension's last node.
+        a = min(nx - 1, max(0, int(nxs[cur] / cell)))
+        c = min(ny - 1, max(0, int(nys[cur] / cell)))
+        if field_shots or _segment_clear(nxs[cur], nys[cur], tx, ty, static_pos, static_radius, row):
+            load(cur)
+            s, g2 = _field_shot(0, ngs[cur], min(horizon, int(2.0 * field[a, c] / (vmin * dt)) + 20), field, cell,
+                                tx, ty, static_pos, static_radius, w_max, dt, act, shot, P, rays, row, out)
+            if event[0] == physics.EV_ARRIVAL:
+                return True, path(cur, shot[:s], g2), g2, ext, _now() - start
+    return False, path(longest, shot[:0], ngs[longest]), np.nan, ext, _now() - start
+
+
 def _no_polygons() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One env's polygon arrays with no polygon (one empty slot)."""
     return tuple(a[0] for a in physics.WorldState.zeros(1, 1).polygons)
@@ -657,8 +948,29 @@ class Planner:
                 break
         clock_stopped = searched_s >= s.time_limit_s
         if not found:
+            longest = np.zeros((0, 2))
+            for r in range(s.tree_restarts if s.tree_extensions > 0 else 0):
+                if clock_stopped:
+                    break
+                row, out = self._one_row(tgt, threat_radius, polygons)
+                arrived, acts, length, extensions, spent_s = _tree(
+                    self.params, self._rays, row, out, x, y, float(speed), float(heading), int(step), threat_pos,
+                    threat_vel, threat_radius, static_pos, static_radius, field, s.cell_m, s.tree_extensions,
+                    s.tree_segment_steps, s.tree_goal_bias, s.tree_wait_share, s.tree_connect_share,
+                    s.tree_field_shots, s.tree_seed + r,
+                    s.time_limit_s - searched_s)
+                searched_s += spent_s
+                total += extensions
+                clock_stopped = searched_s >= s.time_limit_s
+                if arrived:
+                    return Plan(status=SOLVED, actions=acts, length_m=float(length) if s.objective == "length"
+                                else math.nan, time_s=len(acts) * self.config.dt_s, expansions=int(total),
+                                compute_s=time.perf_counter() - t_start, clock_stopped=clock_stopped, method="tree")
+                if len(acts) > len(longest):
+                    longest = acts
             plan = done(NOT_FOUND, expansions=total)
             plan.clock_stopped = clock_stopped
+            plan.fallback = longest
             return plan
         actions: list[np.ndarray] = []
         node = gi
@@ -670,7 +982,7 @@ class Planner:
         length = float(cost) if s.objective == "length" else math.nan
         return Plan(status=SOLVED, actions=acts, length_m=length, time_s=len(acts) * self.config.dt_s,
                     expansions=int(total), compute_s=time.perf_counter() - t_start, weight=float(weight),
-                    clock_stopped=clock_stopped)
+                    clock_stopped=clock_stopped, method="search")
 
     def _one_row(self, target: np.ndarray, threat_radius: np.ndarray,
                  polygons: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[physics.WorldState, physics.StepOutputs]:
@@ -696,10 +1008,16 @@ class Planner:
 class PlannerController:
     """The planner as a controller of a ``ManeuverEnv``: at the first call of each episode it plans
     from the env's full state, then replays the plan. Without a plan (unsolvable or not found) it
-    flies the reactive controller (``controllers.greedy``) on the observation, so an episode
-    without a plan ends as that controller's would; ``plans`` keeps each episode's plan."""
+    knows every threat's future, so it tries its fallbacks in a copy of the env before flying one:
+    the reactive controller (``controllers.greedy``) from the start, and the tree's branch that
+    survives longest (``Plan.fallback``) followed by the reactive controller. It flies the first
+    that arrives, else the one that survives longer (the reactive controller on a tie), so an
+    episode without a plan ends at least as well as the reactive controller's would. ``plans``
+    keeps each episode's plan, ``fallbacks`` what it flew without one (``FALLBACKS``; "" with a plan)
+    and ``fallback_arrives`` whether that flight arrives."""
 
     needs_world = True
+    FALLBACKS = ("reactive", "branch")
 
     def __init__(self, env, settings: PlannerConfig | None = None) -> None:
         from hppo_uav.controllers.greedy import GreedyAvoidController
@@ -709,12 +1027,58 @@ class PlannerController:
         self.planner = Planner(env.config, (arena.length_m, arena.width_m), settings)
         self.reactive = GreedyAvoidController(env.config)
         self.plans: list[Plan] = []
+        self.fallbacks: list[str] = []
+        self.fallback_arrives: list[bool] = []
         self._plan: Plan | None = None
+        self._script = np.zeros((0, 2))
         self._j = 0
+        self._sim = None
 
     def reset(self) -> None:
         self._plan = None
         self._j = 0
+
+    def _try(self, script: np.ndarray) -> tuple[bool, int]:
+        """Fly ``script`` and then the reactive controller from the env's current state in a copy of
+        the env (the same world, so the same flight as the real one): (arrives, steps survived; a
+        flight that runs out of time survives them all)."""
+        from gymnasium.vector import AutoresetMode
+
+        from hppo_uav.envs.vector import ManeuverVectorEnv
+
+        env = self.env.batch
+        if self._sim is None:
+            self._sim = ManeuverVectorEnv(1, env.scenario, env.config, autoreset_mode=AutoresetMode.DISABLED)
+        sim = self._sim
+        sim.set_state(*env.get_state())
+        obs = sim.outputs.obs.copy()
+        for j in range(self.env.config.max_steps + 1):
+            action = script[j][None, :] if j < len(script) else self.reactive(obs)
+            obs, _, terminated, truncated, info = sim.step(action)
+            if terminated[0] or truncated[0]:
+                event = int(info["event"][0])
+                if event == physics.EV_ARRIVAL:
+                    return True, j + 1
+                return False, self.env.config.max_steps + 1 if event == physics.EV_TIMEOUT else j + 1
+        return False, self.env.config.max_steps + 1
+
+    def _choose_fallback(self, plan: Plan) -> None:
+        """Without a plan: the first fallback whose flight arrives, else the one that survives longer."""
+        candidates = [("reactive", np.zeros((0, 2)))]
+        if len(plan.fallback):
+            candidates.append(("branch", plan.fallback))
+        best = None
+        for name, script in candidates:
+            arrives, survived = self._try(script)
+            if arrives:
+                best = (name, script, True, survived)
+                break
+            if best is None or survived > best[3]:
+                best = (name, script, False, survived)
+        assert best is not None
+        self.fallbacks.append(best[0])
+        self.fallback_arrives.append(best[2])
+        self._script = best[1]
 
     def summary(self) -> dict:
         """What the plans so far found and cost: the count of each outcome, and per scenario its
@@ -727,6 +1091,11 @@ class PlannerController:
                 "compute_s": [round(p.compute_s, 4) for p in plans],
                 "expansions": [p.expansions for p in plans],
                 "clock_stopped": sum(p.clock_stopped for p in plans),
+                "method": [p.method for p in plans],
+                "methods": {m: sum(p.method == m for p in plans) for m in ("search", "tree")},
+                "fallback": self.fallbacks,
+                "fallbacks": {f: sum(x == f for x in self.fallbacks) for f in self.FALLBACKS},
+                "fallback_arrived": sum(self.fallback_arrives),
                 "compute_ms_median": float(np.median(times) * 1e3), "compute_ms_mean": float(np.mean(times) * 1e3),
                 "compute_ms_max": float(np.max(times) * 1e3)}
 
@@ -734,9 +1103,14 @@ class PlannerController:
         if self._plan is None:
             self._plan = self.planner.plan_env(self.env)
             self.plans.append(self._plan)
-        plan = self._plan
+            if self._plan.found:
+                self.fallbacks.append("")
+                self.fallback_arrives.append(False)
+                self._script = self._plan.actions
+            else:
+                self._choose_fallback(self._plan)
         j = self._j
         self._j += 1
-        if j < len(plan.actions):
-            return plan.actions[j][None, :]
+        if j < len(self._script):
+            return self._script[j][None, :]
         return self.reactive(obs)

@@ -7,10 +7,12 @@ episode, with every committed run of the other controllers on the same scenarios
 
 For each preset: the planner controller is tested by ``evaluate`` on test seeds 2^32 .. 2^32 + 999
 (exactly as ``hppo-uav evaluate --algo planner`` does), and its outcome counts (solved, unsolvable,
-not found) get 95% Wilson intervals. Against ``results/paper-first-defaults/records/*/eval.json`` (H-PPO, PPO,
-SAC, DDPG and the reactive controller, every seed; runs of another world, the V_max sweep, left
-out) it counts the scenarios some controller arrives on and the planner has no plan for (the
-target is zero); ``--summarize`` adds each method's optimality gap on every scenario both solved.
+not found) get 95% Wilson intervals. Against ``results/paper-first-defaults/records/*/eval.json`` and
+``results/paper/records/*/eval.json`` (H-PPO, PPO, SAC, DDPG and the reactive controller, every seed
+of both grids; runs of another world, the V_max sweep, left out) it counts the scenarios some
+controller arrives on and the planner has no plan for (the target is zero), and what its fallback
+flew there; ``--summarize`` adds each method's optimality gap (over the first grid's runs) on every
+scenario both solved.
 Writes ``OUT/ceiling_PRESET.json`` per preset (resumable: a finished preset is not run again).
 """
 
@@ -27,7 +29,12 @@ from typing import Any
 
 PRESETS = ("paper-5", "paper-10", "paper-15")
 EPISODES = 1000
-RECORDS = Path(__file__).resolve().parents[3] / "results" / "paper-first-defaults" / "records"
+RESULTS = Path(__file__).resolve().parents[3] / "results"
+RECORDS = RESULTS / "paper-first-defaults" / "records"
+"""The first grid's runs: the optimality gaps are read over them."""
+TUNED_RECORDS = RESULTS / "paper" / "records"
+"""The grid with the tuned defaults: its runs join the ceiling check (those it carried over unchanged
+from the first grid, SAC's and DDPG's, are not counted twice)."""
 
 
 def _plan_preset(job: tuple[str, str, int]) -> dict[str, Any]:
@@ -49,14 +56,24 @@ def _plan_preset(job: tuple[str, str, int]) -> dict[str, Any]:
     return record
 
 
-def _records(preset: str) -> dict[str, dict]:
+def _records(preset: str, folder: Path = RECORDS) -> dict[str, dict]:
     """Run name -> eval.json of the committed runs on this preset in the default world."""
     out = {}
-    for p in sorted(RECORDS.glob("*/eval.json")):
+    for p in sorted(folder.glob("*/eval.json")):
         r = json.loads(p.read_text())
         if r.get("scenario") != preset or "vmax" in p.parent.name or r.get("algo") == "planner":
             continue
         out[p.parent.name] = r
+    return out
+
+
+def _all_records(preset: str) -> dict[str, dict]:
+    """The first grid's runs and the tuned grid's ("tuned/NAME"), less the tuned grid's copies of
+    first-grid runs (the same episodes)."""
+    out = _records(preset)
+    for name, r in _records(preset, TUNED_RECORDS).items():
+        if name not in out or out[name]["per_episode"] != r["per_episode"]:
+            out[f"tuned/{name}"] = r
     return out
 
 
@@ -72,13 +89,16 @@ def compare(planner: dict, records: dict[str, dict]) -> dict[str, Any]:
         lo, hi = wilson_interval(k, n)
         shares[outcome] = {"count": k, "pct": 100 * k / n, "ci95": [100 * lo, 100 * hi]}
     missed = []
+    fallback = planner["planner"]["fallback"]
     for j in range(n):
         arrived = [name for name, r in records.items() if r["per_episode"]["event"][j] == "arrival"]
         if arrived and status[j] != "solved":
-            missed.append({"test_seed": j, "planner": status[j],
+            missed.append({"test_seed": j, "planner": status[j], "fallback": fallback[j],
                            "planner_flight": planner["per_episode"]["event"][j], "arrived": arrived})
     return {"shares": shares, "compared_runs": sorted(records), "missed": missed,
             "arrival_flights": planner["events"]["arrival"],
+            "methods": planner["planner"]["methods"], "fallbacks": planner["planner"]["fallbacks"],
+            "fallback_arrived": planner["planner"]["fallback_arrived"],
             "clock_stopped": planner["planner"]["clock_stopped"],
             "compute_ms": {k: planner["planner"][f"compute_ms_{k}"] for k in ("median", "mean", "max")}}
 
@@ -145,10 +165,11 @@ def diagnose(out: Path, preset: str) -> str:
 
 
 def summarize(out: Path) -> str:
-    lines = ["| preset | solved % (95% CI) | unsolvable % (95% CI) | not found % (95% CI) | planner flights arrived | "
-             "scenarios another run arrives on and the planner has no plan for (of them, its flight on the reactive "
-             "fallback does not arrive either) | plan time median / mean / max ms |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| preset | solved % (95% CI) | of them by the tree | unsolvable % (95% CI) | not found % (95% CI) | "
+             "not found, the fallback arrives | planner flights arrived | scenarios another run arrives on and the "
+             "planner has no plan for (of them, its fallback's flight does not arrive either) | "
+             "plan time median / mean / max ms |",
+             "|---|---|---|---|---|---|---|---|---|"]
     gap_lines = ["| preset | " + " | ".join(("hppo", "ppo", "sac", "ddpg", "reactive")) + " |", "|---|" + "---|" * 5]
     for preset in PRESETS:
         path = out / f"ceiling_{preset}.json"
@@ -160,6 +181,8 @@ def summarize(out: Path) -> str:
                                                                                          "not found")]
         ms = c["compute_ms"]
         gaps = gap_over_planner(c["planner_per_episode"], _records(preset))
+        cells.insert(1, str(c.get("methods", {}).get("tree", "")))
+        cells.insert(4, str(c.get("fallback_arrived", "")))
         lines.append(f"| {preset} | " + " | ".join(cells) + f" | {c['arrival_flights']} | {len(c['missed'])} "
                      f"({sum(m['planner_flight'] != 'arrival' for m in c['missed'])}) | "
                      f"{ms['median']:.0f} / {ms['mean']:.0f} / {ms['max']:.0f} |")
@@ -184,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="results/planner")
     p.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
     p.add_argument("--episodes", type=int, default=EPISODES)
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=1)
     p.add_argument("--summarize", action="store_true", help="only print the tables of the finished presets")
     p.add_argument("--diagnose", action="store_true",
                    help="only print what the finished presets' scenarios without a plan have in common")
@@ -208,8 +231,10 @@ def main(argv: list[str] | None = None) -> int:
         for planner in pool.imap_unordered(_plan_preset, jobs):
             preset = planner["scenario"]
             c = {"scenario": preset, "episodes": planner["episodes"], "eval_s": planner["eval_s"],
-                 **compare(planner, _records(preset)),
+                 **compare(planner, _all_records(preset)),
                  "planner_per_episode": {"status": planner["planner"]["status"],
+                                         "method": planner["planner"]["method"],
+                                         "fallback": planner["planner"]["fallback"],
                                          "event": planner["per_episode"]["event"],
                                          "length_m": planner["per_episode"]["length_m"],
                                          "expansions": planner["planner"]["expansions"]}}
