@@ -124,6 +124,17 @@ def _committed_arrivals(preset: str, j: int) -> list[str]:
     return out
 
 
+@pytest.mark.parametrize("preset,j", [("paper-10", 702), ("paper-15", 513)])
+def test_where_committed_runs_arrive_and_the_searches_found_nothing_the_planner_arrives(preset, j):
+    """Two scenarios of the fixed set the planner once had no plan for, while committed runs (the
+    oracle: their records) arrive: its plan now flies to the target."""
+    assert _committed_arrivals(preset, j)
+    env = ManeuverEnv(preset)
+    ctl = PlannerController(env)
+    flight = fly(env, ctl, seed=TEST_SEED_BASE + j)
+    assert ctl.plans[0].found and flight.event == "arrival"
+
+
 def test_the_tree_finds_the_gap_between_moving_threats_that_the_searches_miss():
     """paper-5 test scenario 734: large moving threats close the way for a while; the hybrid A*
     searches find no plan, committed runs arrive (their records are the oracle that a way exists).
@@ -237,7 +248,7 @@ def test_a_verified_generator_keeps_only_layouts_the_planner_solves():
     assert scenario_from_dict(scenario_to_dict(spec)) == spec
     plain, verified = ManeuverEnv("paper-15"), ManeuverEnv(spec)
     planner = _planner(plain)
-    seed = TEST_SEED_BASE + 14  # a layout of paper-15 the planner has no plan for
+    seed = TEST_SEED_BASE + 923  # a layout of paper-15 the planner has no plan for
     plain.reset(seed=seed)
     assert not planner.plan_env(plain).found
     verified.reset(seed=seed)

@@ -380,20 +380,29 @@ def _pursuit_shot(s, g, tx, ty, w_max, dt, by_time, act, shot, P, rays, row, out
     limits allow (slowing while it lies more than 0.6 rad off the nose) until the flight ends
     (``event[0]``: arrival, or a collision, the border, the time). The actions go to ``shot`` from row
     ``s``; returns the rows used and the cost ``g`` grown by the flight."""
-    pos, heading, event = row.pos, row.heading, out.event
+    pos, event = row.pos, out.event
     while True:
-        px = pos[0, 0]
-        py = pos[0, 1]
-        err = physics.wrap_angle(math.atan2(ty - py, tx - px) - heading[0])
-        act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
-        act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
-        shot[s, 0] = act[0, 0]
-        shot[s, 1] = act[0, 1]
-        physics.step_one(0, act, P, rays, row, out)
-        s += 1
-        g += dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+        s, g = _steer(math.atan2(ty - pos[0, 1], tx - pos[0, 0]), s, g, by_time, w_max, dt, act, shot, P, rays, row,
+                      out)
         if event[0] != physics.EV_NONE:
             return s, g
+
+
+@nb.njit(cache=True)
+def _steer(want, s, g, by_time, w_max, dt, act, shot, P, rays, row, out):
+    """One step of the one-row world turning towards the heading ``want`` as hard as the limits
+    allow (slowing while it lies more than 0.6 rad off the nose), its action written to ``shot[s]``:
+    returns s + 1 and the cost g grown by the step."""
+    pos, heading = row.pos, row.heading
+    px = pos[0, 0]
+    py = pos[0, 1]
+    err = physics.wrap_angle(want - heading[0])
+    act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
+    act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
+    shot[s, 0] = act[0, 0]
+    shot[s, 1] = act[0, 1]
+    physics.step_one(0, act, P, rays, row, out)
+    return s + 1, g + (dt if by_time else math.hypot(pos[0, 0] - px, pos[0, 1] - py))
 
 
 @nb.njit(cache=True)
@@ -420,17 +429,44 @@ def _field_shot(s, g, max_s, field, cell, tx, ty, static_pos, static_radius, w_m
                 if 0 <= a < nx and 0 <= c < ny and field[a, c] < low:
                     low = field[a, c]
                     want = th
-        err = physics.wrap_angle(want - heading[0])
-        act[0, 0] = -1.0 if abs(err) > 0.6 else 1.0
-        act[0, 1] = min(1.0, max(-1.0, err / max(w_max * dt, 1e-9)))
-        shot[s, 0] = act[0, 0]
-        shot[s, 1] = act[0, 1]
-        physics.step_one(0, act, P, rays, row, out)
-        s += 1
-        g += math.hypot(pos[0, 0] - px, pos[0, 1] - py)
+        s, g = _steer(want, s, g, False, w_max, dt, act, shot, P, rays, row, out)
         if event[0] != physics.EV_NONE:
             return s, g
     return s, g
+
+
+@nb.njit(cache=True)
+def _setup(P, row, t0, threat_pos, threat_vel, threat_radius):
+    """What a search or tree from step t0 reads first: the motion limits of the world's parameter
+    vector (the episode's steps, V_min, V_max, dt, omega_max), the one-row world's target, the steps
+    left, and the threats' track over them."""
+    max_steps = int(P[physics.P_MAXSTEPS])
+    horizon = max(0, max_steps - t0)
+    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
+    return (max_steps, P[physics.P_VMIN], P[physics.P_VMAX], P[physics.P_DT], P[physics.P_WMAX], row.target[0, 0],
+            row.target[0, 1], horizon, tp, tv)
+
+
+@nb.njit(cache=True)
+def _nodes(cap, x0, y0, v0, b0, t0):
+    """Room for ``cap`` nodes of a search or tree (x, y, speed, heading, step, cost, parent), the
+    root, node 0, filled in."""
+    xs, ys, vs, bs, ts, gs, parent = (np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap),
+                                      np.empty(cap, np.int64), np.empty(cap), np.empty(cap, np.int64))
+    xs[0], ys[0], vs[0], bs[0], ts[0], gs[0], parent[0] = x0, y0, v0, b0, t0, 0.0, -1
+    return xs, ys, vs, bs, ts, gs, parent
+
+
+@nb.njit(cache=True)
+def _load(i, nxs, nys, nvs, nbs, nts, t0, tp, tv, row):
+    """Put node i's state, and the threats as they are at its step, into the one-row world."""
+    row.pos[0, 0] = nxs[i]
+    row.pos[0, 1] = nys[i]
+    row.speed[0] = nvs[i]
+    row.heading[0] = nbs[i]
+    row.steps[0] = nts[i]
+    row.threat_pos[0] = tp[nts[i] - t0]
+    row.threat_vel[0] = tv[nts[i] - t0]
 
 
 @nb.njit(cache=True)
@@ -443,20 +479,13 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
     here, so compiling the function does not count against ``time_left_s``."""
     start = _now()
     deadline = start + time_left_s
-    max_steps = int(P[physics.P_MAXSTEPS])
-    vmax = P[physics.P_VMAX]
-    vmin = P[physics.P_VMIN]
-    dt = P[physics.P_DT]
+    max_steps, vmin, vmax, dt, w_max, tx, ty, horizon, tp, tv = _setup(P, row, t0, threat_pos, threat_vel,
+                                                                        threat_radius)
     r_arr = P[physics.P_ARRIVE]
     ay = P[physics.P_ARENA_Y]
-    w_max = P[physics.P_WMAX]
     # The tightest turn over all speeds: the radius v / min(omega_max, n g / v) grows with v, so it is
     # V_min's; a little tighter still, as the steps' polygon can turn inside the circle.
     r_turn = 0.9 * max(vmin / max(w_max, 1e-9), vmin * vmin / P[physics.P_LATMAX])
-    tx = row.target[0, 0]
-    ty = row.target[0, 1]
-    horizon = max(0, max_steps - t0)
-    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
     nx = field.shape[0]
     ny = field.shape[1]
     n_time = 1 if t_bin <= 0 else max_steps // t_bin + 1
@@ -464,13 +493,7 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
     best = nb.typed.Dict.empty(key_type=nb.types.int64, value_type=nb.types.float64)
     """The cheapest arrival of each state key."""
     cap = max_exp * prims.shape[0] + 1
-    nxs = np.empty(cap)
-    nys = np.empty(cap)
-    nvs = np.empty(cap)
-    nbs = np.empty(cap)
-    nts = np.empty(cap, np.int64)
-    ngs = np.empty(cap)
-    parent = np.empty(cap, np.int64)
+    nxs, nys, nvs, nbs, nts, ngs, parent = _nodes(cap, x0, y0, v0, b0, t0)
     prim_of = np.empty(cap, np.int64)
     used = np.empty(cap, np.int64)  # steps of the primitive flown (fewer on the arrival step)
     goal = np.zeros(cap, np.bool_)
@@ -488,23 +511,9 @@ def _search(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threa
         return d / vmax if by_time else d
 
     def load(i):
-        pos[0, 0] = nxs[i]
-        pos[0, 1] = nys[i]
-        speed[0] = nvs[i]
-        heading[0] = nbs[i]
-        steps[0] = nts[i]
-        t = nts[i] - t0
-        tpos[0] = tp[t]
-        tvel[0] = tv[t]
+        _load(i, nxs, nys, nvs, nbs, nts, t0, tp, tv, row)
 
     n = 1
-    nxs[0] = x0
-    nys[0] = y0
-    nvs[0] = v0
-    nbs[0] = b0
-    nts[0] = t0
-    ngs[0] = 0.0
-    parent[0] = -1
     prim_of[0] = -1
     used[0] = 0
     heap = [(weight * h(x0, y0, b0), 0.0, 0)]
@@ -648,43 +657,33 @@ def _uniform(rng):
 def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_radius, static_pos, static_radius,
           field, cell, max_ext, seg_steps, goal_bias, wait_share, connect_share, field_shots, seed, time_left_s):
     """A space-time tree (a kinodynamic RRT, LaValle and Kuffner 2001) from (x0, y0, v0, b0) at step
-    t0: each extension draws a sub-goal (the target with probability ``goal_bias``, else a uniform
-    point of the arena), takes the node nearest to it (or, one time in five, any node: states that
-    are later in time get their turn), and flies ``seg_steps`` steps from there through the world's
-    step: a pursuit of the sub-goal at full speed or at V_min, or (with probability ``wait_share``) a
-    loiter at V_min, left or right, which waits in place. A flight that ends in a threat, beyond the
-    border or out of time is dropped; a new node tries the pursuit shot to the target when the
-    straight line to it clears the static threats. Every node carries its step, so the moving
-    threats are where they will be: the tree finds the gaps in time that a search keyed on time bins
-    prunes. Returns (arrived, the actions to the goal, or else of the branch that survives longest,
+    t0. Each extension draws a sub-goal (the target with probability ``goal_bias``, else a uniform
+    point of the arena) and a node to grow from (the nearest to the sub-goal; or, 15 % each, any node,
+    or one of the latest nodes in time, so late states get their turn), and flies from there through
+    the world's step: a pursuit of the sub-goal at full speed or at V_min for ``seg_steps`` steps (a
+    share ``connect_share`` of them go on, a node every ``seg_steps``, until they reach it), or (with
+    probability ``wait_share``) a loiter at V_min, left or right, which waits in place. A flight that
+    ends in a threat, beyond the border or out of time keeps its state ``_BACK_OFF`` steps before.
+    From the extension's last node a shot flies to the target (``_field_shot``: straight where it is
+    in sight, down the distance field where not; only the first when ``field_shots`` is false).
+    Every node carries its step, so the moving threats are where they will be: the tree keeps the
+    states that wait in the right place for a gap to open, which a search keyed on time bins prunes.
+    Returns (arrived, the actions to the goal, or else those of the branch that survives longest,
     their length in m, extensions, seconds spent)."""
     start = _now()
     deadline = start + time_left_s
-    max_steps = int(P[physics.P_MAXSTEPS])
-    dt = P[physics.P_DT]
-    w_max = P[physics.P_WMAX]
+    _, vmin, vmax, dt, w_max, tx, ty, horizon, tp, tv = _setup(P, row, t0, threat_pos, threat_vel,
+                                                                threat_radius)
     ax = P[physics.P_ARENA_X]
     ay = P[physics.P_ARENA_Y]
-    vmin = P[physics.P_VMIN]
-    vmax = P[physics.P_VMAX]
-    tx = row.target[0, 0]
-    ty = row.target[0, 1]
-    horizon = max(0, max_steps - t0)
-    tp, tv = threat_track(threat_pos, threat_vel, threat_radius, P, horizon)
     nx = field.shape[0]
     ny = field.shape[1]
     cap = 2 * max_ext + 1
-    nxs = np.empty(cap)
-    nys = np.empty(cap)
-    nvs = np.empty(cap)
-    nbs = np.empty(cap)
-    nts = np.empty(cap, np.int64)
-    ngs = np.empty(cap)
-    parent = np.empty(cap, np.int64)
+    nxs, nys, nvs, nbs, nts, ngs, parent = _nodes(cap, x0, y0, v0, b0, t0)
     seg_len = np.zeros(cap, np.int64)
     acts = np.zeros((cap * seg_steps, 2))  # node n's segment: rows n * seg_steps ..
     shot = np.zeros((horizon + 1, 2))
-    pos, speed, heading, steps, tpos, tvel = row.pos, row.speed, row.heading, row.steps, row.threat_pos, row.threat_vel
+    pos, speed, heading, steps = row.pos, row.speed, row.heading, row.steps
     event = out.event
     act = np.zeros((1, 2))
     rng = np.array([seed % 2147483646 + 1], np.int64)
@@ -694,13 +693,7 @@ def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_
     w_late = 1
 
     def load(i):
-        pos[0, 0] = nxs[i]
-        pos[0, 1] = nys[i]
-        speed[0] = nvs[i]
-        heading[0] = nbs[i]
-        steps[0] = nts[i]
-        tpos[0] = tp[nts[i] - t0]
-        tvel[0] = tv[nts[i] - t0]
+        _load(i, nxs, nys, nvs, nbs, nts, t0, tp, tv, row)
         event[0] = physics.EV_NONE
 
     def path(i, tail, g):
@@ -720,13 +713,6 @@ def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_
             j = parent[j]
         return res
 
-    nxs[0] = x0
-    nys[0] = y0
-    nvs[0] = v0
-    nbs[0] = b0
-    nts[0] = t0
-    ngs[0] = 0.0
-    parent[0] = -1
     n = 1
     longest = 0
     ext = 0
