@@ -42,7 +42,7 @@ arena border, as the world moves them). Split as OMPL splits a planner:
   loiters that wait in place, each flown by the world's step; every new leg tries a shot that
   steers down the distance field to the target. The searches' keys merge states by time bins, so
   they prune the one state that waits in the right place until a gap between moving threats opens;
-  the tree keeps every state it reaches and finds those gaps. Four trees of 10,000 extensions each,
+  the tree keeps every state it reaches and finds those gaps. Six trees of 10,000 extensions each,
   with their own seeded generator (the same state gives the same plan). Its plan is a plan like the
   searches' (``Plan.method`` says which found it); without one, its branch that survives longest
   is ``Plan.fallback``. These budgets, not the clock, bound the work, so a scenario's outcome does
@@ -142,7 +142,7 @@ class PlannerConfig:
     tree_field_shots: bool = True
     """The tree's shots from nodes without the target in sight steer down the distance field (else
     only nodes with the target in sight shoot)."""
-    tree_restarts: int = 4
+    tree_restarts: int = 6
     """Trees grown in turn (seeds ``tree_seed``, ``tree_seed`` + 1, ..) until one arrives: a tree's
     first branches shape all it grows later, so fresh trees find what one large tree misses."""
     tree_seed: int = 1
@@ -672,8 +672,8 @@ def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_
     their length in m, extensions, seconds spent)."""
     start = _now()
     deadline = start + time_left_s
-    _, vmin, vmax, dt, w_max, tx, ty, horizon, tp, tv = _setup(P, row, t0, threat_pos, threat_vel,
-                                                                threat_radius)
+    _, _, vmax, dt, w_max, tx, ty, horizon, tp, tv = _setup(P, row, t0, threat_pos, threat_vel,
+                                                             threat_radius)
     ax = P[physics.P_ARENA_X]
     ay = P[physics.P_ARENA_Y]
     nx = field.shape[0]
@@ -813,12 +813,13 @@ def _tree(P, rays, row, out, x0, y0, v0, b0, t0, threat_pos, threat_vel, threat_
                 break
         if cur == i:
             continue
-        # 4. The shot to the target from the extension's last node.
+        # 4. The shot to the target from the extension's last node: it flies at full speed save in
+        # sharp turns, so one still on its way after 1.5 times the field's distance at V_max is given up.
         a = min(nx - 1, max(0, int(nxs[cur] / cell)))
         c = min(ny - 1, max(0, int(nys[cur] / cell)))
         if field_shots or _segment_clear(nxs[cur], nys[cur], tx, ty, static_pos, static_radius, row):
             load(cur)
-            s, g2 = _field_shot(0, ngs[cur], min(horizon, int(2.0 * field[a, c] / (vmin * dt)) + 20), field, cell,
+            s, g2 = _field_shot(0, ngs[cur], min(horizon, int(1.5 * field[a, c] / (vmax * dt)) + 20), field, cell,
                                 tx, ty, static_pos, static_radius, w_max, dt, act, shot, P, rays, row, out)
             if event[0] == physics.EV_ARRIVAL:
                 return True, path(cur, shot[:s], g2), g2, ext, _now() - start

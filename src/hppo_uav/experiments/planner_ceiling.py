@@ -122,16 +122,19 @@ def gap_over_planner(planner_per_episode: dict[str, list], records: dict[str, di
     return out
 
 
-def diagnose(out: Path, preset: str) -> str:
+def diagnose(out: Path, preset: str, pictures: int = 0) -> str:
     """What the scenarios without a plan have in common: planned again with the moving threats
     left out, and how long a moving threat covers the target (its edge within the arrival radius
     of the target) during the 600 steps. Each is also planned again as it is, to check that the
-    expansion budgets, not the wall-clock safety net, ended its searches."""
+    expansion budgets, not the wall-clock safety net, ended its searches. The first ``pictures`` of
+    them are drawn as the planner controller flies them (OUT/no-plan-PRESET-test-J.png)."""
     import numpy as np
 
-    from hppo_uav.controllers.planner import Planner, threat_track
+    from hppo_uav.controllers.planner import Planner, PlannerController, threat_track
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.evaluation import TEST_SEED_BASE
+    from hppo_uav.rollout import fly
+    from hppo_uav.viz.render import save_png
 
     c = json.loads((out / f"ceiling_{preset}.json").read_text())
     unsolved = [j for j, s in enumerate(c["planner_per_episode"]["status"]) if s != "solved"]
@@ -139,14 +142,15 @@ def diagnose(out: Path, preset: str) -> str:
     arena = env.scenario.arena
     planner = Planner(env.config, (arena.length_m, arena.width_m))
     static_solved, covered, largest, full_budget, clock_stopped = 0, [], [], 0, 0
-    budget = sum(int(x[1]) for x in planner.settings.searches)
+    for j in unsolved[:pictures]:
+        save_png(fly(env, PlannerController(env), seed=TEST_SEED_BASE + j), out / f"no-plan-{preset}-test-{j}.png")
     for j in unsolved:
         env.reset(seed=TEST_SEED_BASE + j)
         b = env.batch
         moving = b.threat_vel[0].any(axis=1)
         radius = np.where(moving, 0.0, b.threat_radius[0])
         again = planner.plan_env(env)
-        full_budget += again.status == "not found" and again.expansions == budget
+        full_budget += again.status == "not found" and not again.clock_stopped
         clock_stopped += again.clock_stopped
         static_solved += planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0],
                                       b.threat_vel[0], radius).found
@@ -160,8 +164,9 @@ def diagnose(out: Path, preset: str) -> str:
     return (f"{preset}: {n} scenarios without a plan; {static_solved} of them solved with the moving threats left "
             f"out; in {len(hit)} a moving threat covers the target for {min(hit, default=0)}-{max(hit, default=0)} "
             f"of the {env.config.max_steps} steps; their largest moving threat: median radius "
-            f"{np.median(largest) if largest else math.nan:.0f} m; planned again as they are, {full_budget} ran "
-            f"their full budget of {budget} expansions without a plan, {clock_stopped} were stopped by the clock")
+            f"{np.median(largest) if largest else math.nan:.0f} m; planned again as they are, {full_budget} ended "
+            f"without a plan when their budgets of expansions and tree extensions ran out, {clock_stopped} were "
+            "stopped by the clock")
 
 
 def summarize(out: Path) -> str:
@@ -211,6 +216,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--summarize", action="store_true", help="only print the tables of the finished presets")
     p.add_argument("--diagnose", action="store_true",
                    help="only print what the finished presets' scenarios without a plan have in common")
+    p.add_argument("--pictures", type=int, default=0,
+                   help="with --diagnose: draw this many of each preset's scenarios without a plan")
     args = p.parse_args(argv)
     out = Path(args.out)
     if args.summarize:
@@ -219,7 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.diagnose:
         for preset in args.presets:
             if (out / f"ceiling_{preset}.json").exists():
-                print(diagnose(out, preset), flush=True)
+                print(diagnose(out, preset, args.pictures), flush=True)
         return 0
     if args.episodes < 1 or args.workers < 1:
         print("error: --episodes and --workers must be >= 1", file=sys.stderr)
