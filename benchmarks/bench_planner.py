@@ -10,9 +10,11 @@
    from there with the threats' remaining motion, as a teacher labelling states would.
 3. The fixed maps of scenarios/ (the maze family included): plan time and outcome.
 
-Numba compiles the planner on the first call: that call is made first and not timed (the figures
-exclude JIT compile time). The machine is shared, so each figure is printed with the load average
-at the start and the end; compare figures only from one run.
+Numba compiles the planner on the first call: the searches and the tree are each run once first,
+untimed (the figures exclude JIT compile time). The machine is shared, so each figure is printed with the load average
+at the start and the end; compare figures only from one run. Each plan's CPU time (the process's,
+``time.process_time``; the planner runs on one thread) is printed beside its wall time: on a
+loaded machine it is the time the plan would take on an idle core.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from hppo_uav.controllers.greedy import GreedyAvoidController
-from hppo_uav.controllers.planner import Planner
+from hppo_uav.controllers.planner import Planner, PlannerConfig
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.evaluation import TEST_SEED_BASE
 
@@ -39,36 +41,57 @@ def _planner(env: ManeuverEnv) -> Planner:
     return Planner(env.config, (arena.length_m, arena.width_m))
 
 
-def _line(name: str, times: list[float], outcomes: Counter) -> str:
-    """Wall times, then the outcome counts (the expansion budgets decide them, so they are the same
-    on any machine; "clock stopped" counts the plans the wall-clock safety net ended)."""
+def _compile(env: ManeuverEnv) -> None:
+    """Plan once from env's state with the default settings and once with a one-expansion search,
+    so that the space-time tree runs too: every compiled function is compiled (not timed)."""
+    arena = env.scenario.arena
+    _planner(env).plan_env(env)
+    Planner(env.config, (arena.length_m, arena.width_m),
+            PlannerConfig(searches=((1.5, 1, False, 10.0),), tree_extensions=10, tree_restarts=1)).plan_env(env)
+
+
+def _stats(times: list[float]) -> str:
     ms = [1e3 * t for t in times]
-    return (f"{name}: n = {len(ms)}, median {statistics.median(ms):.1f} ms, mean {statistics.fmean(ms):.1f} ms, "
-            f"max {max(ms):.0f} ms; " + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())))
+    return f"median {statistics.median(ms):.1f} ms, mean {statistics.fmean(ms):.1f} ms, max {max(ms):.0f} ms"
 
 
-def from_start(preset: str, n: int) -> tuple[list[float], Counter]:
+def _line(name: str, times: list[tuple[float, float]], outcomes: Counter) -> str:
+    """Wall and CPU times, then the outcome counts (the budgets decide them, so they are the same
+    on any machine; "clock stopped" counts the plans the wall-clock safety net ended)."""
+    return (f"{name}: n = {len(times)}, wall {_stats([w for w, _ in times])}; CPU {_stats([c for _, c in times])}; "
+            + ", ".join(f"{k} {v}" for k, v in sorted(outcomes.items())))
+
+
+def _timed(planner: Planner, env: ManeuverEnv):
+    """Plan from the env's state: the plan and its (wall, CPU) seconds."""
+    w, c = time.perf_counter(), time.process_time()
+    plan = planner.plan_env(env)
+    return plan, (time.perf_counter() - w, time.process_time() - c)
+
+
+def from_start(preset: str, n: int) -> tuple[list[tuple[float, float]], Counter]:
     env = ManeuverEnv(preset)
     planner = _planner(env)
     env.reset(seed=0)
-    planner.plan_env(env)  # compile (not timed)
+    _compile(env)
     times, outcomes = [], Counter()
     for j in range(n):
         env.reset(seed=TEST_SEED_BASE + j)
-        plan = planner.plan_env(env)
-        times.append(plan.compute_s)
+        plan, t = _timed(planner, env)
+        times.append(t)
         outcomes[plan.status] += 1
         outcomes["clock stopped"] += plan.clock_stopped
+        outcomes["solved by the tree"] += plan.method == "tree"
     return times, outcomes
 
 
-def mid_flight(preset: str, n: int) -> tuple[list[float], Counter]:
+def mid_flight(preset: str, n: int) -> tuple[list[tuple[float, float]], Counter]:
     env = ManeuverEnv(preset)
     planner = _planner(env)
     reactive = GreedyAvoidController(env.config)
     rng = np.random.default_rng(0)
     env.reset(seed=0)
-    planner.plan_env(env)  # compile (not timed)
+    _compile(env)
     times, outcomes = [], Counter()
     j = 0
     while len(times) < n:
@@ -82,11 +105,11 @@ def mid_flight(preset: str, n: int) -> tuple[list[float], Counter]:
                 break
         if not alive:  # the flight ended before the state was drawn: next scenario
             continue
-        t0 = time.perf_counter()
-        plan = planner.plan_env(env)
-        times.append(time.perf_counter() - t0)
+        plan, t = _timed(planner, env)
+        times.append(t)
         outcomes[plan.status] += 1
         outcomes["clock stopped"] += plan.clock_stopped
+        outcomes["solved by the tree"] += plan.method == "tree"
     return times, outcomes
 
 
@@ -100,8 +123,9 @@ def fixed_maps() -> list[str]:
         env.reset()
         planner.plan_env(env)  # compile / warm
         env.reset()
-        plan = planner.plan_env(env)
-        lines.append(f"  {path.stem}: {plan.status}, {1e3 * plan.compute_s:.1f} ms, {plan.expansions} expansions"
+        plan, (_, cpu) = _timed(planner, env)
+        lines.append(f"  {path.stem}: {plan.status}, {1e3 * plan.compute_s:.1f} ms ({1e3 * cpu:.1f} ms CPU), "
+                     f"{plan.expansions} expansions"
                      + (f", {plan.length_m:.0f} m" if plan.found else ""))
     return lines
 

@@ -126,7 +126,8 @@ def diagnose(out: Path, preset: str, pictures: int = 0) -> str:
     """What the scenarios without a plan have in common: planned again with the moving threats
     left out, and how long a moving threat covers the target (its edge within the arrival radius
     of the target) during the 600 steps. Each is also planned again as it is, to check that the
-    expansion budgets, not the wall-clock safety net, ended its searches. The first ``pictures`` of
+    expansion budgets, not the wall-clock safety net, ended its searches, and its CPU time taken (the
+    slowest plans are these, which run every budget to its end). The first ``pictures`` of
     them are drawn as the planner controller flies them (OUT/no-plan-PRESET-test-J.png)."""
     import numpy as np
 
@@ -141,7 +142,7 @@ def diagnose(out: Path, preset: str, pictures: int = 0) -> str:
     env = ManeuverEnv(preset)
     arena = env.scenario.arena
     planner = Planner(env.config, (arena.length_m, arena.width_m))
-    static_solved, covered, largest, full_budget, clock_stopped = 0, [], [], 0, 0
+    static_solved, covered, largest, full_budget, clock_stopped, cpu_s = 0, [], [], 0, 0, []
     for j in unsolved[:pictures]:
         save_png(fly(env, PlannerController(env), seed=TEST_SEED_BASE + j), out / f"no-plan-{preset}-test-{j}.png")
     for j in unsolved:
@@ -149,7 +150,9 @@ def diagnose(out: Path, preset: str, pictures: int = 0) -> str:
         b = env.batch
         moving = b.threat_vel[0].any(axis=1)
         radius = np.where(moving, 0.0, b.threat_radius[0])
+        cpu = time.process_time()
         again = planner.plan_env(env)
+        cpu_s.append(time.process_time() - cpu)
         full_budget += again.status == "not found" and not again.clock_stopped
         clock_stopped += again.clock_stopped
         static_solved += planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0],
@@ -166,7 +169,8 @@ def diagnose(out: Path, preset: str, pictures: int = 0) -> str:
             f"of the {env.config.max_steps} steps; their largest moving threat: median radius "
             f"{np.median(largest) if largest else math.nan:.0f} m; planned again as they are, {full_budget} ended "
             f"without a plan when their budgets of expansions and tree extensions ran out, {clock_stopped} were "
-            "stopped by the clock")
+            f"stopped by the clock; CPU seconds of those plans: median {np.median(cpu_s) if cpu_s else math.nan:.2f}, "
+            f"max {max(cpu_s, default=math.nan):.2f}")
 
 
 def summarize(out: Path) -> str:
