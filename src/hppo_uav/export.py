@@ -232,6 +232,9 @@ def export_policy(source: str | Path, out: str | Path) -> list[Path]:
     """Write the graphs and contract.json of the policy at ``source`` into folder ``out``."""
     onnx = _onnx()
     policy = TrainedPolicy.load(source)
+    if policy.recurrent:
+        raise UserError(f"{source}: a recurrent (GRU) policy cannot be exported to ONNX yet; fly it with the "
+                        "numpy policy (docs/recurrent.md)")
     models = {}
     if policy.hier:
         models["high"] = ("high.onnx", actor_graph(policy.high, "clip", "hppo_high"))

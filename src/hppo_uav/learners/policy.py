@@ -21,7 +21,9 @@ from hppo_uav.world.config import WorldConfig
 
 
 class NumpyActor:
-    """Observation normaliser plus actor MLP of one level, as float64 numpy arrays."""
+    """Observation normaliser plus actor MLP of one level (and a recurrent level's GRU cell), as
+    float32 numpy arrays. A recurrent actor is stateless here too: :meth:`step` takes the hidden
+    state and returns the next; :class:`TrainedPolicy` keeps it per row."""
 
     def __init__(self, tensors: dict[str, torch.Tensor], prefix: str, activation: str, norm_obs: bool) -> None:
         def get(name: str) -> np.ndarray:
@@ -44,11 +46,37 @@ class NumpyActor:
         log_std = f"{prefix}model.log_std"  # Gaussian actors; a deterministic one's last layer is the action
         self.act_dim = int(tensors[log_std].shape[0] if log_std in tensors else self.layers[-1][1].shape[0])
         self.obs_dim = int(self.mean.shape[0])
+        self.memory_size = 0
+        """Width of the GRU's hidden state (0: feed-forward)."""
+        if f"{prefix}model.rnn.weight_ih" in tensors:
+            # torch's GRUCell, gates stacked r, z, n: x @ w_ih + b_ih and h @ w_hh + b_hh, transposed once
+            self.w_ih, self.b_ih = np.ascontiguousarray(get("rnn.weight_ih").T), get("rnn.bias_ih")
+            self.w_hh, self.b_hh = np.ascontiguousarray(get("rnn.weight_hh").T), get("rnn.bias_hh")
+            self.memory_size = int(self.b_hh.shape[0]) // 3
+
+    def normalize(self, obs: np.ndarray) -> np.ndarray:
+        x = np.asarray(obs, np.float32)
+        return np.clip((x - self.mean) / self.std, -10.0, 10.0) if self.norm_obs else x
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        x = np.asarray(obs, np.float32)
-        if self.norm_obs:
-            x = np.clip((x - self.mean) / self.std, -10.0, 10.0)
+        if self.memory_size:
+            raise TypeError("a recurrent actor needs its hidden state: call step(obs, h)")
+        return self._mlp(self.normalize(obs))
+
+    def step(self, obs: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A recurrent actor's output for a batch of raw observations from hidden states h (rows, H),
+        and the next hidden states: h' = GRU(x, h), the MLP on [x, h']."""
+        x = self.normalize(obs)
+        gi = x @ self.w_ih + self.b_ih
+        gh = h @ self.w_hh + self.b_hh
+        m = self.memory_size
+        rz = 1.0 / (1.0 + np.exp(-(gi[:, :2 * m] + gh[:, :2 * m])))
+        r, z = rz[:, :m], rz[:, m:]
+        n = np.tanh(gi[:, 2 * m:] + r * gh[:, 2 * m:])
+        h_new = (n + z * (h - n)).astype(np.float32)
+        return self._mlp(np.concatenate((x, h_new), axis=1)), h_new
+
+    def _mlp(self, x: np.ndarray) -> np.ndarray:
         last = len(self.layers) - 1
         for j, (w, b) in enumerate(self.layers):
             x = x @ w + b
@@ -58,12 +86,22 @@ class NumpyActor:
 
 
 def _check_level(tensors: dict[str, torch.Tensor], prefix: str, inputs: int, hidden: list[int] | None,
-                 where: str, settings: str, level: str) -> None:
+                 where: str, settings: str, level: str, memory: int = 0) -> None:
     """One level's tensors against the shapes the JSON implies: the observation size (from the
     world's observation and rays; H-PPO's low level adds the sub-goal features), the hidden widths,
-    and a last layer that ends in the 2 actions (or their means and log-stds)."""
+    a recurrent level's GRU (``memory``: its state's width, which the actor also reads), and a last
+    layer that ends in the 2 actions (or their means and log-stds)."""
     settings = f"{settings}: {inputs} inputs to the {level} level"
     expected = {f"{prefix}model.obs_rms.mean": (inputs,), f"{prefix}model.obs_rms.var": (inputs,)}
+    if memory:
+        settings += f"; {level}.recurrent gru, {level}.recurrent_size {memory}"
+        expected.update({f"{prefix}model.rnn.weight_ih": (3 * memory, inputs),
+                         f"{prefix}model.rnn.weight_hh": (3 * memory, memory),
+                         f"{prefix}model.rnn.bias_ih": (3 * memory,), f"{prefix}model.rnn.bias_hh": (3 * memory,)})
+    elif f"{prefix}model.rnn.weight_ih" in tensors:
+        raise UserError(f"{where}: the .safetensors file holds a recurrent {level} level that the JSON's settings "
+                        f"({settings}) do not describe: the two halves of the pair do not match")
+    inputs += memory
     if hidden is not None:
         settings += f"; {level}.hidden {list(hidden)}"
         widths = [inputs, *(int(h) for h in hidden)]
@@ -107,10 +145,13 @@ class TrainedPolicy:
             self.hier = self.algo == "hppo"
             self.goal: np.ndarray | None = None
             self.k: np.ndarray | None = None
+            self.h: np.ndarray | None = None
+            """A recurrent policy's hidden state per row, zero at each episode's start (``reset``)."""
             obs_size = world.observation_size()
             settings = f"observation {world.observation!r}, n_rays {world.n_rays}"
+            memory = int(low.get("recurrent_size", 0)) if low.get("recurrent", "none") == "gru" else 0
             _check_level(tensors, "low.", obs_size + (SUBGOAL_FEATURES if self.hier else 0),
-                         None if "actor" in meta else low.get("hidden"), source, settings, "low")
+                         None if "actor" in meta else low.get("hidden"), source, settings, "low", memory)
             if self.hier:
                 _check_level(tensors, "high.", obs_size, high.get("hidden"), source, settings, "high")
                 self.high = NumpyActor(tensors, "high.", high["activation"], high["norm_obs"])
@@ -133,6 +174,21 @@ class TrainedPolicy:
     def reset(self) -> None:
         self.goal = None
         self.k = None
+        self.h = None
+
+    @property
+    def recurrent(self) -> bool:
+        return self.low.memory_size > 0
+
+    def _low(self, x: np.ndarray) -> np.ndarray:
+        """The low level's (flat policy's) output; a recurrent one advances each row's hidden state,
+        starting from zero where the batch size changed or after ``reset``."""
+        if not self.low.memory_size:
+            return self.low(x)
+        if self.h is None or self.h.shape[0] != len(x):
+            self.h = np.zeros((len(x), self.low.memory_size), np.float32)
+        out, self.h = self.low.step(x, self.h)
+        return out
 
     def expected_observation_size(self) -> int:
         return self.world.observation_size()
@@ -140,7 +196,7 @@ class TrainedPolicy:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.atleast_2d(np.asarray(obs, np.float64))
         if not self.hier:
-            action = self.low(obs)
+            action = self._low(obs)
             return np.clip(np.tanh(action) if self.tanh else action, -1.0, 1.0)
         geo, sg = self.geometry, self.subgoals
         n = len(obs)
@@ -155,7 +211,7 @@ class TrainedPolicy:
             idx = np.flatnonzero(need)
             self.goal[idx] = geo.subgoal(obs[idx], self.high(obs[idx]))
             self.k[idx] = 0
-        action = self.low(geo.low_obs(obs, self.goal, self.k).astype(np.float64))
+        action = self._low(geo.low_obs(obs, self.goal, self.k).astype(np.float64))
         self.k += 1
         return np.clip(action, -1.0, 1.0)
 
@@ -186,7 +242,7 @@ class TrainedPolicy:
         buf[0, -2] = math.hypot(dx, dy) / r
         buf[0, -1] = 1.0 - self.k[0] / sg.interval
         self.k[0] += 1
-        return np.clip(self.low(buf), -1.0, 1.0)
+        return np.clip(self._low(buf), -1.0, 1.0)
 
     def current_subgoal(self) -> tuple[np.ndarray, int, int] | None:
         """H-PPO: the sub-goal (x, y) in metres that row 0's last action flew to, the steps into

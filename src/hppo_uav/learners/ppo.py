@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 ACTIVATIONS = {"relu": nn.ReLU, "tanh": nn.Tanh}
+RECURRENT = ("none", "gru")
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
 
 
@@ -70,6 +71,14 @@ class PPOConfig:
     bootstrap_truncation: bool = True
     """On a time-limit truncation add gamma * V(final observation) to the last reward instead of
     treating the end as terminal (Pardo et al. 2018)."""
+    recurrent: str = "none"
+    """none (feed-forward, the paper) or gru: a GRU cell on the normalised observation whose hidden
+    state, concatenated with the observation, feeds the actor and the critic (docs/recurrent.md)."""
+    recurrent_size: int = 128
+    """Width of the GRU's hidden state (recurrent: gru)."""
+    bptt_steps: int = 32
+    """Truncated back-propagation through time: the update cuts each env's rollout into chunks of this
+    many steps, each started from the hidden state the rollout had there (recurrent: gru)."""
 
     def check(self, where: str = "ppo") -> None:
         from hppo_uav.errors import UserError
@@ -96,6 +105,17 @@ class PPOConfig:
         for name in ("update_epochs", "num_minibatches"):
             if getattr(self, name) < 1:
                 fail(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.recurrent not in RECURRENT:
+            fail(f"recurrent must be one of {', '.join(RECURRENT)}, got {self.recurrent!r}")
+        for name in ("recurrent_size", "bptt_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                fail(f"{name} must be an integer >= 1, got {value!r}")
+
+    @property
+    def memory_size(self) -> int:
+        """Width of the hidden state carried from step to step (0: feed-forward)."""
+        return self.recurrent_size if self.recurrent == "gru" else 0
 
 
 class RunningMeanStd(nn.Module):
@@ -159,12 +179,39 @@ class ActorCritic(nn.Module):
         self.norm_obs = cfg.norm_obs
         self.obs_rms = RunningMeanStd(obs_dim)
         out = act_dim if self.state_independent else 2 * act_dim
-        self.actor = mlp(obs_dim, cfg.hidden, out, cfg.activation, 0.01, cfg.ortho_init)
-        self.critic = mlp(obs_dim, cfg.hidden, 1, cfg.activation, 1.0, cfg.ortho_init)
+        n_in = obs_dim + cfg.memory_size
+        self.actor = mlp(n_in, cfg.hidden, out, cfg.activation, 0.01, cfg.ortho_init)
+        self.critic = mlp(n_in, cfg.hidden, 1, cfg.activation, 1.0, cfg.ortho_init)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.init_log_std)))
         if not self.state_independent:
             with torch.no_grad():
                 self.actor[-1].bias[act_dim:] = cfg.init_log_std
+        self.rnn: nn.GRUCell | None = None
+        if cfg.memory_size:
+            self.rnn = nn.GRUCell(obs_dim, cfg.memory_size)
+            if cfg.ortho_init:  # as CleanRL's ppo_atari_lstm initialises its LSTM
+                for name, param in self.rnn.named_parameters():
+                    nn.init.orthogonal_(param, 1.0) if "weight" in name else nn.init.zeros_(param)
+
+    def features(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Recurrent: one GRU step from hidden state h on normalised observations x. Returns the
+        actor's and critic's input, [x, h'], and the new hidden state h'."""
+        assert self.rnn is not None
+        h = self.rnn(x, h)
+        return torch.cat((x, h), dim=-1), h
+
+    def sequence(self, x: torch.Tensor, h0: torch.Tensor, starts: torch.Tensor) -> torch.Tensor:
+        """Recurrent: the actor's and critic's inputs along sequences x (L, B, D) from hidden states
+        h0 (B, H); the state is zeroed before step t > 0 where ``starts[t]`` (an episode begins there:
+        h0 is already the state step 0 starts from). Returns (L, B, D + H)."""
+        keep = 1.0 - starts.to(x.dtype)
+        h, out = h0, []
+        for t in range(x.shape[0]):
+            if t > 0:
+                h = h * keep[t, :, None]
+            feat, h = self.features(x[t], h)
+            out.append(feat)
+        return torch.stack(out)
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
         return self.obs_rms(obs) if self.norm_obs else obs
@@ -342,6 +389,30 @@ class Buffer:
         return np.arange(self.capacity)[:, None] < self.ptr[None, :]
 
 
+@dataclass(frozen=True)
+class Memory:
+    """A recurrent learner's state carried from step to step and across rollouts, one row per env
+    (as ``SubgoalState`` is H-PPO's): written in place by the rollout only, the record never rebound."""
+
+    h: np.ndarray
+    """(N, H) float32: the hidden state each env's next step starts from."""
+    start: np.ndarray
+    """(N,) bool: that next step begins an episode (h was reset to zero on done)."""
+
+    TENSOR_NAMES = {"h": "memory.h", "start": "memory.start"}
+    """The checkpoint's tensor of each field."""
+
+    @classmethod
+    def zeros(cls, n: int, size: int) -> Memory:
+        """n envs at their episodes' start."""
+        return cls(np.zeros((n, size), np.float32), np.ones(n, np.bool_))
+
+    def reset(self, done: np.ndarray) -> None:
+        """Envs whose episode ended start the next one from a zero state."""
+        self.h[done] = 0.0
+        self.start[done] = True
+
+
 class NonFiniteError(RuntimeError):
     """A loss or statistic became NaN or infinite; the message names it."""
 
@@ -363,12 +434,28 @@ class PPO:
         """Forward passes of the rollout (buffers of one batch of envs)."""
         self._train_actor, self._train_critic = MLPPass(self.model.actor, act), MLPPass(self.model.critic, act)
         """Forward and backward passes of the update (buffers of one minibatch)."""
+        self.seq_h = np.zeros((capacity, num_envs, cfg.memory_size), np.float32)
+        """Recurrent: the hidden state each cell's step started from (the update's chunks start there)."""
+        self.seq_start = np.zeros((capacity, num_envs), np.bool_)
+        """Recurrent: the cell's step began an episode."""
+
+    @property
+    def recurrent(self) -> bool:
+        return self.model.rnn is not None
+
+    def memory(self) -> Memory:
+        """A fresh recurrent state for every env of the buffer, all at an episode's start."""
+        return Memory.zeros(self.buffer.num_envs, self.cfg.memory_size)
 
     # -- collection ------------------------------------------------------------------------------
     @torch.inference_mode()
-    def act(self, obs: np.ndarray, update_stats: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def act(self, obs: np.ndarray, update_stats: bool = True,
+            memory: Memory | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sample actions for a batch of raw observations. Returns (normalised obs, actions,
         log-probabilities, values); the normalised obs is what the buffer stores.
+
+        A recurrent learner acts on every env of its buffer at once from ``memory``: it records the
+        state each env starts the step from at the buffer's next slot, then advances ``memory``.
 
         Inference mode and the preallocated :class:`MLPPass` keep autograd and allocations out of
         the rollout; the numbers are those of ``model.dist(x).sample()`` and ``model.value(x)``."""
@@ -377,15 +464,34 @@ class PPO:
         if update_stats and self.cfg.norm_obs:
             model.obs_rms.update(x)
         xn = model.normalize(x)
+        if memory is not None:
+            return self._act_recurrent(xn, memory)
         action, logp = self._sample(self._act_actor.forward(xn))
         value = self._act_critic.forward(xn)[:, 0].clone()
         return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
 
+    def _act_recurrent(self, xn: torch.Tensor, memory: Memory) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        slot = int(self.buffer.ptr[0])
+        if len(xn) != self.buffer.num_envs or (self.buffer.ptr != slot).any():
+            raise RuntimeError("a recurrent learner acts on all envs of its buffer at once")
+        self.seq_h[slot] = memory.h
+        self.seq_start[slot] = memory.start
+        feat, h = self.model.features(xn, torch.from_numpy(memory.h))
+        action, logp = self._sample(self._act_actor.forward(feat))
+        value = self._act_critic.forward(feat)[:, 0].clone()
+        memory.h[:] = h.numpy()
+        memory.start[:] = False
+        return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
+
     @torch.inference_mode()
-    def value(self, obs: np.ndarray) -> np.ndarray:
+    def value(self, obs: np.ndarray, hidden: np.ndarray | None = None) -> np.ndarray:
+        """Values of raw observations; a recurrent learner's from ``hidden``, the (rows, H) state the
+        step that sees them starts from."""
         if len(obs) == 0:
             return np.zeros(0, np.float32)
         xn = self.model.normalize(torch.as_tensor(obs, dtype=torch.float32))
+        if hidden is not None:
+            xn = self.model.features(xn, torch.as_tensor(hidden, dtype=torch.float32))[0]
         return self._act_critic.forward(xn)[:, 0].clone().numpy()
 
     def _sample(self, actor_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -412,6 +518,8 @@ class PPO:
         two networks run forward and backward in :class:`MLPPass`; autograd differentiates only
         the loss with respect to their outputs (and the log-std). The arithmetic is the plain
         autograd update's, bit for bit (``tests/test_engine.py``)."""
+        if self.recurrent:
+            return self._update_recurrent(bootstrap_values, generator)
         cfg, buf = self.cfg, self.buffer
         adv, ret = buf.advantages(bootstrap_values, cfg.gae_lambda)
         mask = buf.valid_mask()
@@ -442,30 +550,8 @@ class PPO:
                 with torch.no_grad():
                     actor_out = actor.forward(mb_obs).detach().requires_grad_()
                     critic_out = critic.forward(mb_obs).detach().requires_grad_()
-                dist = self.model.dist_of(actor_out)
-                new_logp = dist.log_prob(mb_act).sum(-1)
-                entropy = dist.entropy().sum(-1).mean()
-                new_value = critic_out.squeeze(-1)
-                log_ratio = new_logp - mb_logp
-                ratio = log_ratio.exp()
-                with torch.no_grad():
-                    old_approx_kl = (-log_ratio).mean()
-                    approx_kl = ((ratio - 1) - log_ratio).mean()
-                    clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
-                if cfg.norm_adv and len(mb_adv) > 1:
-                    mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
-                pg_loss = torch.max(-mb_adv * ratio,
-                                    -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
-                if cfg.clip_vloss:
-                    v_clipped = mb_val + (new_value - mb_val).clamp(-cfg.clip_coef, cfg.clip_coef)
-                    v_loss = 0.5 * torch.max((new_value - mb_ret).square(), (v_clipped - mb_ret).square()).mean()
-                else:
-                    v_loss = 0.5 * (new_value - mb_ret).square().mean()
-                loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
-                if not math.isfinite(loss.item()):  # then one of its terms is: name the first
-                    for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
-                        _check_finite(f"{self.name}losses/{label}", value)
-                    _check_finite(f"{self.name}loss", loss)
+                loss, pg_loss, v_loss, entropy, approx_kl, old_approx_kl = self._loss(
+                    actor_out, critic_out, mb_act, mb_logp, mb_adv, mb_ret, mb_val, clipfracs)
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 with torch.no_grad():
@@ -479,6 +565,42 @@ class PPO:
             if cfg.target_kl is not None and approx_kl.item() > cfg.target_kl:
                 break
         buf.clear(keep_open)
+        return self._metrics(b_val, b_ret, (pg_loss, v_loss, entropy, approx_kl, old_approx_kl), clipfracs, n)
+
+    def _loss(self, actor_out, critic_out, mb_act, mb_logp, mb_adv, mb_ret, mb_val, clipfracs: list[float]):
+        """The clipped surrogate, value and entropy loss of one minibatch from the networks' outputs.
+        Returns (loss, policy loss, value loss, entropy, approx KL, old approx KL); appends the clip
+        fraction to ``clipfracs``."""
+        cfg = self.cfg
+        dist = self.model.dist_of(actor_out)
+        new_logp = dist.log_prob(mb_act).sum(-1)
+        entropy = dist.entropy().sum(-1).mean()
+        new_value = critic_out.squeeze(-1)
+        log_ratio = new_logp - mb_logp
+        ratio = log_ratio.exp()
+        with torch.no_grad():
+            old_approx_kl = (-log_ratio).mean()
+            approx_kl = ((ratio - 1) - log_ratio).mean()
+            clipfracs.append(((ratio - 1.0).abs() > cfg.clip_coef).float().mean().item())
+        if cfg.norm_adv and len(mb_adv) > 1:
+            mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+        pg_loss = torch.max(-mb_adv * ratio,
+                            -mb_adv * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef)).mean()
+        if cfg.clip_vloss:
+            v_clipped = mb_val + (new_value - mb_val).clamp(-cfg.clip_coef, cfg.clip_coef)
+            v_loss = 0.5 * torch.max((new_value - mb_ret).square(), (v_clipped - mb_ret).square()).mean()
+        else:
+            v_loss = 0.5 * (new_value - mb_ret).square().mean()
+        loss = pg_loss - cfg.ent_coef * entropy + cfg.vf_coef * v_loss
+        if not math.isfinite(loss.item()):  # then one of its terms is: name the first
+            for label, value in (("policy_loss", pg_loss), ("value_loss", v_loss), ("entropy", entropy)):
+                _check_finite(f"{self.name}losses/{label}", value)
+            _check_finite(f"{self.name}loss", loss)
+        return loss, pg_loss, v_loss, entropy, approx_kl, old_approx_kl
+
+    def _metrics(self, b_val: torch.Tensor, b_ret: torch.Tensor, last: tuple, clipfracs: list[float],
+                 n: int) -> dict[str, float]:
+        pg_loss, v_loss, entropy, approx_kl, old_approx_kl = last
         y_pred, y_true = b_val.numpy(), b_ret.numpy()
         var_y = float(np.var(y_true))
         explained = math.nan if var_y == 0 else 1.0 - float(np.var(y_true - y_pred)) / var_y
@@ -493,6 +615,63 @@ class PPO:
             "learning_rate": self.optimizer.param_groups[0]["lr"],
             "samples": float(n),
         }
+
+    def _update_recurrent(self, bootstrap_values: np.ndarray, generator: torch.Generator) -> dict[str, float]:
+        """The recurrent update: truncated back-propagation through time over chunks of
+        ``bptt_steps`` steps of one env, each started from the hidden state the rollout recorded
+        there, the state zeroed inside a chunk where an episode began; minibatches are sets of
+        whole chunks (as CleanRL's ppo_atari_lstm takes whole envs and SB3-contrib's RecurrentPPO
+        sequences). The loss is :meth:`_loss` on the valid steps; autograd runs the whole backward."""
+        cfg, buf = self.cfg, self.buffer
+        steps = int(buf.ptr[0])
+        if (buf.ptr != steps).any():
+            raise RuntimeError("a recurrent learner's buffer holds the same steps of every env")
+        if steps == 0:
+            buf.clear()
+            return {}
+        adv, ret = buf.advantages(bootstrap_values, cfg.gae_lambda)
+        length = min(cfg.bptt_steps, steps)
+        n_chunks = math.ceil(steps / length)
+        pad = n_chunks * length
+
+        def chunks(a: np.ndarray) -> torch.Tensor:
+            """(slots, envs, ...) -> (length, chunks x envs, ...), zero-padded past the rollout's end."""
+            out = np.zeros((pad, *a.shape[1:]), a.dtype)
+            out[:steps] = a[:steps]
+            out = out.reshape(n_chunks, length, *a.shape[1:]).swapaxes(0, 1)
+            return torch.as_tensor(out.reshape(length, n_chunks * a.shape[1], *a.shape[2:]))
+
+        valid = chunks(np.ones((steps, buf.num_envs), np.bool_))
+        c_obs, c_act, c_logp = chunks(buf.obs), chunks(buf.actions), chunks(buf.logprobs)
+        c_adv, c_ret, c_val = chunks(adv), chunks(ret), chunks(buf.values)
+        c_start = chunks(self.seq_start)
+        c_h0 = chunks(self.seq_h)[0]
+        _check_finite(f"{self.name}rollout returns", c_ret[valid])
+        total = c_h0.shape[0]
+        mb_size = max(1, math.ceil(total / cfg.num_minibatches))
+        clipfracs: list[float] = []
+        last: tuple = (torch.tensor(0.0),) * 5
+        params = list(self.model.parameters())
+        for _epoch in range(cfg.update_epochs):
+            perm = torch.randperm(total, generator=generator)
+            for start in range(0, total, mb_size):
+                idx = perm[start:start + mb_size]
+                ok = valid[:, idx]
+                feat = self.model.sequence(c_obs[:, idx], c_h0[idx], c_start[:, idx])[ok]
+                loss, *last = self._loss(self.model.actor(feat), self.model.critic(feat), c_act[:, idx][ok],
+                                         c_logp[:, idx][ok], c_adv[:, idx][ok], c_ret[:, idx][ok],
+                                         c_val[:, idx][ok], clipfracs)
+                self.optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if cfg.max_grad_norm > 0:
+                    norm = nn.utils.clip_grad_norm_(params, cfg.max_grad_norm, foreach=True)
+                    if not math.isfinite(norm.item()):
+                        _check_finite(f"{self.name}gradient norm", norm)
+                self.optimizer.step()
+            if cfg.target_kl is not None and last[3].item() > cfg.target_kl:
+                break
+        buf.clear()
+        return self._metrics(c_val[valid], c_ret[valid], tuple(last), clipfracs, steps * buf.num_envs)
 
     # -- state for checkpoints ----------------------------------------------------------------------
     def tensors(self, prefix: str) -> dict[str, torch.Tensor]:

@@ -35,7 +35,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
-from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
+from hppo_uav.learners.ppo import PPO, Memory, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry, SubgoalState
 from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads, torch_threads
@@ -113,6 +113,9 @@ class TrainConfig:
                 raise UserError(f"{name} must be >= 1, got {getattr(self, name)}")
         self.low.check("low")
         self.high.check("high")
+        if self.high.recurrent != "none":
+            raise UserError("high.recurrent: only the low level (or flat PPO) can be recurrent; the high level "
+                            "decides once per sub-goal interval (use low.recurrent=gru)")
         self.subgoals.check()
 
     def suspect_settings(self) -> list[str]:
@@ -248,6 +251,8 @@ class Trainer:
             self.high = None
         self.carried = SubgoalState.zeros(n)
         """H-PPO's open sub-goal intervals, carried from rollout to rollout (``SubgoalState``)."""
+        self.memory: Memory | None = self.low.memory() if self.low.recurrent else None
+        """A recurrent low level's (or flat PPO's) hidden state per env, carried across rollouts."""
         self.reward_norm = RewardNormalizer(n, cfg.low.gamma) if cfg.norm_reward else None
         self.ep_return = np.zeros(n)
         self.ep_length = np.zeros(n, np.int64)
@@ -368,18 +373,30 @@ class Trainer:
         everyone = np.arange(cfg.num_envs)
         stats = self._new_stats()
         for _ in range(cfg.num_steps):
-            xn, action, logp, value = ppo.act(self.obs)
+            xn, action, logp, value = ppo.act(self.obs, memory=self.memory)
             ppo.buffer.add(everyone, xn, action, logp, value)
             obs, final, reward, _term, trunc, done, info = self._step_env(action)
             r = self._learn_reward(reward, done)
             if cfg.low.bootstrap_truncation and trunc.any():
-                r[trunc] += cfg.low.gamma * ppo.value(final[trunc])
+                r[trunc] += cfg.low.gamma * ppo.value(final[trunc], self._hidden(trunc))
             ppo.buffer.finish(everyone, r, cfg.low.gamma, done)
+            self._forget(done)
             self._episodes(stats, reward, done, info)
             self.obs = obs
             self.global_step += cfg.num_envs
-        stats["bootstrap_low"] = ppo.value(self.obs)
+        stats["bootstrap_low"] = ppo.value(self.obs, self._hidden())
         return stats
+
+    def _hidden(self, rows: np.ndarray | None = None) -> np.ndarray | None:
+        """The recurrent state the next step of these envs (all: None) starts from; None if feed-forward."""
+        if self.memory is None:
+            return None
+        return self.memory.h if rows is None else self.memory.h[rows]
+
+    def _forget(self, done: np.ndarray) -> None:
+        """A recurrent learner starts each env's next episode from a zero state."""
+        if self.memory is not None and done.any():
+            self.memory.reset(done)
 
     def _choose_subgoals(self, s: SubgoalState, idx: np.ndarray, stats: dict, pretrain: bool) -> None:
         """The high level opens a new interval in ``s`` for envs ``idx`` at their current observation."""
@@ -419,7 +436,7 @@ class Trainer:
         for _ in range(cfg.num_steps):
             goal, k = s.goal, s.k
             low_obs = geo.low_obs(self.obs, goal, k)
-            xn, action, logp, value = low.act(low_obs)
+            xn, action, logp, value = low.act(low_obs, memory=self.memory)
             low.buffer.add(everyone, xn, action, logp, value)
             obs, final, reward, term, trunc, done, info = self._step_env(action)
             k += 1
@@ -438,8 +455,10 @@ class Trainer:
             if not cfg.low.bootstrap_truncation:
                 boot[:] = False
             if boot.any():
-                r_low[boot] += cfg.low.gamma * low.value(geo.low_obs(final[boot], goal[boot], k[boot]))
+                r_low[boot] += cfg.low.gamma * low.value(geo.low_obs(final[boot], goal[boot], k[boot]),
+                                                         self._hidden(boot))
             low.buffer.finish(everyone, r_low, cfg.low.gamma, cut_low)
+            self._forget(done)
             s.r_high[:] += reward * (g_high ** (k - 1))
             self._episodes(stats, reward, done, info)
             self.obs = obs
@@ -458,7 +477,7 @@ class Trainer:
                 self._choose_subgoals(s, idx, stats, pretrain)
         # Bootstraps: the state after the rollout with the sub-goal it is flying to (low level), and
         # the value of the interval each env has open (high level).
-        stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, s.goal, s.k))
+        stats["bootstrap_low"] = low.value(geo.low_obs(self.obs, s.goal, s.k), self._hidden())
         hb = high.buffer
         stats["bootstrap_high"] = hb.values[np.minimum(hb.ptr, hb.capacity - 1), everyone].copy()
         return stats, s
@@ -543,6 +562,9 @@ class Trainer:
                 tensors[name] = torch.as_tensor(getattr(self.carried, part))
             for name in ("obs", "actions", "logprobs", "values"):  # the open cells, at slot 0
                 tensors[f"hier.cell.{name}"] = torch.as_tensor(getattr(hb, name)[0].copy())
+        if self.memory is not None:
+            for part, name in Memory.TENSOR_NAMES.items():
+                tensors[name] = torch.as_tensor(getattr(self.memory, part))
         tensors["episodes.return"] = torch.as_tensor(self.ep_return)
         tensors["episodes.length"] = torch.as_tensor(self.ep_length)
         meta = self._meta("checkpoint")
@@ -599,6 +621,9 @@ class Trainer:
                     getattr(self.carried, part)[:] = tensors[name].numpy()
                 for name in ("obs", "actions", "logprobs", "values"):
                     getattr(self.high.buffer, name)[0] = tensors[f"hier.cell.{name}"].numpy()
+            if self.memory is not None:
+                for part, name in Memory.TENSOR_NAMES.items():
+                    getattr(self.memory, part)[:] = tensors[name].numpy()
             self.ep_return[:] = tensors["episodes.return"].numpy()
             self.ep_length[:] = tensors["episodes.length"].numpy()
             if hasattr(self.env, "set_state"):
