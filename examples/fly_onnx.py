@@ -74,6 +74,7 @@ class OnnxController:
         self.max_steps = c["observation"]["max_steps"]
         self.sub = c.get("subgoals")
         self.low_obs = np.zeros((1, self.obs.shape[1] + 4), np.float32)
+        self.rec = c.get("recurrent")  # a GRU policy: its graph carries a hidden state from step to step
         self.reset()
 
     def reset(self) -> None:
@@ -81,6 +82,7 @@ class OnnxController:
         self.goal = (0.0, 0.0)
         self.k = self.sub["interval_steps"] if self.sub else 0
         self.k_frames = 0
+        self.hidden = np.zeros((1, self.rec["state_size"]), np.float32) if self.rec else None
 
     def observation(self, s: dict) -> np.ndarray:
         """The contract's observation vector of a measured state: a (1, D) float32 buffer, reused.
@@ -130,6 +132,9 @@ class OnnxController:
                 float(o[at["target_x"]]) * self.length_m, float(o[at["target_y"]]) * self.width_m)
 
     def _run(self, name: str, obs: np.ndarray) -> np.ndarray:
+        if self.rec and name == self.rec["graph"]:
+            action, self.hidden = self.sessions[name].run(None, {"observation": obs, "hidden": self.hidden})
+            return action[0]
         return self.sessions[name].run(None, {"observation": obs})[0][0]
 
     def _choose_goal(self, obs: np.ndarray) -> None:

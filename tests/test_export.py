@@ -39,9 +39,11 @@ def policies(tmp_path_factory) -> dict[str, Path]:
     small = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2)
     # hppo-rich: every sensing option on (sin/cos angles, border rays, velocities, closing speeds)
     for name, algo, world in (("ppo", "ppo", {}), ("hppo", "hppo", {}), ("hppo-rich", "hppo", {"variant": "rich"}),
-                              ("ppo-stack", "ppo", {"frame_stack": 3, "angles": "sincos"})):
+                              ("ppo-stack", "ppo", {"frame_stack": 3, "angles": "sincos"}),
+                              ("ppo-gru", "ppo", {}), ("hppo-gru", "hppo", {})):
+        gru = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2, recurrent="gru", recurrent_size=16)
         cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=4 * 32, seed=1, num_envs=4, num_steps=32,
-                          low=small, high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
+                          low=gru if name.endswith("-gru") else small, high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
                           checkpoint_every=1, torch_threads=1, world=world)
         Trainer(cfg, root / name).run()
         out[name] = root / name
@@ -70,13 +72,27 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "sac", "ddpg", "sb3-ppo", "paper-5"])
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "sac", "ddpg", "sb3-ppo", "paper-5",
+                                  "ppo-gru", "hppo-gru"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
     written = export_policy(policies[kind], tmp_path)
     contract = json.loads((tmp_path / "contract.json").read_text())
     assert {p.name for p in written} == {*(g["file"] for g in contract["graphs"].values()), "contract.json"}
     obs = _observations(policy, N_OBS, seed=7)
+    if policy.recurrent:  # the GRU level: action and next state from (observation, state)
+        rec = contract["recurrent"]
+        assert rec["state_size"] == 16 and contract["graphs"][rec["graph"]]["state_input"] == "hidden"
+        if policy.hier:
+            goal = policy.geometry.state(obs)[0] + np.random.default_rng(8).uniform(-200, 200, (N_OBS, 2))
+            obs = policy.geometry.low_obs(obs, goal, np.zeros(N_OBS, np.int64)).astype(np.float32)
+        hidden = np.random.default_rng(9).normal(0, 0.5, (N_OBS, 16)).astype(np.float32)
+        action, hidden_out = _session(tmp_path / contract["graphs"][rec["graph"]]["file"]).run(
+            None, {"observation": obs, "hidden": hidden})
+        want, want_h = policy.low.step(obs, hidden)
+        assert np.abs(action - np.clip(want, -1, 1)).max() <= PARITY
+        assert np.abs(hidden_out - want_h).max() <= PARITY
+        return
     if not policy.hier:
         onnx_action = _session(tmp_path / "model.onnx").run(None, {"observation": obs})[0]
         expected = policy(obs.astype(np.float64))
@@ -137,7 +153,7 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
     return states, np.array(actions)
 
 
-@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich", "ppo-stack"])
+@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich", "ppo-stack", "ppo-gru", "hppo-gru"])
 def test_fly_onnx_example_acts_as_the_projects_controller(kind, policies, tmp_path):
     export_policy(policies[kind], tmp_path / "export")
     states, expected = _measured_states(TrainedPolicy.load(policies[kind]), seeds=[3, 4])

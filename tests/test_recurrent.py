@@ -236,7 +236,7 @@ def test_bad_recurrent_settings_are_refused(tmp_path):
     assert cfg.low.memory_size == 8
 
 
-def test_a_recurrent_policy_file_is_checked_and_not_exported(tmp_path):
+def test_a_recurrent_policy_file_is_checked(tmp_path):
     Trainer(tiny("ppo", total_steps=8 * 24), tmp_path / "r").run()
     tensors, meta = load_pair(tmp_path / "r" / "policy")
     ff = json.loads(json.dumps(meta))
@@ -247,9 +247,3 @@ def test_a_recurrent_policy_file_is_checked_and_not_exported(tmp_path):
     wide["config"]["low"]["recurrent_size"] = 32
     with pytest.raises(UserError, match="recurrent_size 32"):
         TrainedPolicy(tensors, wide, "r")
-    pytest.importorskip("onnx")
-    from hppo_uav.export import export_policy
-
-    with pytest.raises(UserError, match="cannot be exported to ONNX"):
-        export_policy(tmp_path / "r", tmp_path / "onnx")
-    assert not (tmp_path / "onnx").exists()

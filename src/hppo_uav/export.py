@@ -44,7 +44,9 @@ def _onnx():
 
 def actor_graph(actor: NumpyActor, squash: str, name: str):
     """The ONNX model of one level: observation -> normalise, clip to +-10 -> MLP -> first
-    act_dim outputs -> tanh (squash "tanh") -> clip to [-1, 1]."""
+    act_dim outputs -> tanh (squash "tanh") -> clip to [-1, 1]. A recurrent level also takes
+    ``hidden`` (N, H) and returns ``hidden_out``: h' = GRU(x, hidden) (torch's GRUCell: gates r, z,
+    n), the MLP reading [x, h']."""
     onnx = _onnx()
     from onnx import TensorProto, helper, numpy_helper
 
@@ -62,6 +64,30 @@ def actor_graph(actor: NumpyActor, squash: str, name: str):
         nodes.append(helper.make_node("Clip", ["obs_scaled", const("clip_lo10", -10.0), const("clip_hi10", 10.0)],
                                       ["obs_normalised"]))
         x = "obs_normalised"
+    inputs = [helper.make_tensor_value_info("observation", TensorProto.FLOAT, ["batch", actor.obs_dim])]
+    outputs = [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", actor.act_dim])]
+    m = actor.memory_size
+    if m:
+        inputs.append(helper.make_tensor_value_info("hidden", TensorProto.FLOAT, ["batch", m]))
+        outputs.append(helper.make_tensor_value_info("hidden_out", TensorProto.FLOAT, ["batch", m]))
+        inits.append(numpy_helper.from_array(np.asarray([2 * m, m], np.int64), "gate_split"))
+        inits.append(numpy_helper.from_array(np.asarray([m, m], np.int64), "rz_split"))
+        for part, src, w, b in (("i", x, actor.w_ih, actor.b_ih), ("h", "hidden", actor.w_hh, actor.b_hh)):
+            nodes.append(helper.make_node("MatMul", [src, const(f"gru_w_{part}", w)], [f"gru_mm_{part}"]))
+            nodes.append(helper.make_node("Add", [f"gru_mm_{part}", const(f"gru_b_{part}", b)], [f"gru_g{part}"]))
+            nodes.append(helper.make_node("Split", [f"gru_g{part}", "gate_split"], [f"gru_rz_{part}", f"gru_n_{part}"],
+                                          axis=1))
+        nodes.append(helper.make_node("Add", ["gru_rz_i", "gru_rz_h"], ["gru_rz_sum"]))
+        nodes.append(helper.make_node("Sigmoid", ["gru_rz_sum"], ["gru_rz"]))
+        nodes.append(helper.make_node("Split", ["gru_rz", "rz_split"], ["gru_r", "gru_z"], axis=1))
+        nodes.append(helper.make_node("Mul", ["gru_r", "gru_n_h"], ["gru_rn"]))
+        nodes.append(helper.make_node("Add", ["gru_n_i", "gru_rn"], ["gru_n_sum"]))
+        nodes.append(helper.make_node("Tanh", ["gru_n_sum"], ["gru_n"]))
+        nodes.append(helper.make_node("Sub", ["hidden", "gru_n"], ["gru_dh"]))  # h' = n + z (h - n)
+        nodes.append(helper.make_node("Mul", ["gru_z", "gru_dh"], ["gru_zdh"]))
+        nodes.append(helper.make_node("Add", ["gru_n", "gru_zdh"], ["hidden_out"]))
+        nodes.append(helper.make_node("Concat", [x, "hidden_out"], ["features"], axis=1))
+        x = "features"
     last = len(actor.layers) - 1
     for j, (w, b) in enumerate(actor.layers):
         nodes.append(helper.make_node("MatMul", [x, const(f"w{j}", w)], [f"mm{j}"]))
@@ -79,11 +105,7 @@ def actor_graph(actor: NumpyActor, squash: str, name: str):
         nodes.append(helper.make_node("Tanh", [x], ["squashed"]))
         x = "squashed"
     nodes.append(helper.make_node("Clip", [x, const("clip_lo1", -1.0), const("clip_hi1", 1.0)], ["action"]))
-    graph = helper.make_graph(
-        nodes, name,
-        [helper.make_tensor_value_info("observation", TensorProto.FLOAT, ["batch", actor.obs_dim])],
-        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", actor.act_dim])],
-        inits)
+    graph = helper.make_graph(nodes, name, inputs, outputs, inits)
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="hppo-uav")
     model.ir_version = IR_VERSION
     onnx.checker.check_model(model)
@@ -161,6 +183,7 @@ def contract(policy: TrainedPolicy, graphs: dict[str, str]) -> dict[str, Any]:
         "kind": "hierarchical" if policy.hier else "flat",
         "graphs": {name: {"file": file, "input": "observation", "output": "action", "dtype": "float32"}
                    for name, file in graphs.items()},
+        "recurrent": None,
         "control_period_s": w.dt_s,
         "units": {"length": "m", "speed": "m/s", "angle": "rad", "time": "s"},
         "frames": {
@@ -200,6 +223,14 @@ def contract(policy: TrainedPolicy, graphs: dict[str, str]) -> dict[str, Any]:
                           "then speed = clip(speed + a dt, v_min, v_max), heading = wrap(heading + omega dt)",
         },
     }
+    if policy.recurrent:
+        graph = "low" if policy.hier else "policy"
+        out["graphs"][graph].update(state_input="hidden", state_output="hidden_out")
+        out["recurrent"] = {
+            "graph": graph, "kind": "gru", "state_size": policy.low.memory_size,
+            "state": f"hidden (1, {policy.low.memory_size}) float32: zeros at an episode start; feed it with each "
+                     "observation and keep the graph's hidden_out for the next step",
+        }
     if w.disturbances.active:
         out["trained_under_disturbances"] = dataclasses.asdict(w.disturbances)
     if policy.hier:
@@ -232,9 +263,6 @@ def export_policy(source: str | Path, out: str | Path) -> list[Path]:
     """Write the graphs and contract.json of the policy at ``source`` into folder ``out``."""
     onnx = _onnx()
     policy = TrainedPolicy.load(source)
-    if policy.recurrent:
-        raise UserError(f"{source}: a recurrent (GRU) policy cannot be exported to ONNX yet; fly it with the "
-                        "numpy policy (docs/recurrent.md)")
     models = {}
     if policy.hier:
         models["high"] = ("high.onnx", actor_graph(policy.high, "clip", "hppo_high"))
