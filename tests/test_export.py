@@ -43,7 +43,8 @@ def policies(tmp_path_factory) -> dict[str, Path]:
                               ("ppo-gru", "ppo", {}), ("hppo-gru", "hppo", {})):
         gru = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2, recurrent="gru", recurrent_size=16)
         cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=4 * 32, seed=1, num_envs=4, num_steps=32,
-                          low=gru if name.endswith("-gru") else small, high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
+                          low=gru if name.endswith("-gru") else small,
+                          high=PPOConfig(hidden=(16, 16), update_epochs=1, num_minibatches=2),
                           checkpoint_every=1, torch_threads=1, world=world)
         Trainer(cfg, root / name).run()
         out[name] = root / name

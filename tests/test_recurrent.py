@@ -226,11 +226,11 @@ def test_checkpoint_round_trip_resume_and_the_policy_file(tmp_path, algo):
 
 
 def test_bad_recurrent_settings_are_refused(tmp_path):
-    with pytest.raises(UserError, match="low.recurrent must be one of none, gru"):
+    with pytest.raises(UserError, match=r"low\.recurrent must be one of none, gru"):
         tiny("ppo", low=PPOConfig(recurrent="lstm")).check()
-    with pytest.raises(UserError, match="low.recurrent_size must be an integer >= 1"):
+    with pytest.raises(UserError, match=r"low\.recurrent_size must be an integer >= 1"):
         tiny("ppo", low=PPOConfig(recurrent="gru", recurrent_size=0)).check()
-    with pytest.raises(UserError, match="high.recurrent: only the low level"):
+    with pytest.raises(UserError, match=r"high\.recurrent: only the low level"):
         tiny("hppo", high=PPOConfig(recurrent="gru")).check()
     cfg = TrainConfig.from_dict({"low": {"recurrent": "gru", "recurrent_size": "8"}})
     assert cfg.low.memory_size == 8

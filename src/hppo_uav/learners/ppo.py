@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -399,7 +400,7 @@ class Memory:
     start: np.ndarray
     """(N,) bool: that next step begins an episode (h was reset to zero on done)."""
 
-    TENSOR_NAMES = {"h": "memory.h", "start": "memory.start"}
+    TENSOR_NAMES: ClassVar[dict[str, str]] = {"h": "memory.h", "start": "memory.start"}
     """The checkpoint's tensor of each field."""
 
     @classmethod
