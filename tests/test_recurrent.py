@@ -247,3 +247,19 @@ def test_a_recurrent_policy_file_is_checked(tmp_path):
     wide["config"]["low"]["recurrent_size"] = 32
     with pytest.raises(UserError, match="recurrent_size 32"):
         TrainedPolicy(tensors, wide, "r")
+
+
+def test_a_batch_resets_only_the_rows_whose_episode_ended(tmp_path):
+    Trainer(tiny("ppo", total_steps=8 * 24), tmp_path / "r").run()
+    policy = TrainedPolicy.load(tmp_path / "r")
+    rng = np.random.default_rng(4)
+    obs = rng.uniform(0, 1, (6, 3, policy.expected_observation_size()))
+    alone = TrainedPolicy.load(tmp_path / "r")
+    for t in range(6):
+        if t == 3:
+            policy.reset(np.array([False, True, False]))  # row 1's episode ended: it starts afresh
+            alone.reset()
+        got = policy(obs[t])
+        if t >= 3:  # row 1 flies as a policy that has seen only steps 3.. of it
+            np.testing.assert_allclose(got[1], alone(obs[t, 1:2])[0], atol=1e-6)
+    assert not np.allclose(got[0], alone(obs[5, 0:1])[0])

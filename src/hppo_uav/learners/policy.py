@@ -171,10 +171,18 @@ class TrainedPolicy:
         tensors, meta = load_pair(base)
         return cls(tensors, meta, str(base))
 
-    def reset(self) -> None:
-        self.goal = None
-        self.k = None
-        self.h = None
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Every row (or the rows of a batch where ``rows`` is true or listed) starts a new episode:
+        H-PPO chooses a new sub-goal at its next call, a recurrent policy starts from a zero state."""
+        if rows is None:
+            self.goal = None
+            self.k = None
+            self.h = None
+            return
+        if self.k is not None:
+            self.k[rows] = self.subgoals.interval
+        if self.h is not None:
+            self.h[rows] = 0.0
 
     @property
     def recurrent(self) -> bool:

@@ -597,7 +597,8 @@ class Trainer:
             raise UserError("resume works for the UAV world only (a Gymnasium task's state cannot be saved)")
         # Settings that only shape how the run is executed may differ on resume.
         free = ("torch_threads", "rollout_threads", "checkpoint_every")
-        saved = {k: v for k, v in (meta.get("config") or {}).items() if k not in free}
+        # Settings added since the checkpoint was written take their defaults (what it was made with).
+        saved = {k: v for k, v in TrainConfig.from_dict(meta.get("config") or {}).to_dict().items() if k not in free}
         mine = {k: v for k, v in self.cfg.to_dict().items() if k not in free}
         if saved != mine:
             diff = sorted(k for k in set(saved) | set(mine) if saved.get(k) != mine.get(k))
