@@ -181,13 +181,8 @@ def test_checkpoint_round_trip_resume_and_the_policy_file(tmp_path, algo):
     cfg = tiny(algo)
     Trainer(cfg, tmp_path / "a").run()
     killed = Trainer(cfg, tmp_path / "c")
-
-    def stop_at_two(step, row):
-        if row["iteration"] == 2:
-            killed.stop_requested = True
-
-    with pytest.raises(Interrupted):
-        killed.run(stop_at_two)
+    with pytest.raises(Interrupted):  # as SIGTERM after the second iteration
+        killed.run(lambda step, row: setattr(killed, "stop_requested", row["iteration"] == 2))
     tensors, _ = load_pair(tmp_path / "c" / "checkpoint")
     assert tensors["memory.h"].shape == (8, 16) and tensors["memory.h"].abs().sum() > 0
     resumed = Trainer(cfg, tmp_path / "c", resume=True)
