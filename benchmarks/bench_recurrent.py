@@ -83,10 +83,11 @@ def main() -> None:
                     timings[name].append(dt)
     med = {name: statistics.median(v) * 1e6 for name, v in timings.items()}
     for name in names:
-        print(f"{name:13s} {med[name]:7.1f} us per decision (median of {len(timings[name])}, batch 1, {args.algo})")
+        print(f"{name:13s} {med[name]:7.1f} us per decision (median of {len(timings[name])}, batch 1, "
+              f"{policies[1].algo})")
     print(f"GRU / feed-forward: {med['GRU'] / med['feed-forward']:.2f}x")
     if args.json:
-        Path(args.json).write_text(json.dumps({"algo": args.algo, "median_us": med,
+        Path(args.json).write_text(json.dumps({"algo": policies[1].algo, "median_us": med,
                                                "sources": [str(s) for s in sources]}, indent=1) + "\n")
 
 
