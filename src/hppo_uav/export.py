@@ -6,6 +6,8 @@
   in [-1, 1]; the observation normaliser, the squash or clip of the action are inside the graph;
 * ``high.onnx`` and ``low.onnx`` (H-PPO): one graph per level, the sub-goal state machine between
   them described in the contract (and written out in ``examples/fly_onnx.py``);
+* a recurrent (GRU) policy's per-step graph also takes ``hidden`` and returns ``hidden_out``, its
+  state from step to step (zeros at an episode start; docs/recurrent.md);
 * ``contract.json``: units, frames, angle conventions, rays, the observation layout, the action's
   bounds and scaling, the control period, and for H-PPO the sub-goal rules.
 
