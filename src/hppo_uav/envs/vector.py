@@ -22,12 +22,11 @@ from hppo_uav.world.config import WorldConfig
 from hppo_uav.world.physics import TERM_NAMES
 from hppo_uav.world.scenario import (
     FixedMap,
+    GeneratorDraws,
     GeneratorSpec,
     Scenario,
-    draw_layouts,
     load_scenario,
     map_polygon_arrays,
-    pack_generator,
 )
 
 
@@ -158,8 +157,10 @@ class ManeuverVectorEnv(VectorEnv):
         self._start_arrays = physics.kernel_arrays(self._rays, self.state, self.outputs.obs, *extra)
         self.generator_stats = np.zeros(3, dtype=np.int64)
         """[accepted layouts, draws rejected by the path check, threat redraws]."""
+        self.layout_member = np.zeros(n, dtype=np.int64)
+        """Which of a mixture's plain generators (``GeneratorSpec.leaves``) drew each env's layout (0 otherwise)."""
         if isinstance(self.scenario, GeneratorSpec):
-            self._gen = pack_generator(self.scenario, cfg.initial_speed_mps)
+            self._gen: GeneratorDraws | None = GeneratorDraws(self.scenario, cfg.initial_speed_mps)
         else:
             self._gen = None
             self._map_state = _map_arrays(self.scenario, cfg, k)
@@ -318,22 +319,32 @@ class ManeuverVectorEnv(VectorEnv):
                                        self.threat_vel[i], self.threat_radius[i],
                                        polygons=tuple(a[i] for a in self.state.polygons)).found:
                     break
-                draw_layouts(self._rngs, np.array([i]), self._gen, self.pos, self.speed, self.heading, self.target,
-                             self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                             self.scenario.name, self.state.polygons)
+                self._draw(np.array([i]))
             else:
                 raise UserError(f"scenario {self.scenario.name}: no layout the planner solves in "
                                 f"{self.VERIFY_DRAWS} draws; loosen the generator settings or drop verified")
+
+    def _draw(self, idx: np.ndarray) -> None:
+        """Fresh generated layouts for the envs idx (``GeneratorDraws.draw``)."""
+        assert self._gen is not None and self._rngs is not None
+        self._gen.draw(self._rngs, idx, self.pos, self.speed, self.heading, self.target, self.threat_pos,
+                       self.threat_vel, self.threat_radius, self.generator_stats, self.state.polygons,
+                       self.layout_member)
+
+    def set_generator_weights(self, weights) -> None:
+        """The shares with which a mixture's plain generators (``scenario.leaves()``, in that order)
+        are drawn from the next reset on: a curriculum changes them between resets without rebuilding
+        the env. Episodes under way keep their layouts."""
+        if self._gen is None:
+            raise UserError(f"scenario {self.scenario.name} is a fixed map: it has no generator weights")
+        self._gen.set_weights(weights)
 
     def _reset_envs(self, idx: np.ndarray) -> None:
         if idx.size == 0:
             return
         if self._gen is not None:
-            assert self._rngs is not None
-            draw_layouts(self._rngs, idx, self._gen, self.pos, self.speed, self.heading, self.target,
-                         self.threat_pos, self.threat_vel, self.threat_radius, self.generator_stats,
-                         self.scenario.name, self.state.polygons)
-            if self.scenario.verified:
+            self._draw(idx)
+            if self._gen.verified:
                 self._keep_verified(idx)
         else:
             pos, speed, heading, target, tpos, tvel, trad = self._map_state

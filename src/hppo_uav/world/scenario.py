@@ -137,15 +137,59 @@ class GeneratorSpec:
     draws either circles or polygons, so with n_polygons > 0 n_static and n_moving must be 0."""
     polygon_size_m: tuple[float, float] = (30.0, 90.0)
     """Range of a clutter polygon's longer side."""
+    # Structured layout families (docs/curriculum.md). With the default family "random" none of the
+    # fields below is read and the generator draws the paper's layouts.
+    family: str = "random"
+    """"random" (the paper's: n_static + n_moving circles anywhere), "walls" (walls of touching
+    circles across the route, each with one or more gaps), "corridor" (a wall whose only opening
+    leads into a channel between two rows of circles) or "crossing" (n_moving threats whose paths
+    cross the start-target line about when a UAV flying straight gets there). Every family adds
+    n_static random static circles (and walls and corridor n_moving random moving ones, as the paper)."""
+    wall_count: tuple[int, int] = (1, 2)
+    """walls: how many walls (uniform integer in the range); each gets its own share of wall_x_m."""
+    wall_x_m: tuple[float, float] = (300.0, 700.0)
+    """walls and corridor: where a wall crosses the arena's middle line (its centre's x)."""
+    wall_radius_m: tuple[float, float] = (20.0, 35.0)
+    """walls and corridor: radius of a wall's circles (one radius per wall), centres 1.8 radii apart."""
+    wall_tilt_deg: float = 20.0
+    """walls: a wall leans by up to this from the y axis."""
+    gap_count: tuple[int, int] = (1, 2)
+    """walls: gaps per wall."""
+    gap_width_m: tuple[float, float] = (60.0, 110.0)
+    """walls: free width of a gap between the edges of its two circles; corridor: of the opening."""
+    far_gap_share: float = 0.3
+    """walls: share of walls whose first gap lies at the end of the wall far from the straight route
+    (against the border)."""
+    corridor_width_m: tuple[float, float] = (70.0, 120.0)
+    """corridor: free width between the two rows."""
+    corridor_length_m: tuple[float, float] = (200.0, 350.0)
+    """corridor: length of the channel behind the wall."""
+    mix: tuple[GeneratorSpec, ...] = ()
+    """A mixture: each layout comes from one of these generators, picked with ``mix_weights`` (one
+    uniform number of the env's stream, then the member's draw). The mixture's own threat fields
+    then only size the slots (``mixture``)."""
+    mix_weights: tuple[float, ...] = ()
 
     @property
     def n_threats(self) -> int:
-        """Circle threats (the polygons have their own slots: ``n_polygons``)."""
-        return self.n_static + self.n_moving
+        """Circle threats (the polygons have their own slots: ``n_polygons``); for a structured family
+        the most circles one of its layouts holds, for a mixture the most of any member."""
+        if self.mix:
+            return max(m.n_threats for m in self.mix)
+        return self.n_static + self.n_moving + structure_slots(self)
 
     @property
     def n_polygon_edges(self) -> int:
         return self.n_polygons * CLUTTER_MAX_EDGES
+
+    def leaves(self) -> list[tuple[GeneratorSpec, float]]:
+        """The plain generators this one draws from and their shares (itself with share 1 when it is
+        no mixture; nested mixtures flattened)."""
+        if not self.mix:
+            return [(self, 1.0)]
+        total = sum(self.mix_weights)
+        return [(leaf, w / total * share) for m, w in zip(self.mix, self.mix_weights, strict=True)
+                for leaf, share in m.leaves()]
 
 
 Scenario = FixedMap | GeneratorSpec
@@ -168,6 +212,65 @@ MAX_SPEED_MPS = 1000.0
 """Fastest threat velocity component, threat speed or start speed a file may give (numbers far
 beyond the physics' scale would overflow the motion and the pictures)."""
 
+FAMILIES = ("random", "walls", "corridor", "crossing")
+"""The layout families of ``GeneratorSpec.family``, in the order of their codes in the packed generator."""
+WALL_SPACING = 1.8
+"""Centres of a wall's neighbouring circles lie this many radii apart (the circles overlap a little)."""
+MAX_GAPS = 8
+"""Most gaps a wall may have."""
+
+
+def _row_circles(length_m: float, radius_m: float) -> int:
+    """Circles of a row of this length: both ends and at most WALL_SPACING radii apart (the kernels count alike)."""
+    return int(math.ceil(length_m / (WALL_SPACING * radius_m))) + 1
+
+
+def structure_slots(spec: GeneratorSpec) -> int:
+    """The most circles a structured family's walls or rows take in one layout (0 for "random" and
+    "crossing"), beside the n_static + n_moving random ones."""
+    if spec.family == "walls":
+        length = spec.arena.width_m / math.cos(math.radians(spec.wall_tilt_deg))
+        return spec.wall_count[1] * _row_circles(length, spec.wall_radius_m[0])
+    if spec.family == "corridor":
+        return (_row_circles(spec.arena.width_m, spec.wall_radius_m[0])
+                + 2 * _row_circles(spec.corridor_length_m[1], spec.wall_radius_m[0]))
+    return 0
+
+
+def mixture(name: str, members: list[GeneratorSpec] | tuple[GeneratorSpec, ...],
+            weights: list[float] | tuple[float, ...] | None = None, verified: bool = False) -> GeneratorSpec:
+    """A generator that draws each layout from one of ``members`` (equal shares by default). Its
+    threat fields size the world: n_moving and threat_speed_mps are the members' largest (the
+    observation's bounds), n_threats the most slots of any member. Members draw circles only and
+    share one arena."""
+    members = tuple(members)
+    weights = tuple(float(w) for w in (weights if weights is not None else [1.0] * len(members)))
+    if not members:
+        raise UserError(f"scenario {name}: a mixture needs at least one member")
+    if len(weights) != len(members):
+        raise UserError(f"scenario {name}: {len(members)} members but {len(weights)} weights")
+    if any(not (math.isfinite(w) and w >= 0) for w in weights) or sum(weights) <= 0:
+        raise UserError(f"scenario {name}: mixture weights must be >= 0 and not all 0, got {list(weights)}")
+    for m in members:
+        if not isinstance(m, GeneratorSpec):
+            raise UserError(f"scenario {name}: a mixture's members are generators, got a fixed map ({m.name})")
+        if any(leaf.n_polygons for leaf, _ in m.leaves()):
+            raise UserError(f"scenario {name}: member {m.name} draws polygons; a mixture draws circles only")
+        if m.arena != members[0].arena:
+            raise UserError(f"scenario {name}: member {m.name} has another arena than {members[0].name}")
+    leaves = [leaf for m in members for leaf, _ in m.leaves()]
+    moving = [leaf for leaf in leaves if leaf.n_moving]
+    return GeneratorSpec(n_static=0, n_moving=max((leaf.n_moving for leaf in leaves), default=0),
+                         threat_speed_mps=max((leaf.threat_speed_mps for leaf in moving), default=0.0),
+                         arena=members[0].arena, name=name, mix=members, mix_weights=weights, verified=verified)
+
+
+_WALLS = GeneratorSpec(family="walls", n_static=0, n_moving=1, radius_range_m=(10.0, 60.0), name="walls")
+_CORRIDOR = GeneratorSpec(family="corridor", n_static=0, n_moving=0, name="corridor")
+_CLUTTER_SMALL = GeneratorSpec(n_static=40, n_moving=0, radius_range_m=(10.0, 30.0), name="clutter-small")
+_CROSSING = GeneratorSpec(family="crossing", n_static=3, n_moving=5, radius_range_m=(20.0, 60.0),
+                          threat_speed_mps=3.0, name="crossing-traffic")
+
 PRESETS: dict[str, GeneratorSpec] = {
     "paper-5": GeneratorSpec(n_static=4, n_moving=1, name="paper-5"),
     "paper-10": GeneratorSpec(n_static=7, n_moving=3, name="paper-10"),
@@ -176,7 +279,14 @@ PRESETS: dict[str, GeneratorSpec] = {
     "clutter-12": GeneratorSpec(n_static=0, n_moving=0, n_polygons=12, name="clutter-12"),
     "clutter-24": GeneratorSpec(n_static=0, n_moving=0, n_polygons=24, polygon_size_m=(25.0, 70.0),
                                 name="clutter-24"),
+    # structured families (docs/curriculum.md) and their mixture with the paper's presets
+    "walls": _WALLS,
+    "corridor": _CORRIDOR,
+    "clutter-small": _CLUTTER_SMALL,
+    "crossing-traffic": _CROSSING,
 }
+PRESETS["mixed"] = mixture("mixed", [PRESETS[name] for name in (
+    "paper-5", "paper-10", "paper-15", "walls", "corridor", "clutter-small", "crossing-traffic")])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -207,6 +317,39 @@ def pack_generator(spec: GeneratorSpec, initial_speed_mps: float) -> np.ndarray:
     g[G_MAXDRAWS] = spec.max_draws
     g[G_NPOLY] = spec.n_polygons
     g[G_PSMIN], g[G_PSMAX] = spec.polygon_size_m
+    return np.concatenate([g, pack_family(spec)])
+
+
+# The structured families' parameters, packed after the paper's (read only by _draw_family_one).
+(G_FAMILY, G_WCOUNT_LO, G_WCOUNT_HI, G_WX_LO, G_WX_HI, G_WR_LO, G_WR_HI, G_WTILT, G_GAPS_LO, G_GAPS_HI,
+ G_GAPW_LO, G_GAPW_HI, G_FARGAP, G_CW_LO, G_CW_HI, G_CL_LO, G_CL_HI, G_SLOTS, G_FULL_SIZE) = range(G_SIZE, G_SIZE + 19)
+
+
+def pack_family(spec: GeneratorSpec) -> np.ndarray:
+    """The structured family's part of the packed generator (all zero but the slot count for "random")."""
+    g = np.zeros(G_FULL_SIZE - G_SIZE)
+
+    def put(index: int, value) -> None:
+        g[index - G_SIZE] = value
+
+    put(G_FAMILY, FAMILIES.index(spec.family))
+    put(G_WCOUNT_LO, spec.wall_count[0])
+    put(G_WCOUNT_HI, spec.wall_count[1])
+    put(G_WX_LO, spec.wall_x_m[0])
+    put(G_WX_HI, spec.wall_x_m[1])
+    put(G_WR_LO, spec.wall_radius_m[0])
+    put(G_WR_HI, spec.wall_radius_m[1])
+    put(G_WTILT, math.radians(spec.wall_tilt_deg))
+    put(G_GAPS_LO, spec.gap_count[0])
+    put(G_GAPS_HI, spec.gap_count[1])
+    put(G_GAPW_LO, spec.gap_width_m[0])
+    put(G_GAPW_HI, spec.gap_width_m[1])
+    put(G_FARGAP, spec.far_gap_share)
+    put(G_CW_LO, spec.corridor_width_m[0])
+    put(G_CW_HI, spec.corridor_width_m[1])
+    put(G_CL_LO, spec.corridor_length_m[0])
+    put(G_CL_HI, spec.corridor_length_m[1])
+    put(G_SLOTS, spec.n_threats)
     return g
 
 
@@ -474,6 +617,247 @@ def _draw_batch_serial(u, idx, g, pos, speed, heading, target, threat_pos, threa
                               threat_radius, counts[j])
 
 
+# ---------------------------------------------------------------------------------------------
+# Structured layout families (GeneratorSpec.family): walls, corridor, crossing traffic.
+
+F_WALLS, F_CORRIDOR, F_CROSSING = 1, 2, 3
+
+
+@nb.njit(cache=True, nogil=True)
+def _between(u, cur, g, lo):
+    """A uniform number in [g[lo], g[lo + 1]]."""
+    return g[lo] + (g[lo + 1] - g[lo]) * _uniform(u, cur)
+
+
+@nb.njit(cache=True, nogil=True)
+def _count_between(u, cur, g, lo):
+    """A uniform integer in [g[lo], g[lo + 1]]."""
+    a = int(g[lo])
+    b = int(g[lo + 1])
+    return min(b, a + int((b - a + 1) * _uniform(u, cur)))
+
+
+@nb.njit(cache=True, nogil=True)
+def _clear_of_ends(x, y, r, g, sx, sy, tx, ty):
+    return math.hypot(x - sx, y - sy) - r >= g[G_SCLEAR] and math.hypot(x - tx, y - ty) - r >= g[G_TCLEAR]
+
+
+@nb.njit(cache=True, nogil=True)
+def _put_circle(i, k, slots, x, y, r, vx, vy, g, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius) -> int:
+    """A circle of a wall or row into slot k; returns k + 1, or -1 (the draw fails) when it would
+    cover the start's or the target's clearance or no slot is left."""
+    if k < 0 or k >= slots or not _clear_of_ends(x, y, r, g, sx, sy, tx, ty):
+        return -1
+    threat_pos[i, k, 0] = x
+    threat_pos[i, k, 1] = y
+    threat_vel[i, k, 0] = vx
+    threat_vel[i, k, 1] = vy
+    threat_radius[i, k] = r
+    return k + 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _route_crossing(sx, sy, tx, ty, x0, dx, dy, length):
+    """Where the straight start-target line crosses the wall line (x0 + dx s, dy s): its s (the
+    wall's middle when the two are parallel)."""
+    ex = tx - sx
+    ey = ty - sy
+    det = dx * ey - ex * dy
+    if abs(det) < 1e-9:
+        return 0.5 * length
+    return (-ex * sy - ey * (x0 - sx)) / det
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_walls(u, cur, g, i, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius, gap_c, gap_w) -> int:
+    """Walls of touching circles from border to border across the route, each leaning by up to
+    wall_tilt, with gap_count gaps of gap_width free width (the first, with probability far_gap_share,
+    at the end of the wall far from the straight route). Returns the slots used, or -1."""
+    ay = g[G_ARENA_Y]
+    n_walls = _count_between(u, cur, g, G_WCOUNT_LO)
+    k = 0
+    for w in range(n_walls):
+        xw = g[G_WX_LO] + (g[G_WX_HI] - g[G_WX_LO]) * (w + _uniform(u, cur)) / n_walls
+        tilt = g[G_WTILT] * (2.0 * _uniform(u, cur) - 1.0)
+        r = _between(u, cur, g, G_WR_LO)
+        dx = math.sin(tilt)
+        dy = math.cos(tilt)
+        length = ay / dy
+        x0 = xw - 0.5 * ay * math.tan(tilt)  # where the wall meets y = 0; it meets y = ay at s = length
+        s_route = _route_crossing(sx, sy, tx, ty, x0, dx, dy, length)
+        n_gaps = _count_between(u, cur, g, G_GAPS_LO)
+        for q in range(n_gaps):
+            width = min(_between(u, cur, g, G_GAPW_LO), length)
+            far = _uniform(u, cur) < g[G_FARGAP]
+            at = _uniform(u, cur)
+            if q == 0 and far:
+                gap_c[q] = 0.5 * width if s_route > 0.5 * length else length - 0.5 * width
+            else:
+                gap_c[q] = 0.5 * width + (length - width) * at
+            gap_w[q] = width
+        n_c = int(math.ceil(length / (WALL_SPACING * r))) + 1
+        for j in range(n_c):
+            s = length * j / (n_c - 1)
+            keep = True
+            for q in range(n_gaps):
+                if abs(s - gap_c[q]) < 0.5 * gap_w[q] + r:
+                    keep = False
+            if keep:
+                k = _put_circle(i, k, slots, x0 + dx * s, dy * s, r, 0.0, 0.0, g, sx, sy, tx, ty,
+                                threat_pos, threat_vel, threat_radius)
+                if k < 0:
+                    return -1
+    return k
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_corridor(u, cur, g, i, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius) -> int:
+    """A wall of touching circles across the arena at x in wall_x whose only opening leads into a
+    channel of corridor_width between two rows of circles, corridor_length long behind the wall."""
+    ay = g[G_ARENA_Y]
+    xa = _between(u, cur, g, G_WX_LO)
+    r = _between(u, cur, g, G_WR_LO)
+    width = _between(u, cur, g, G_CW_LO)
+    length = _between(u, cur, g, G_CL_LO)
+    half = 0.5 * width + r  # from the channel's axis to a row's centres
+    yc = half + r + max(0.0, ay - 2.0 * (half + r)) * _uniform(u, cur)
+    k = 0
+    n_c = int(math.ceil(ay / (WALL_SPACING * r))) + 1
+    for j in range(n_c):
+        y = ay * j / (n_c - 1)
+        if abs(y - yc) >= half:
+            k = _put_circle(i, k, slots, xa, y, r, 0.0, 0.0, g, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius)
+    n_r = int(math.ceil(length / (WALL_SPACING * r))) + 1
+    for j in range(n_r):
+        x = xa + length * j / (n_r - 1)
+        for side in (-1.0, 1.0):
+            k = _put_circle(i, k, slots, x, yc + side * half, r, 0.0, 0.0, g, sx, sy, tx, ty,
+                            threat_pos, threat_vel, threat_radius)
+    return k
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_random_circles(u, cur, g, i, k, slots, n, moving, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius,
+                         counts) -> int:
+    """n circles as the paper draws them (radius, centre anywhere, redrawn until clear of the start
+    and the target; a moving one in a uniform direction) into slots k, k + 1, ...; returns the next
+    free slot, or -1 when one could not be placed."""
+    if k < 0:
+        return -1
+    for _ in range(n):
+        placed = False
+        rad = cx = cy = 0.0
+        for _attempt in range(int(g[G_MAXREDRAW])):
+            rad = g[G_RMIN] + (g[G_RMAX] - g[G_RMIN]) * _uniform(u, cur)
+            cx = g[G_ARENA_X] * _uniform(u, cur)
+            cy = g[G_ARENA_Y] * _uniform(u, cur)
+            if _clear_of_ends(cx, cy, rad, g, sx, sy, tx, ty):
+                placed = True
+                break
+            counts[2] += 1
+        if not placed or k < 0 or k >= slots:
+            return -1
+        vx = vy = 0.0
+        if moving:
+            ang = 2.0 * math.pi * _uniform(u, cur)
+            vx = g[G_TSPEED] * math.cos(ang)
+            vy = g[G_TSPEED] * math.sin(ang)
+        k = _put_circle(i, k, slots, cx, cy, rad, vx, vy, g, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius)
+    return k
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_crossing(u, cur, g, i, k, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius, counts) -> int:
+    """n_moving threats whose straight paths cross the start-target line: each picks a point at 20-80 %
+    of the line, the time a UAV flying straight at V0 gets there (times 0.7-1.3), a direction within
+    45 degrees of square to the line, and starts where that velocity brings it to the point at that
+    time (redrawn until it starts inside the arena and clear of the start and the target)."""
+    ex = tx - sx
+    ey = ty - sy
+    dist = math.hypot(ex, ey)
+    ang = math.atan2(ey, ex)
+    for _ in range(int(g[G_NMOVING])):
+        placed = False
+        rad = cx = cy = vx = vy = 0.0
+        for _attempt in range(int(g[G_MAXREDRAW])):
+            rad = g[G_RMIN] + (g[G_RMAX] - g[G_RMIN]) * _uniform(u, cur)
+            f = 0.2 + 0.6 * _uniform(u, cur)
+            t_cross = f * dist / g[G_V0] * (0.7 + 0.6 * _uniform(u, cur))
+            side = 1.0 if _uniform(u, cur) < 0.5 else -1.0
+            direction = ang + side * (0.5 * math.pi + 0.5 * math.pi * (_uniform(u, cur) - 0.5))
+            vx = g[G_TSPEED] * math.cos(direction)
+            vy = g[G_TSPEED] * math.sin(direction)
+            cx = sx + f * ex - vx * t_cross
+            cy = sy + f * ey - vy * t_cross
+            if (0.0 <= cx <= g[G_ARENA_X] and 0.0 <= cy <= g[G_ARENA_Y]
+                    and _clear_of_ends(cx, cy, rad, g, sx, sy, tx, ty)):
+                placed = True
+                break
+            counts[2] += 1
+        if not placed:
+            return -1
+        k = _put_circle(i, k, slots, cx, cy, rad, vx, vy, g, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius)
+        if k < 0:
+            return -1
+    return k
+
+
+@nb.njit(cache=True, nogil=True)
+def _draw_family_one(u, g, i, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts) -> int:
+    """``_draw_one`` for a structured family: the start and the target as there, the family's
+    circles, then n_static random static circles (and for walls and corridor n_moving random moving
+    ones); kept when ``path_exists`` finds a path at t = 0, else the whole draw is made again."""
+    family = int(g[G_FAMILY])
+    slots = min(int(g[G_SLOTS]), threat_radius.shape[1])
+    cur = np.zeros(1, dtype=np.int64)
+    n_u = u.shape[0]
+    gap_c = np.zeros(MAX_GAPS)
+    gap_w = np.zeros(MAX_GAPS)
+    counts[:] = 0
+    for _ in range(int(g[G_MAXDRAWS])):
+        sx, sy, tx, ty, jitter = _draw_ends(u, cur, g)
+        if family == F_WALLS:
+            k = _draw_walls(u, cur, g, i, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius, gap_c, gap_w)
+        elif family == F_CORRIDOR:
+            k = _draw_corridor(u, cur, g, i, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius)
+        else:
+            k = _draw_crossing(u, cur, g, i, 0, slots, sx, sy, tx, ty, threat_pos, threat_vel, threat_radius, counts)
+        k = _draw_random_circles(u, cur, g, i, k, slots, int(g[G_NSTATIC]), False, sx, sy, tx, ty, threat_pos,
+                                 threat_vel, threat_radius, counts)
+        if family != F_CROSSING:
+            k = _draw_random_circles(u, cur, g, i, k, slots, int(g[G_NMOVING]), True, sx, sy, tx, ty, threat_pos,
+                                     threat_vel, threat_radius, counts)
+        if cur[0] > n_u:
+            return _RAN_OUT
+        if k >= 0:
+            for m in range(k, threat_radius.shape[1]):
+                threat_radius[i, m] = 0.0
+                threat_vel[i, m, 0] = 0.0
+                threat_vel[i, m, 1] = 0.0
+            if path_exists(sx, sy, tx, ty, threat_pos[i, :k], threat_radius[i, :k], g[G_ARENA_X], g[G_ARENA_Y],
+                           g[G_CELL], g[G_MARGIN]):
+                _place(i, g, sx, sy, tx, ty, jitter, pos, speed, heading, target)
+                counts[0] = 1
+                return _OK
+        counts[1] += 1
+    return _FAILED
+
+
+@nb.njit(cache=True, parallel=True)
+def _draw_family_batch(u, idx, g, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts, status):
+    for j in nb.prange(idx.shape[0]):
+        status[j] = _draw_family_one(u[j], g, idx[j], pos, speed, heading, target, threat_pos, threat_vel,
+                                     threat_radius, counts[j])
+
+
+@nb.njit(cache=True)
+def _draw_family_batch_serial(u, idx, g, pos, speed, heading, target, threat_pos, threat_vel, threat_radius, counts,
+                              status):
+    for j in range(idx.shape[0]):
+        status[j] = _draw_family_one(u[j], g, idx[j], pos, speed, heading, target, threat_pos, threat_vel,
+                                     threat_radius, counts[j])
+
+
 CLUTTER_MAX_EDGES = 8
 """Edges of the largest clutter building (a U, or a block round a courtyard)."""
 
@@ -625,6 +1009,9 @@ def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray
         assert polygons is not None
         kernel, serial = _draw_clutter_batch, _draw_clutter_batch_serial
         arrays = (pos, speed, heading, target, *polygons)
+    elif g[G_FAMILY] > 0:  # a structured family (walls, corridor, crossing traffic)
+        kernel, serial = _draw_family_batch, _draw_family_batch_serial
+        arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
     else:
         kernel, serial = _draw_batch, _draw_batch_serial
         arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
@@ -640,6 +1027,50 @@ def draw_layouts(rngs: list[np.random.Generator], idx: np.ndarray, g: np.ndarray
     stats += counts.sum(axis=0)
 
 
+class GeneratorDraws:
+    """A generator packed for the kernels: the parameter arrays of its plain generators (one, or a
+    mixture's leaves) and the shares they are picked with. ``draw`` is what every reset calls; the
+    shares can change between resets (``set_weights``: a curriculum) without touching the world's
+    arrays, which are sized for the largest leaf."""
+
+    def __init__(self, spec: GeneratorSpec, initial_speed_mps: float) -> None:
+        leaves = spec.leaves()
+        self.specs = [leaf for leaf, _ in leaves]
+        self.params = [pack_generator(leaf, initial_speed_mps) for leaf in self.specs]
+        self.verified = spec.verified or any(leaf.verified for leaf in self.specs)
+        self.cumulative = np.ones(1)
+        self.set_weights([w for _, w in leaves])
+
+    def set_weights(self, weights) -> None:
+        """The shares of the leaves (any non-negative numbers, not all 0), used from the next draw on."""
+        w = np.asarray(weights, dtype=float)
+        if w.shape != (len(self.specs),) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
+            raise UserError(f"generator weights must be {len(self.specs)} numbers >= 0, not all 0; got {list(weights)}")
+        self.cumulative = np.cumsum(w) / w.sum()
+
+    def draw(self, rngs: list[np.random.Generator], idx: np.ndarray, pos: np.ndarray, speed: np.ndarray,
+             heading: np.ndarray, target: np.ndarray, threat_pos: np.ndarray, threat_vel: np.ndarray,
+             threat_radius: np.ndarray, stats: np.ndarray,
+             polygons: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+             member: np.ndarray | None = None) -> None:
+        """``draw_layouts`` for every i in idx; a mixture first picks env i's leaf with one uniform
+        number of rngs[i] (written to member[i] when given). A plain generator draws no extra number,
+        so its layouts are those of ``draw_layouts`` itself."""
+        arrays = (pos, speed, heading, target, threat_pos, threat_vel, threat_radius)
+        if len(self.params) == 1:
+            if member is not None:
+                member[idx] = 0
+            draw_layouts(rngs, idx, self.params[0], *arrays, stats, self.specs[0].name, polygons)
+            return
+        last = len(self.params) - 1
+        pick = np.array([min(last, int(np.searchsorted(self.cumulative, rngs[i].random(), side="right")))
+                         for i in idx], dtype=np.int64)
+        if member is not None:
+            member[idx] = pick
+        for j in np.unique(pick):
+            draw_layouts(rngs, idx[pick == j], self.params[j], *arrays, stats, self.specs[j].name, polygons)
+
+
 class _LayoutDraws:
     """Draws layouts of one generator into the arrays of a batch of one (sample_map, rejection_stats)."""
 
@@ -648,16 +1079,17 @@ class _LayoutDraws:
         self.polygons = WorldState.zeros(1, 1, 0.0, spec.n_polygons, spec.n_polygon_edges).polygons
         self.spec = spec
         self.rngs = [np.random.default_rng(seed)]
-        self.params = pack_generator(spec, initial_speed_mps)
+        self.draws = GeneratorDraws(spec, initial_speed_mps)
         self.pos, self.target = np.zeros((1, 2)), np.zeros((1, 2))
         self.speed, self.heading = np.zeros(1), np.zeros(1)
         self.tpos, self.tvel, self.trad = np.zeros((1, k, 2)), np.zeros((1, k, 2)), np.zeros((1, k))
         self.stats = np.zeros(3, dtype=np.int64)
+        self.member = np.zeros(1, dtype=np.int64)
         self._idx = np.zeros(1, dtype=np.int64)
 
     def next(self) -> None:
-        draw_layouts(self.rngs, self._idx, self.params, self.pos, self.speed, self.heading, self.target,
-                     self.tpos, self.tvel, self.trad, self.stats, self.spec.name, self.polygons)
+        self.draws.draw(self.rngs, self._idx, self.pos, self.speed, self.heading, self.target,
+                        self.tpos, self.tvel, self.trad, self.stats, self.polygons, self.member)
 
 
 def map_polygon_arrays(m: FixedMap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -686,13 +1118,19 @@ def sample_map(spec: GeneratorSpec, seed: int, initial_speed_mps: float = 10.0) 
     d.next()
     threats = [Threat(float(d.tpos[0, j, 0]), float(d.tpos[0, j, 1]), float(d.trad[0, j]),
                       float(d.tvel[0, j, 0]), float(d.tvel[0, j, 1])) for j in range(spec.n_threats)]
+    if spec.family == "random" and not spec.mix:
+        static, moving = threats[: spec.n_static], threats[spec.n_static:]
+    else:  # a structured family or a mixture: the slots in use, static ones by their zero velocity
+        used = [t for t in threats if t.radius_m > 0.0]
+        static = [t for t in used if t.vx_mps == 0.0 and t.vy_mps == 0.0]
+        moving = [t for t in used if not (t.vx_mps == 0.0 and t.vy_mps == 0.0)]
     return FixedMap(
         start_xy_m=(float(d.pos[0, 0]), float(d.pos[0, 1])),
         target_xy_m=(float(d.target[0, 0]), float(d.target[0, 1])),
         heading_deg=math.degrees(float(d.heading[0])),
         speed_mps=float(d.speed[0]),
-        static_threats=tuple(threats[: spec.n_static]),
-        moving_threats=tuple(threats[spec.n_static:]),
+        static_threats=tuple(static),
+        moving_threats=tuple(moving),
         arena=spec.arena,
         name=f"{spec.name}-seed{seed}",
         polygon_threats=tuple(PolygonThreat(shell, tuple(holes))
