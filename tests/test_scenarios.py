@@ -70,7 +70,8 @@ def _guaranteed(spec_margin, cell):
     return lambda r: r + spec_margin - cell**2 / (8.0 * (r + spec_margin)) - 1e-6
 
 
-@pytest.mark.parametrize("preset", [p for p in sorted(PRESETS) if PRESETS[p].family == "random" and not PRESETS[p].mix])
+# The paper's random family; the structured ones and the mixture: tests/test_layout_families.py.
+@pytest.mark.parametrize("preset", ["clutter-12", "clutter-24", "paper-10", "paper-15", "paper-5"])
 def test_generated_layouts_are_solvable(preset, oracle_cases):
     spec = PRESETS[preset]
     (sx0, sx1), (sy0, sy1) = spec.start_box_m

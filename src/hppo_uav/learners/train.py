@@ -35,6 +35,7 @@ from hppo_uav.errors import UserError
 from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
+from hppo_uav.learners.curriculum import Curriculum
 from hppo_uav.learners.ppo import PPO, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry, SubgoalState
 from hppo_uav.settings import coerce as _coerce
@@ -92,6 +93,10 @@ class TrainConfig:
     rollout_threads: int = 1
     """Torch threads while collecting (0: as torch_threads). One row per env is a small batch: one
     thread is about as fast as two and never waits for a core another process holds."""
+    curriculum: str = ""
+    """Training layouts in stages, ``SCENARIO:SHARE,...,SCENARIO`` (e.g. ``paper-5:0.3,paper-10:0.3,paper-15``):
+    each stage's generator for its share of total_steps, the last for the rest (learners/curriculum.py,
+    docs/curriculum.md). Empty: every layout from ``scenario``, which names the run either way."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -114,6 +119,10 @@ class TrainConfig:
         self.low.check("low")
         self.high.check("high")
         self.subgoals.check()
+        if self.curriculum:
+            if self.env_id is not None:
+                raise UserError("curriculum draws UAV layouts: it cannot go with env_id")
+            Curriculum.parse(self.curriculum)
 
     def suspect_settings(self) -> list[str]:
         """Settings that are legal but probably not meant (Stable-Baselines3 warns of the same kind),
@@ -274,9 +283,21 @@ class Trainer:
                     raise UserError(f"env_id {cfg.env_id!r}: PPO here needs a continuous (Box) {what} space, "
                                     f"got {type(space).__name__}")
             return env, None
-        env = ManeuverVectorEnv(cfg.num_envs, cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP,
+        self.curriculum = Curriculum.parse(cfg.curriculum) if cfg.curriculum else None
+        scenario = self.curriculum.spec() if self.curriculum is not None else cfg.scenario
+        env = ManeuverVectorEnv(cfg.num_envs, scenario, autoreset_mode=AutoresetMode.SAME_STEP,
                                 **cfg.world)
+        self._curriculum_stage(env, 0)
         return env, env.config
+
+    def _curriculum_stage(self, env, steps_done: int) -> int:
+        """Point the env's generator at the curriculum's stage for the steps done so far (from the
+        next reset on); returns the stage (0 without a curriculum)."""
+        if self.curriculum is None:
+            return 0
+        stage = self.curriculum.stage_at(steps_done / self.cfg.total_steps)
+        env.set_generator_weights(self.curriculum.weights(stage))
+        return stage
 
     # -- the loop ----------------------------------------------------------------------------------
     def run(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> dict[str, float]:
@@ -297,6 +318,7 @@ class Trainer:
                 self.low.set_lr_fraction(frac)
                 if self.high is not None:
                     self.high.set_lr_fraction(frac)
+                stage = self._curriculum_stage(self.env, self.global_step)
                 with torch_threads(cfg.rollout_threads):
                     if self.hier:
                         stats, end = self._collect_hier(self.carried.copy())
@@ -305,6 +327,8 @@ class Trainer:
                 row, self.carried = self._update(stats, end if end is not None else self.carried)
                 self.iteration += 1
                 row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
+                if self.curriculum is not None:
+                    row["charts/curriculum_stage"] = stage
                 row["iteration"] = self.iteration
                 row["global_step"] = self.global_step
                 logger.write(row, self.global_step)

@@ -648,8 +648,8 @@ def _put_circle(i, k, slots, x, y, r, vx, vy, g, sx, sy, tx, ty, threat_pos, thr
     cover the start's or the target's clearance or no slot is left."""
     if k < 0 or k >= slots or not _clear_of_ends(x, y, r, g, sx, sy, tx, ty):
         return -1
-    threat_pos[i, k, 0] = x
-    threat_pos[i, k, 1] = y
+    threat_pos[i, k, 0] = min(max(x, 0.0), g[G_ARENA_X])  # a wall's end centre lies on the border: no
+    threat_pos[i, k, 1] = min(max(y, 0.0), g[G_ARENA_Y])  # rounding may put it outside
     threat_vel[i, k, 0] = vx
     threat_vel[i, k, 1] = vy
     threat_radius[i, k] = r
@@ -1232,7 +1232,14 @@ def _layout_to_dict(scenario: Scenario) -> dict[str, Any]:
                 for p in scenario.polygon_threats]
         return out
     s = scenario
+    if s.mix:
+        return {"kind": "generator", "name": s.name, "verified": s.verified, "mix": [
+            {"scenario": m.name if PRESETS.get(m.name) == m else scenario_to_dict(m), "weight": w}
+            for m, w in zip(s.mix, s.mix_weights, strict=True)]}
     polygons = {"polygons": s.n_polygons, "polygon_size_m": list(s.polygon_size_m)} if s.n_polygons else {}
+    if s.family != "random":
+        polygons = {"family": s.family, **{key: (list(v) if isinstance(v := getattr(s, key), tuple) else v)
+                                           for key in FAMILY_FIELDS}}
     return {
         "kind": "generator",
         "name": s.name,
@@ -1496,11 +1503,95 @@ def polygon_distance(poly: PolygonThreat, point) -> float:
     return float(polygon_signed_distance(float(point[0]), float(point[1]), edges, 0, int(first[1])))
 
 
+FAMILY_FIELDS = ("wall_count", "wall_x_m", "wall_radius_m", "wall_tilt_deg", "gap_count", "gap_width_m",
+                 "far_gap_share", "corridor_width_m", "corridor_length_m")
+"""The structured families' settings, by their names in a file and in GeneratorSpec."""
+
+
+def _read_family(r: _Reader, data: dict, spec: GeneratorSpec) -> GeneratorSpec:
+    """The ``family:`` of a generator file and its settings (docs/curriculum.md)."""
+    family = data.get("family", "random")
+    if family not in FAMILIES:
+        r.fail("family", f"must be one of {', '.join(FAMILIES)}, got {show(family)}")
+    given = [key for key in FAMILY_FIELDS if key in data]
+    if family == "random" and given:
+        r.fail(given[0], "belongs to a structured family: set family to walls, corridor or crossing")
+    if family != "random" and spec.n_polygons:
+        r.fail("family", "a structured family draws circles: it cannot go with polygons")
+    if family == "random":
+        return spec
+    ax = spec.arena.length_m
+
+    def counts(key: str, hi: int) -> tuple[int, int]:
+        lo_hi = r.interval(data, key, "", getattr(spec, key), 0, hi)
+        if any(v != int(v) for v in lo_hi):
+            r.fail(key, f"must be a pair of whole numbers, got {show(data[key])}")
+        return (int(lo_hi[0]), int(lo_hi[1]))
+
+    def lengths(key: str, lo: float = 1.0) -> tuple[float, float]:
+        return r.interval(data, key, "", getattr(spec, key), lo, MAX_ARENA_M)
+
+    out = dataclasses.replace(
+        spec, family=family, wall_count=counts("wall_count", 16), wall_x_m=r.interval(data, "wall_x_m", "",
+                                                                                       spec.wall_x_m, 0, ax),
+        wall_radius_m=lengths("wall_radius_m"), wall_tilt_deg=r.number(data, "wall_tilt_deg", "", spec.wall_tilt_deg,
+                                                                       lo=0, hi=60),
+        gap_count=counts("gap_count", MAX_GAPS), gap_width_m=lengths("gap_width_m"),
+        far_gap_share=r.number(data, "far_gap_share", "", spec.far_gap_share, lo=0, hi=1),
+        corridor_width_m=lengths("corridor_width_m"), corridor_length_m=lengths("corridor_length_m"))
+    if out.wall_count[0] < 1:
+        r.fail("wall_count", f"must be at least 1, got {list(out.wall_count)}")
+    if out.n_threats > MAX_THREATS:
+        r.fail("wall_radius_m", f"walls of circles this small take {out.n_threats} threats, more than {MAX_THREATS}")
+    return out
+
+
+def _read_mixture(r: _Reader, data: dict, default_name: str, where: str) -> GeneratorSpec:
+    """``mix: [{scenario: PRESET or a generator mapping, weight: W}, ...]``: each layout from one member."""
+    r.mapping(data, "", {"kind", "name", "mix", "verified"})
+    name = data.get("name", default_name)
+    if not isinstance(name, str):
+        r.fail("name", f"must be a string, got {show(name)}")
+    verified = data.get("verified", False)
+    if not isinstance(verified, bool):
+        r.fail("verified", f"must be true or false, got {show(verified)}")
+    items = data["mix"]
+    if not isinstance(items, list) or not items:
+        r.fail("mix", f"must be a non-empty list of {{scenario: ..., weight: ...}}, got {show(items)}")
+    if len(items) > 64:
+        r.fail("mix", f"has {len(items)} members, more than 64")
+    members, weights = [], []
+    for j, item in enumerate(items):
+        p = f"mix[{j}]"
+        d = r.mapping(item, p, {"scenario", "weight"})
+        if "scenario" not in d:
+            r.fail(_join(p, "scenario"), "is missing")
+        source = d["scenario"]
+        if isinstance(source, str) and source in PRESETS:
+            member = PRESETS[source]
+        elif isinstance(source, dict):
+            member = scenario_from_dict(source, where=f"{where}: {p}.scenario", default_name=f"{name}-{j}")
+        else:
+            r.fail(_join(p, "scenario"), f"must be a preset name ({', '.join(PRESETS)}) or a generator mapping, "
+                                         f"got {show(source)}")
+        if not isinstance(member, GeneratorSpec):
+            r.fail(_join(p, "scenario"), "is a fixed map; a mixture's members are generators")
+        members.append(member)
+        weights.append(r.number(d, "weight", p, 1.0, lo=0))
+    try:
+        return mixture(name, members, weights, verified=verified)
+    except UserError as exc:
+        r.fail("mix", str(exc).split(": ", 1)[-1])
+        raise
+
+
 def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
+    if "mix" in data:
+        return _read_mixture(r, data, default_name, r.where)
     known = {"kind", "name", "arena", "start_box", "target_box", "static_threats", "moving_threats",
              "radius_m", "threat_speed_mps", "start_clearance_m", "target_clearance_m",
              "heading_jitter_deg", "path_margin_m", "grid_cell_m", "max_threat_redraws", "max_draws", "verified",
-             "polygons", "polygon_size_m"}
+             "polygons", "polygon_size_m", "family", *FAMILY_FIELDS}
     r.mapping(data, "", known)
     base = GeneratorSpec()
     arena = _read_arena(r, data)
@@ -1545,4 +1636,4 @@ def _read_generator(r: _Reader, data: dict, default_name: str) -> GeneratorSpec:
     if spec.n_polygons and spec.n_threats:
         r.fail("polygons", "a generator draws circles or polygons, not both: set static_threats and "
                            "moving_threats to 0 with polygons")
-    return spec
+    return _read_family(r, data, spec)
