@@ -6,11 +6,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from shapely.geometry import LineString, Point
-from tests.test_scenarios import _connected, _free_space, _guaranteed
+from tests.test_scenarios import connected, free_space, guaranteed
 
 from hppo_uav import ManeuverVectorEnv
 from hppo_uav.errors import UserError
@@ -38,8 +39,8 @@ def test_structured_layouts_are_solvable(preset, oracle_cases):
             assert Point(t.x_m, t.y_m).distance(Point(m.start_xy_m)) - t.radius_m >= spec.start_clearance_m - 1e-9
             assert Point(t.x_m, t.y_m).distance(Point(m.target_xy_m)) - t.radius_m >= spec.target_clearance_m - 1e-9
             assert 0 <= t.x_m <= spec.arena.length_m and 0 <= t.y_m <= spec.arena.width_m
-        free = _free_space(m, _guaranteed(spec.path_margin_m, spec.grid_cell_m))
-        assert _connected(free, m.start_xy_m, m.target_xy_m), f"{preset} seed {seed}: no free path"
+        free = free_space(m, guaranteed(spec.path_margin_m, spec.grid_cell_m))
+        assert connected(free, m.start_xy_m, m.target_xy_m), f"{preset} seed {seed}: no free path"
         assert map_is_solvable(m)
     oracle_cases[f"structured layouts vs shapely ({preset})"] += SEEDS
 
@@ -228,3 +229,15 @@ def test_training_moves_through_the_stages(tmp_path):
     assert seen[1][1] == {0}  # paper-5 only during the first stage
     assert 1 in seen[-1][1]  # walls appear once the second stage begins (episodes end and reset)
     assert trainer.env.threat_radius.shape[1] == PRESETS["walls"].n_threats
+
+
+def test_a_bad_curriculum_on_the_command_line_is_one_line_and_writes_nothing(tmp_path, capsys):
+    from hppo_uav.cli import main
+
+    out = tmp_path / "run"
+    for text, fragment in (("paper-5:x,walls", "share 'x' is not a number"), ("paper-5:0.5,maze", "unknown scenario"),
+                           (str(Path(__file__).parent.parent / "scenarios" / "crossing.yaml"), "is a fixed map")):
+        assert main(["train", "--algo", "ppo", "--steps", "256", "--out", str(out), "--set", f"curriculum={text}"]) == 2
+        err = capsys.readouterr().err
+        assert fragment in err and err.count("\n") == 1, err
+    assert not out.exists()

@@ -39,7 +39,7 @@ def _threats(m: FixedMap):
     return list(m.static_threats) + list(m.moving_threats)
 
 
-def _free_space(m: FixedMap, inflate):
+def free_space(m: FixedMap, inflate):
     """Arena minus every threat disc of radius inflate(R) (polygons that contain the discs)."""
     arena = box(0.0, 0.0, m.arena.length_m, m.arena.width_m)
     th = _threats(m)
@@ -59,12 +59,12 @@ def _piece_of(free, xy):
     return None
 
 
-def _connected(free, a, b) -> bool:
+def connected(free, a, b) -> bool:
     pa, pb = _piece_of(free, a), _piece_of(free, b)
     return pa is not None and pb is not None and pa.equals(pb)
 
 
-def _guaranteed(spec_margin, cell):
+def guaranteed(spec_margin, cell):
     """The clearance a 4-connected chain of free cell centres keeps (docs/scenarios.md): the
     polyline between centres one cell apart sags at most cell^2 / (8 (R + margin)) into the disc."""
     return lambda r: r + spec_margin - cell**2 / (8.0 * (r + spec_margin)) - 1e-6
@@ -76,7 +76,7 @@ def test_generated_layouts_are_solvable(preset, oracle_cases):
     spec = PRESETS[preset]
     (sx0, sx1), (sy0, sy1) = spec.start_box_m
     (tx0, tx1), (ty0, ty1) = spec.target_box_m
-    inflate = _guaranteed(spec.path_margin_m, spec.grid_cell_m)
+    inflate = guaranteed(spec.path_margin_m, spec.grid_cell_m)
     for seed in range(LAYOUTS_PER_PRESET):
         m = sample_map(spec, seed)
         assert len(m.static_threats) == spec.n_static and len(m.moving_threats) == spec.n_moving
@@ -97,8 +97,8 @@ def test_generated_layouts_are_solvable(preset, oracle_cases):
             disc_edge = Point(t.x_m, t.y_m)
             assert disc_edge.distance(Point(m.start_xy_m)) - t.radius_m >= spec.start_clearance_m - 1e-9
             assert disc_edge.distance(Point(m.target_xy_m)) - t.radius_m >= spec.target_clearance_m - 1e-9
-        free = _free_space(m, inflate)
-        assert _connected(free, m.start_xy_m, m.target_xy_m), f"{preset} seed {seed}: no free path"
+        free = free_space(m, inflate)
+        assert connected(free, m.start_xy_m, m.target_xy_m), f"{preset} seed {seed}: no free path"
         assert map_is_solvable(m, spec.path_margin_m, spec.grid_cell_m)
     oracle_cases[f"generated layouts vs shapely ({preset})"] += LAYOUTS_PER_PRESET
 
@@ -134,7 +134,7 @@ def _wall(gap=None):
 def test_a_wall_of_circles_is_unsolvable():
     m = _wall()
     assert not map_is_solvable(m)
-    assert not _connected(_free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
+    assert not connected(free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
     # Even without any margin the wall is closed (neighbours overlap by 10 m).
     assert not map_is_solvable(m, margin_m=0.0)
 
@@ -142,10 +142,10 @@ def test_a_wall_of_circles_is_unsolvable():
 def test_a_wall_with_a_gap_is_solvable():
     m = _wall(gap=(260.0, 340.0))
     assert map_is_solvable(m)
-    assert _connected(_free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
+    assert connected(free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
     # A gap narrower than twice the margin is closed again, for shapely and for the path check.
     narrow = _wall(gap=(293.0, 308.0))
-    assert not _connected(_free_space(narrow, lambda r: r + 10.0), narrow.start_xy_m, narrow.target_xy_m)
+    assert not connected(free_space(narrow, lambda r: r + 10.0), narrow.start_xy_m, narrow.target_xy_m)
     assert not map_is_solvable(narrow, margin_m=10.0)
     assert map_is_solvable(narrow, margin_m=0.0, cell_m=2.0)
 
@@ -158,7 +158,7 @@ def test_path_check_stays_inside_the_arena(width):
     ys = [*np.arange(0.0, 572.1, 26.0), 572.0]
     wall = tuple(Threat(500.0, float(y), 20.0) for y in ys)
     m = FixedMap((50.0, 300.0), (950.0, 300.0), static_threats=wall, arena=Arena(1000.0, width))
-    shapely_says = _connected(_free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
+    shapely_says = connected(free_space(m, lambda r: r + 10.0), m.start_xy_m, m.target_xy_m)
     assert shapely_says is (width > 602.0)
     assert map_is_solvable(m, margin_m=10.0, cell_m=10.0) is (width > 602.0)
 
@@ -177,7 +177,7 @@ def test_path_check_agrees_with_shapely_on_random_maps(oracle_cases):
     margin + cell/sqrt(2) joins them, the grid must find a path."""
     rng = np.random.default_rng(8)
     margin, cell = 10.0, 10.0
-    strict = _guaranteed(margin, cell)
+    strict = guaranteed(margin, cell)
     n_checked = n_true = n_false = n_grey = 0
     for _ in range(250):
         k = int(rng.integers(6, 16))
@@ -188,8 +188,8 @@ def test_path_check_agrees_with_shapely_on_random_maps(oracle_cases):
         target = (float(rng.uniform(940, 1000)), float(rng.uniform(0, 600)))
         m = FixedMap(start, target, static_threats=th)
         got = map_is_solvable(m, margin, cell)
-        sound = _connected(_free_space(m, strict), start, target)
-        wide = _connected(_free_space(m, lambda rr: rr + margin + cell / math.sqrt(2) + 1e-6), start, target)
+        sound = connected(free_space(m, strict), start, target)
+        wide = connected(free_space(m, lambda rr: rr + margin + cell / math.sqrt(2) + 1e-6), start, target)
         if got:
             assert sound, f"path reported for a map shapely calls blocked: {m}"
             n_true += 1
@@ -272,10 +272,10 @@ def test_shipped_scenarios(path, tmp_path):
             assert Point(t.x_m, t.y_m).distance(Point(s.start_xy_m)) > t.radius_m
             assert Point(t.x_m, t.y_m).distance(Point(s.target_xy_m)) > t.radius_m
         assert map_is_solvable(s)
-        assert _connected(_free_space(s, _guaranteed(10.0, 10.0)), s.start_xy_m, s.target_xy_m)
+        assert connected(free_space(s, guaranteed(10.0, 10.0)), s.start_xy_m, s.target_xy_m)
     else:
         m = sample_map(s, 0)
-        assert _connected(_free_space(m, _guaranteed(s.path_margin_m, s.grid_cell_m)),
+        assert connected(free_space(m, guaranteed(s.path_margin_m, s.grid_cell_m)),
                           m.start_xy_m, m.target_xy_m)
     env = ManeuverVectorEnv(2, str(path), seed=0)
     obs, _ = env.reset()
