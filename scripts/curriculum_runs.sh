@@ -5,7 +5,8 @@
 # fixed maps of scenarios/ and on the maps of a folder the repository does not contain (MAPS).
 #   bash scripts/curriculum_runs.sh train RUN       # RUN: ppo-mixed-s0 or ppo-curriculum-s0 (1M steps)
 #   bash scripts/curriculum_runs.sh eval RUN [MAPS] # its evaluations into results/curriculum/RUN/eval
-#   bash scripts/curriculum_runs.sh planner [MAPS]  # the planner on the same fixed maps
+#   bash scripts/curriculum_runs.sh planner [MAPS]  # the planner on the same fixed maps, 100 of each family
+#   bash scripts/curriculum_runs.sh shipped [MAPS]  # the shipped paper-5 and paper-15 policies on those maps
 #   python scripts/curriculum_table.py              # the tables of docs/curriculum.md
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -41,6 +42,19 @@ case $WHAT in
     mkdir -p "$OUT/planner/eval"
     maps | while read -r f name; do
       nice -n 10 $H evaluate --algo planner --scenario "$f" --episodes 1 --json > "$OUT/planner/eval/$name.json"
+    done
+    for s in walls corridor clutter-small crossing-traffic; do  # the first 100 of the 500 validation scenarios
+      nice -n 10 $H evaluate --algo planner --scenario $s --split validation --episodes 100 --json \
+        > "$OUT/planner/eval/$s-validation.json"
+    done
+    ;;
+  shipped)  # the shipped per-preset H-PPO policies (10M steps, rich observation) on the same fixed maps
+    MAPS=${2:-/tmp/maps}
+    for pol in paper-5 paper-15; do
+      mkdir -p "$OUT/shipped-$pol/eval"
+      maps | while read -r f name; do
+        nice -n 10 $H evaluate $pol --scenario "$f" --episodes 1 --json > "$OUT/shipped-$pol/eval/$name.json"
+      done
     done
     ;;
 esac

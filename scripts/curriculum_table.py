@@ -63,20 +63,23 @@ def main() -> None:
     cells = [_seeds(f"results/paper/records/ppo-{p}-paper-s*/eval.json") for p in PAPER]
     print("| per preset: results/paper flat PPO (mean, 95% CI over seeds) | 303,104 / 483,328 / 720,896 | "
           "test (1000) | " + " | ".join(cells) + " | | | |")
-    print("\n### Structured families (500 validation scenarios each)\n")
+    print("\n### Structured families (500 validation scenarios each): success % (95% CI); "
+          "collision / out of bounds / timeout per 1000\n")
     print("| policy | " + " | ".join(FAMILIES) + " |")
     print("|---|" + "---|" * len(FAMILIES))
-    for run, label in RUNS.items():
+    for run, label in [*RUNS.items(), ("planner", "planner (the first 100 of them)")]:
         ds = [_eval(run, f"{f}-validation") for f in FAMILIES]
         print(f"| {label} | " + " | ".join(f"{_cell(d)}; {_events(d)}" if d else "not run" for d in ds) + " |")
     print("\n### Fixed maps (one flight each: the policy and the maps are deterministic)\n")
-    names = sorted({p.stem for run in [*RUNS, "planner"] for p in (OUT / run / "eval").glob("repo-*.json")}
-                   | {p.stem for run in [*RUNS, "planner"] for p in (OUT / run / "eval").glob("outside-*.json")})
-    print("| map | " + " | ".join([*RUNS.values(), "planner"]) + " |")
-    print("|---|" + "---|" * (len(RUNS) + 1))
+    flyers = [*RUNS, "shipped-paper-5", "shipped-paper-15", "planner"]
+    names = sorted({p.stem for run in flyers for p in (OUT / run / "eval").glob("repo-*.json")}
+                   | {p.stem for run in flyers for p in (OUT / run / "eval").glob("outside-*.json")})
+    print("| map | " + " | ".join([*RUNS.values(), "shipped paper-5 (H-PPO)", "shipped paper-15 (H-PPO)", "planner"])
+          + " |")
+    print("|---|" + "---|" * len(flyers))
     for name in names:
         row = []
-        for run in [*RUNS, "planner"]:
+        for run in flyers:
             d = _eval(run, name)
             if d is None:
                 row.append("not run")
@@ -85,13 +88,13 @@ def main() -> None:
                 t = d.get("mean_flight_time_s")
                 row.append(f"{event} ({t:.0f} s)" if event == "arrival" else event)
         print(f"| {name} | " + " | ".join(row) + " |")
-    for run in RUNS:
-        ds = [_eval(run, n) for n in names if n.startswith("outside-")]
-        ds = [d for d in ds if d is not None]
-        if ds:
-            ok = sum(d["events"].get("arrival", 0) for d in ds)
-            print(f"\n{RUNS[run]}: {ok} of {len(ds)} outside maps arrived", end="")
     print()
+    for run in flyers:
+        for where in ("repo", "outside"):
+            ds = [d for n in names if n.startswith(where) and (d := _eval(run, n)) is not None]
+            if ds:
+                ok = sum(d["events"].get("arrival", 0) for d in ds)
+                print(f"{run}: {ok} of {len(ds)} {where} maps arrived")
 
 
 if __name__ == "__main__":

@@ -373,8 +373,12 @@ def _cmd_scenario(args: argparse.Namespace) -> int:
         return 0 if ok else 1
     stats = rejection_stats(scenario, 20, seed=0)
     polygons = f" + {scenario.n_polygons} polygon" if scenario.n_polygons else ""
-    print(f"{args.file}: valid generator '{scenario.name}', {scenario.n_static} static + "
-          f"{scenario.n_moving} moving{polygons} threats; 20 solvable layouts drawn, "
+    what = f"{scenario.n_static} static + {scenario.n_moving} moving{polygons} threats"
+    if scenario.mix:  # docs/curriculum.md
+        what = f"a mixture of {len(scenario.leaves())} generators (up to {scenario.n_threats} circle threats)"
+    elif scenario.family != "random":
+        what += f" beside the {scenario.family} family's circles (up to {scenario.n_threats} in all)"
+    print(f"{args.file}: valid generator '{scenario.name}', {what}; 20 solvable layouts drawn, "
           f"{100 * stats['rejected_share']:.0f} % of draws rejected")
     return 0
 
