@@ -20,7 +20,10 @@ FAMILIES = ("walls", "corridor", "clutter-small", "crossing-traffic")
 
 def _eval(run: str, name: str) -> dict | None:
     path = OUT / run / "eval" / f"{name}.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # not run, or still being written
+        return None
 
 
 def _cell(d: dict | None) -> str:

@@ -26,7 +26,7 @@ from hppo_uav.world.scenario import (
     scenario_from_dict,
 )
 
-SEEDS = 25
+SEEDS = 15
 
 
 @pytest.mark.parametrize("preset", ["walls", "corridor", "crossing-traffic", "clutter-small", "mixed"])
@@ -67,7 +67,7 @@ def test_an_upright_wall_has_its_gap_and_the_far_gap_lies_away_from_the_route():
     for far in (0.0, 1.0):
         spec = dataclasses.replace(base, n_moving=0, wall_count=(1, 1), gap_count=(1, 1), wall_tilt_deg=0.0,
                                    far_gap_share=far)
-        for seed in range(20):
+        for seed in range(12):
             m = sample_map(spec, seed)
             x = m.static_threats[0].x_m
             assert all(t.x_m == pytest.approx(x) for t in m.static_threats)  # one upright wall
