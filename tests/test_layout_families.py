@@ -5,6 +5,7 @@ analytic geometry, the mixture's shares, and the curriculum's stages in a traini
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 
@@ -219,7 +220,8 @@ def test_training_moves_through_the_stages(tmp_path):
     from hppo_uav.learners.ppo import PPOConfig
     from hppo_uav.learners.train import TrainConfig, Trainer
 
-    cfg = TrainConfig(algo="ppo", scenario="paper-15", curriculum="paper-5:0.5,walls", total_steps=8 * 40 * 4,
+    named = str(Path(__file__).parent.parent / "scenarios" / "dense-20.yaml")
+    cfg = TrainConfig(algo="ppo", scenario=named, curriculum="paper-5:0.5,walls", total_steps=8 * 40 * 4,
                       num_envs=8, num_steps=40, low=PPOConfig(hidden=(16, 16), update_epochs=1))
     trainer = Trainer(cfg, tmp_path)
     seen: list[tuple[int, set]] = []
@@ -229,6 +231,9 @@ def test_training_moves_through_the_stages(tmp_path):
     assert seen[1][1] == {0}  # paper-5 only during the first stage
     assert 1 in seen[-1][1]  # walls appear once the second stage begins (episodes end and reset)
     assert trainer.env.threat_radius.shape[1] == PRESETS["walls"].n_threats
+    # the policy keeps the scenario that names the run (evaluate RUN flies it), not the stages' mixture
+    meta = json.loads((tmp_path / "policy.json").read_text())
+    assert scenario_from_dict(meta["scenario_map"]) == load_scenario(named)
 
 
 def test_a_bad_curriculum_on_the_command_line_is_one_line_and_writes_nothing(tmp_path, capsys):
@@ -241,3 +246,15 @@ def test_a_bad_curriculum_on_the_command_line_is_one_line_and_writes_nothing(tmp
         err = capsys.readouterr().err
         assert fragment in err and err.count("\n") == 1, err
     assert not out.exists()
+
+
+def test_a_gymnasium_task_trains_without_a_curriculum_and_refuses_one(tmp_path):
+    from hppo_uav.learners.ppo import PPOConfig
+    from hppo_uav.learners.train import TrainConfig, Trainer
+
+    small = PPOConfig(hidden=(8, 8), update_epochs=1)
+    row = Trainer(TrainConfig(algo="ppo", env_id="Pendulum-v1", total_steps=64, num_envs=2, num_steps=32, low=small),
+                  tmp_path / "pendulum").run()
+    assert "charts/curriculum_stage" not in row and row["global_step"] == 64
+    with pytest.raises(UserError, match="curriculum draws UAV layouts"):
+        TrainConfig(algo="ppo", env_id="Pendulum-v1", curriculum="paper-5").check()

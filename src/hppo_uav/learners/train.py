@@ -42,7 +42,7 @@ from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads, torch_threads
 from hppo_uav.world.config import world_overrides
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
-from hppo_uav.world.scenario import PRESETS, scenario_to_dict
+from hppo_uav.world.scenario import PRESETS, load_scenario, scenario_to_dict
 
 
 def _high_default() -> PPOConfig:
@@ -271,6 +271,7 @@ class Trainer:
     # -- set-up ----------------------------------------------------------------------------------
     def _make_env(self, seeds: list[int]):
         cfg = self.cfg
+        self.curriculum: Curriculum | None = None
         if cfg.env_id is not None:
             try:
                 env = gym.make_vec(cfg.env_id, num_envs=cfg.num_envs, vectorization_mode="sync",
@@ -283,7 +284,8 @@ class Trainer:
                     raise UserError(f"env_id {cfg.env_id!r}: PPO here needs a continuous (Box) {what} space, "
                                     f"got {type(space).__name__}")
             return env, None
-        self.curriculum = Curriculum.parse(cfg.curriculum) if cfg.curriculum else None
+        if cfg.curriculum:
+            self.curriculum = Curriculum.parse(cfg.curriculum)
         scenario = self.curriculum.spec() if self.curriculum is not None else cfg.scenario
         env = ManeuverVectorEnv(cfg.num_envs, scenario, autoreset_mode=AutoresetMode.SAME_STEP,
                                 **cfg.world)
@@ -539,7 +541,8 @@ class Trainer:
             meta["scenario"] = self.cfg.scenario  # the preset name or file it was trained on
             meta["scenario_name"] = self.env.scenario.name
             if self.cfg.scenario not in PRESETS:  # the map itself, for evaluation where the file is not
-                meta["scenario_map"] = scenario_to_dict(self.env.scenario)
+                named = self.env.scenario if self.curriculum is None else load_scenario(self.cfg.scenario)
+                meta["scenario_map"] = scenario_to_dict(named)
         return meta
 
     def _model_tensors(self) -> dict[str, torch.Tensor]:
