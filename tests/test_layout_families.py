@@ -258,3 +258,25 @@ def test_a_gymnasium_task_trains_without_a_curriculum_and_refuses_one(tmp_path):
     assert "charts/curriculum_stage" not in row and row["global_step"] == 64
     with pytest.raises(UserError, match="curriculum draws UAV layouts"):
         TrainConfig(algo="ppo", env_id="Pendulum-v1", curriculum="paper-5").check()
+
+
+def test_a_curriculum_run_resumed_across_a_stage_change_gives_the_same_policy(tmp_path):
+    from safetensors.numpy import load_file
+
+    from hppo_uav.learners.ppo import PPOConfig
+    from hppo_uav.learners.train import Interrupted, TrainConfig, Trainer
+
+    cfg = TrainConfig(algo="ppo", scenario="mixed", curriculum="paper-5:0.5,walls", total_steps=4 * 8 * 30, seed=3,
+                      num_envs=8, num_steps=30, low=PPOConfig(hidden=(16, 16), update_epochs=1), torch_threads=1)
+    Trainer(cfg, tmp_path / "whole").run()
+    first = Trainer(cfg, tmp_path / "cut")
+
+    def stop_after_the_first_stage(step, row):
+        if step == 2 * 8 * 30:
+            first.stop_requested = True
+
+    with pytest.raises(Interrupted):
+        first.run(stop_after_the_first_stage)
+    Trainer(cfg, tmp_path / "cut", resume=True).run()
+    whole, cut = (load_file(str(tmp_path / name / "policy.safetensors")) for name in ("whole", "cut"))
+    assert whole.keys() == cut.keys() and all(np.array_equal(whole[k], cut[k]) for k in whole)
