@@ -156,7 +156,7 @@ class GeneratorSpec:
     gap_count: tuple[int, int] = (1, 2)
     """walls: gaps per wall."""
     gap_width_m: tuple[float, float] = (60.0, 110.0)
-    """walls: free width of a gap between the edges of its two circles; corridor: of the opening."""
+    """walls: free width of a gap between the edges of its two circles (the corridor's opening is its width)."""
     far_gap_share: float = 0.3
     """walls: share of walls whose first gap lies at the end of the wall far from the straight route
     (against the border)."""
