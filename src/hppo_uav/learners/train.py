@@ -35,13 +35,14 @@ from hppo_uav.errors import UserError
 from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, save_pair
+from hppo_uav.learners.curriculum import Curriculum
 from hppo_uav.learners.ppo import PPO, Memory, NonFiniteError, PPOConfig
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry, SubgoalState
 from hppo_uav.settings import coerce as _coerce
 from hppo_uav.threads import limit_threads, torch_threads
 from hppo_uav.world.config import world_overrides
 from hppo_uav.world.physics import EVENT_NAMES, TERM_NAMES
-from hppo_uav.world.scenario import PRESETS, scenario_to_dict
+from hppo_uav.world.scenario import PRESETS, load_scenario, scenario_to_dict
 
 
 def _high_default() -> PPOConfig:
@@ -92,6 +93,10 @@ class TrainConfig:
     rollout_threads: int = 1
     """Torch threads while collecting (0: as torch_threads). One row per env is a small batch: one
     thread is about as fast as two and never waits for a core another process holds."""
+    curriculum: str = ""
+    """Training layouts in stages, ``SCENARIO:SHARE,...,SCENARIO`` (e.g. ``paper-5:0.3,paper-10:0.3,paper-15``):
+    each stage's generator for its share of total_steps, the last for the rest (learners/curriculum.py,
+    docs/curriculum.md). Empty: every layout from ``scenario``, which names the run either way."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -117,6 +122,10 @@ class TrainConfig:
             raise UserError("high.recurrent: only the low level (or flat PPO) can be recurrent; the high level "
                             "decides once per sub-goal interval (use low.recurrent=gru)")
         self.subgoals.check()
+        if self.curriculum:
+            if self.env_id is not None:
+                raise UserError("curriculum draws UAV layouts: it cannot go with env_id")
+            Curriculum.parse(self.curriculum)
 
     def suspect_settings(self) -> list[str]:
         """Settings that are legal but probably not meant (Stable-Baselines3 warns of the same kind),
@@ -267,6 +276,7 @@ class Trainer:
     # -- set-up ----------------------------------------------------------------------------------
     def _make_env(self, seeds: list[int]):
         cfg = self.cfg
+        self.curriculum: Curriculum | None = None
         if cfg.env_id is not None:
             try:
                 env = gym.make_vec(cfg.env_id, num_envs=cfg.num_envs, vectorization_mode="sync",
@@ -279,9 +289,22 @@ class Trainer:
                     raise UserError(f"env_id {cfg.env_id!r}: PPO here needs a continuous (Box) {what} space, "
                                     f"got {type(space).__name__}")
             return env, None
-        env = ManeuverVectorEnv(cfg.num_envs, cfg.scenario, autoreset_mode=AutoresetMode.SAME_STEP,
+        if cfg.curriculum:
+            self.curriculum = Curriculum.parse(cfg.curriculum)
+        scenario = self.curriculum.spec() if self.curriculum is not None else cfg.scenario
+        env = ManeuverVectorEnv(cfg.num_envs, scenario, autoreset_mode=AutoresetMode.SAME_STEP,
                                 **cfg.world)
+        self._curriculum_stage(env, 0)
         return env, env.config
+
+    def _curriculum_stage(self, env, steps_done: int) -> int:
+        """Point the env's generator at the curriculum's stage for the steps done so far (from the
+        next reset on); returns the stage (0 without a curriculum)."""
+        if self.curriculum is None:
+            return 0
+        stage = self.curriculum.stage_at(steps_done / self.cfg.total_steps)
+        env.set_generator_weights(self.curriculum.weights(stage))
+        return stage
 
     # -- the loop ----------------------------------------------------------------------------------
     def run(self, progress: Callable[[int, dict[str, float]], None] | None = None) -> dict[str, float]:
@@ -302,6 +325,7 @@ class Trainer:
                 self.low.set_lr_fraction(frac)
                 if self.high is not None:
                     self.high.set_lr_fraction(frac)
+                stage = self._curriculum_stage(self.env, self.global_step)
                 with torch_threads(cfg.rollout_threads):
                     if self.hier:
                         stats, end = self._collect_hier(self.carried.copy())
@@ -310,6 +334,8 @@ class Trainer:
                 row, self.carried = self._update(stats, end if end is not None else self.carried)
                 self.iteration += 1
                 row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
+                if self.curriculum is not None:
+                    row["charts/curriculum_stage"] = stage
                 row["iteration"] = self.iteration
                 row["global_step"] = self.global_step
                 logger.write(row, self.global_step)
@@ -534,7 +560,8 @@ class Trainer:
             meta["scenario"] = self.cfg.scenario  # the preset name or file it was trained on
             meta["scenario_name"] = self.env.scenario.name
             if self.cfg.scenario not in PRESETS:  # the map itself, for evaluation where the file is not
-                meta["scenario_map"] = scenario_to_dict(self.env.scenario)
+                named = self.env.scenario if self.curriculum is None else load_scenario(self.cfg.scenario)
+                meta["scenario_map"] = scenario_to_dict(named)
         return meta
 
     def _model_tensors(self) -> dict[str, torch.Tensor]:
