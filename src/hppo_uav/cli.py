@@ -83,6 +83,10 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="continue the run in DIR (or in --out) from its checkpoint")
     t.add_argument("--force", action="store_true", help="start afresh in a run folder that holds a run")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.add_argument("--teacher", choices=("planner",), default=None,
+                   help="flat PPO taught by the full-knowledge planner: behaviour cloning, DAgger, a critic "
+                        "warm-up, then PPO from the clone, all within --steps (docs/teacher.md; its settings "
+                        "as --set teacher.NAME=VALUE)")
 
     e = sub.add_parser("evaluate", help="test a policy, the planner or the reactive controller: success, range, "
                        "time, events, decision time, optimality gap")
@@ -436,7 +440,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise UserError(f"{out}/config.json: not valid JSON ({exc})") from None
         resume = True
+        teacher = None
     else:
+        teacher, args.set = _teacher_settings(args)
         cfg = _train_config(args)
         out = Path(args.out or f"runs/{cfg.algo}-{Path(cfg.scenario).stem}-s{cfg.seed}")
         resume = args.resume is True
@@ -447,13 +453,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if fresh:
             if cfg.algo in SB3_ALGOS and (out / "policy.json").exists() and not args.force:
                 raise UserError(f"--out {out}: holds a trained run already; pass --force to train it afresh")
-            if not resume and (out / "checkpoint.json").exists() and not args.force:
+            taught = (out / "teacher" / "teacher.json").is_file()
+            if not resume and ((out / "checkpoint.json").exists() or taught) and not args.force:
                 raise UserError(f"--out {out}: holds a run already; pass --resume to continue it or --force to "
                                 "start afresh")
-            if resume and not (out / "checkpoint.json").exists():
+            if resume and not (out / "checkpoint.json").exists() and not taught:
                 raise UserError(f"--resume: {out} holds no checkpoint.json")
         if cfg.algo in SB3_ALGOS:
             return _train_sb3(cfg, out, args.quiet)
+        if teacher is not None or (resume and (out / "teacher" / "teacher.json").is_file()):
+            return _train_teacher(cfg, teacher, out, resume, args.quiet)
         return _train_ppo(cfg, out, resume, args.quiet)
 
 
@@ -488,6 +497,58 @@ def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
     print(f"trained {cfg.algo} on {cfg.scenario} for {trainer.global_step:,} steps (seed {cfg.seed}); "
           f"last iteration: success {100 * row.get('charts/success_rate', float('nan')):.0f} %, "
           f"{row['charts/SPS']:,.0f} steps/s; wrote {out}/policy.safetensors")
+    return 0
+
+
+def _teacher_settings(args: argparse.Namespace):
+    """--teacher's settings (the ``teacher.NAME=VALUE`` items of --set) and the other --set items."""
+    mine = [item for item in args.set if item.startswith("teacher.")]
+    rest = [item for item in args.set if not item.startswith("teacher.")]
+    if mine and args.teacher is None:
+        raise UserError(f"--set {mine[0]}: teacher settings need --teacher planner")
+    if args.teacher is None:
+        return None, rest
+    from hppo_uav.learners.run_config import parse_value
+    from hppo_uav.learners.teacher import TeacherConfig
+
+    sets = {}
+    for item in mine:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+        sets[key[len("teacher."):]] = parse_value(value)
+    return TeacherConfig.from_sets(dict(sets, teacher=args.teacher)), rest
+
+
+def _train_teacher(cfg, teacher, out: Path, resume: bool, quiet: bool) -> int:
+    from hppo_uav.learners.ppo import NonFiniteError
+    from hppo_uav.learners.teacher import TeacherRun
+    from hppo_uav.learners.train import Interrupted
+
+    if resume:
+        run = TeacherRun.from_folder(out)
+        if teacher is not None and teacher != run.teacher:
+            raise UserError(f"--resume: {out} holds a teacher run with other teacher settings "
+                            f"({out}/teacher/teacher.json); drop the teacher's --set items")
+    else:
+        run = TeacherRun(cfg, teacher, out)
+
+    def say(line: str) -> None:
+        if not quiet:
+            print(line, file=sys.stderr)
+
+    try:
+        row = run.run(say, make_bar=lambda title, total, done: _training_bar(title, total, done, quiet),
+                      fresh=not resume)
+    except Interrupted as exc:
+        print(f"hppo-uav: interrupted: {exc}", file=sys.stderr)
+        return 130
+    except NonFiniteError as exc:
+        print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
+        return 1
+    print(f"trained ppo with the planner teacher on {cfg.scenario} for {row['env_steps']:,} env steps "
+          f"({row['teacher_steps']:,} flown by the teacher's stages, the rest PPO; seed {cfg.seed}); "
+          f"wrote {out}/policy.safetensors")
     return 0
 
 

@@ -1,0 +1,120 @@
+"""The planner teacher (learners/teacher.py): its labels are the planner's plans, the clone fits them,
+the one command writes each piece, resumes, and refuses bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hppo_uav.cli import main
+from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.learners.policy import TrainedPolicy
+from hppo_uav.learners.ppo import ActorCritic, PPOConfig
+from hppo_uav.learners.teacher import TeacherConfig, clone, fly_and_label, layout_seeds, load_labels
+from hppo_uav.world.physics import EV_ARRIVAL
+
+TINY = ["--set", "num_envs=4", "--set", "num_steps=16", "--set", "low.hidden=[16,16]", "--set", "checkpoint_every=1",
+        "--set", "teacher.label_steps=120", "--set", "teacher.dagger_rounds=1", "--set", "teacher.dagger_steps=60",
+        "--set", "teacher.warmup_steps=64", "--set", "teacher.bc_epochs=2", "--set", "teacher.workers=1",
+        "--quiet"]
+
+
+def test_training_layouts_are_never_test_or_validation_layouts():
+    seeds = layout_seeds(0, 0, 0, 1000) + layout_seeds(0, 1, 1, 1000)
+    assert max(seeds) < 2**32  # test seeds start at 2^32, validation at 2^33
+    assert len(set(seeds)) == len(seeds)
+
+
+def test_the_planners_flights_are_labelled_with_its_plan_and_the_labels_fly_it_home():
+    job = {"scenario": "paper-5", "world": {}, "steps": 10_000, "beta": 1.0, "label_every": 1, "student": None,
+           "seeds": layout_seeds(3, 0, 0, 2)}
+    part = fly_and_label(job)
+    assert part["episodes"] == 2 and part["plans"] == 2 and part["steps"] == len(part["actions"]) == len(part["obs"])
+    # Oracle: replay the labels open-loop in a fresh env from the same layouts; each flight must see the
+    # recorded observations and arrive (the world is deterministic and the planner flew it).
+    env = ManeuverVectorEnv(1, "paper-5", autoreset_mode="Disabled")
+    row, arrived = 0, 0
+    for seed in job["seeds"]:
+        obs, _ = env.reset(seed=[seed])
+        while True:
+            np.testing.assert_allclose(obs[0], part["obs"][row], atol=1e-6)
+            obs, _, term, trunc, info = env.step(part["actions"][row][None].astype(np.float64))
+            row += 1
+            if term[0] or trunc[0]:
+                arrived += int(info["event"][0] == EV_ARRIVAL)
+                break
+    assert row == part["steps"] and arrived == part["arrivals"] == 2
+
+
+def test_cloning_fits_a_known_mapping():
+    rng = np.random.default_rng(0)
+    obs = rng.normal(3.0, 2.0, size=(2048, 6)).astype(np.float32)
+    w = rng.normal(size=(6, 2)) / 6
+    labels = np.tanh((obs - 3.0) / 2.0 @ w).astype(np.float32)
+    torch.manual_seed(0)
+    model = ActorCritic(6, 2, PPOConfig(hidden=(32, 32)))
+    before = float(((model.mean_and_log_std(model.normalize(torch.as_tensor(obs)))[0].detach().numpy()
+                     - labels) ** 2).mean())
+    loss = clone(model, obs, labels, TeacherConfig(bc_epochs=30, bc_batch=128), seed=0, set_normaliser=True)
+    assert loss < 0.02 * before
+    np.testing.assert_allclose(model.obs_rms.mean.numpy(), obs.mean(0), rtol=1e-5)
+
+
+def test_one_command_trains_writes_each_piece_and_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--teacher", "planner", "--steps", "500", "--out", str(out), *TINY]) == 0
+    d = out / "teacher"
+    for name in ("teacher.json", "progress.json", "labels-0.npz", "labels-1.npz", "student-0.json",
+                 "student-1.json", "warm.json"):
+        assert (d / name).is_file(), name
+    progress = json.loads((d / "progress.json").read_text())
+    assert progress["stages"]["labels-0"]["steps"] == 120 and progress["stages"]["labels-1"]["steps"] == 60
+    assert progress["flown_steps"] == 120 + 60 + 64
+    obs, actions = load_labels(d / "labels-0.npz")
+    assert len(obs) == len(actions) == 120 and np.abs(actions).max() <= 1.0
+    policy = TrainedPolicy.load(out)
+    assert policy.algo == "ppo" and policy.meta["teacher"]["teacher_steps"] == 244
+    assert policy.meta["global_step"] == 500  # 500 - 244 = 256 PPO steps, four batches of 64
+    assert policy(np.zeros((1, policy.expected_observation_size()))).shape == (1, 2)
+    # Resume after the teaching: no stage is flown again (the labels stay byte for byte), PPO goes on.
+    labels = (d / "labels-1.npz").read_bytes()
+    capsys.readouterr()
+    assert main(["train", "--resume", str(out), "--quiet"]) == 0
+    assert (d / "labels-1.npz").read_bytes() == labels
+    assert "500 env steps" in capsys.readouterr().out
+
+
+def test_resume_in_the_middle_of_the_teaching_skips_the_finished_stages(tmp_path):
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--teacher", "planner", "--steps", "500", "--out", str(out), *TINY]) == 0
+    d = out / "teacher"
+    first = (d / "labels-0.npz").read_bytes()
+    for name in ("labels-1.npz", "student-1.json", "warm.json", "checkpoint.json"):
+        (d / name).unlink(missing_ok=True)
+    (out / "checkpoint.json").unlink()
+    assert main(["train", "--resume", str(out), "--quiet"]) == 0
+    assert (d / "labels-0.npz").read_bytes() == first and (d / "labels-1.npz").is_file()
+
+
+@pytest.mark.parametrize("bad, fragment", [
+    (["--set", "teacher.nonsense=1"], "unknown setting 'nonsense'"),
+    (["--set", "teacher.beta=2"], "teacher.beta must lie in [0, 1]"),
+    (["--set", "teacher.label_steps=0"], "teacher.label_steps must be >= 1"),
+    (["--steps", "200"], "leaving less than one PPO batch"),
+    (["--algo", "hppo"], "--teacher trains flat PPO"),
+])
+def test_bad_teacher_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, bad, fragment):
+    out = tmp_path / "x"
+    args = ["train", "--algo", "ppo", "--teacher", "planner", "--steps", "500", "--out", str(out), *TINY, *bad]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert fragment in err and len(err.splitlines()) == 1
+    assert not out.exists()
+
+
+def test_teacher_settings_without_the_teacher_are_refused(tmp_path, capsys):
+    assert main(["train", "--algo", "ppo", "--out", str(tmp_path / "x"), "--set", "teacher.beta=0.5"]) == 2
+    assert "need --teacher planner" in capsys.readouterr().err
