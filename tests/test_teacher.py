@@ -73,13 +73,22 @@ def test_one_command_trains_writes_each_piece_and_resumes(tmp_path, capsys):
     progress = json.loads((d / "progress.json").read_text())
     assert progress["stages"]["labels-0"]["steps"] == 120 and progress["stages"]["labels-1"]["steps"] == 60
     assert progress["flown_steps"] == 120 + 60 + 64
-    obs, actions = load_labels(d / "labels-0.npz")
-    assert len(obs) == len(actions) == 120 and np.abs(actions).max() <= 1.0
+    obs, actions, episode = load_labels(d / "labels-0.npz")
+    assert len(obs) == len(actions) == len(episode) == 120 and np.abs(actions).max() <= 1.0
+    assert episode[0] == 0 and (np.diff(episode) >= 0).all()
     policy = TrainedPolicy.load(out)
     assert policy.algo == "ppo" and policy.meta["teacher"]["teacher_steps"] == 244
     assert policy.meta["global_step"] == 500  # 500 - 244 = 256 PPO steps, four batches of 64
     assert policy(np.zeros((1, policy.expected_observation_size()))).shape == (1, 2)
-    # Resume after the teaching: no stage is flown again (the labels stay byte for byte), PPO goes on.
+    # Resume after a kill in the middle of the teaching: the finished stages are not flown again
+    # (their labels stay byte for byte), the rest is redone, PPO starts afresh.
+    first = (d / "labels-0.npz").read_bytes()
+    for name in ("labels-1.npz", "student-1.json", "warm.json"):
+        (d / name).unlink()
+    (out / "checkpoint.json").unlink()
+    assert main(["train", "--resume", str(out), "--quiet"]) == 0
+    assert (d / "labels-0.npz").read_bytes() == first and (d / "labels-1.npz").is_file()
+    # Resume after the end: nothing is flown again.
     labels = (d / "labels-1.npz").read_bytes()
     capsys.readouterr()
     assert main(["train", "--resume", str(out), "--quiet"]) == 0
@@ -87,24 +96,12 @@ def test_one_command_trains_writes_each_piece_and_resumes(tmp_path, capsys):
     assert "500 env steps" in capsys.readouterr().out
 
 
-def test_resume_in_the_middle_of_the_teaching_skips_the_finished_stages(tmp_path):
-    out = tmp_path / "run"
-    assert main(["train", "--algo", "ppo", "--teacher", "planner", "--steps", "500", "--out", str(out), *TINY]) == 0
-    d = out / "teacher"
-    first = (d / "labels-0.npz").read_bytes()
-    for name in ("labels-1.npz", "student-1.json", "warm.json", "checkpoint.json"):
-        (d / name).unlink(missing_ok=True)
-    (out / "checkpoint.json").unlink()
-    assert main(["train", "--resume", str(out), "--quiet"]) == 0
-    assert (d / "labels-0.npz").read_bytes() == first and (d / "labels-1.npz").is_file()
-
-
 @pytest.mark.parametrize("bad, fragment", [
     (["--set", "teacher.nonsense=1"], "unknown setting 'nonsense'"),
     (["--set", "teacher.beta=2"], "teacher.beta must lie in [0, 1]"),
     (["--set", "teacher.label_steps=0"], "teacher.label_steps must be >= 1"),
     (["--steps", "200"], "leaving less than one PPO batch"),
-    (["--algo", "hppo"], "--teacher trains flat PPO"),
+    (["--set", "env_id=Pendulum-v1"], "not on a Gymnasium task"),
 ])
 def test_bad_teacher_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, bad, fragment):
     out = tmp_path / "x"
@@ -118,3 +115,29 @@ def test_bad_teacher_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, 
 def test_teacher_settings_without_the_teacher_are_refused(tmp_path, capsys):
     assert main(["train", "--algo", "ppo", "--out", str(tmp_path / "x"), "--set", "teacher.beta=0.5"]) == 2
     assert "need --teacher planner" in capsys.readouterr().err
+
+
+def test_the_high_levels_label_is_the_action_whose_subgoal_is_the_waypoint():
+    from hppo_uav.learners.subgoals import SubgoalConfig, SubgoalGeometry
+    from hppo_uav.world.config import WorldConfig
+
+    world = WorldConfig()
+    geo = SubgoalGeometry(world, (1000.0, 1000.0), SubgoalConfig())
+    rng = np.random.default_rng(1)
+    env = ManeuverVectorEnv(64, "paper-5")
+    obs, _ = env.reset(seed=5)
+    action = rng.uniform(-0.95, 0.95, size=(64, 2))
+    goal = geo.subgoal(obs, action)
+    # Oracle: the forward map. Its goal turned back into an action and forward again is the same goal.
+    np.testing.assert_allclose(geo.subgoal(obs, geo.action_for(obs, goal)), goal, atol=1e-3)
+
+
+def test_hppo_is_cloned_from_the_planners_flights(tmp_path):
+    out = tmp_path / "run"
+    args = ["train", "--algo", "hppo", "--teacher", "planner", "--steps", "400", "--out", str(out), *TINY,
+            "--set", "high.hidden=[8,8]", "--set", "num_steps=20"]
+    assert main(args) == 0
+    progress = json.loads((out / "teacher" / "progress.json").read_text())
+    assert list(progress["stages"]) == ["labels-0", "clone-0"]  # no DAgger round, no warm-up for H-PPO
+    policy = TrainedPolicy.load(out)
+    assert policy.hier and policy.meta["global_step"] == 120 + 320

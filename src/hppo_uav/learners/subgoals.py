@@ -109,6 +109,21 @@ class SubgoalGeometry:
         goal[:, 1] = np.clip(goal[:, 1], np.minimum(m, target[:, 1]), np.maximum(self.width_m - m, target[:, 1]))
         return goal
 
+    def action_for(self, obs: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        """The high-level action (N, 2) in [-1, 1] whose sub-goal (:meth:`subgoal`) is ``goal`` (N, 2)
+        in metres, where one is (else the nearest in angle and range): how a teacher's waypoint
+        becomes the high level's label."""
+        cfg = self.cfg
+        pos, _, _, target = self.state(obs)
+        d = np.asarray(goal, np.float64) - pos
+        to_target = target - pos
+        off = np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(to_target[:, 1], to_target[:, 0])
+        off = (off + math.pi) % (2 * math.pi) - math.pi
+        u0 = off / max(math.radians(cfg.max_angle_deg), 1e-9)
+        span = max(cfg.max_range_m - cfg.min_range_m, 1e-9)
+        u1 = 2.0 * (np.hypot(d[:, 0], d[:, 1]) - cfg.min_range_m) / span - 1.0
+        return np.clip(np.stack([u0, u1], axis=1), -1.0, 1.0).astype(np.float32)
+
     def features(self, obs: np.ndarray, goal: np.ndarray, steps_in_interval: np.ndarray) -> np.ndarray:
         """The low level's view of its sub-goal (N, SUBGOAL_FEATURES), float32."""
         pos, _, heading, _ = self.state(obs)

@@ -155,6 +155,7 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     single = SimpleNamespace(batch=env)
     obs_rows: list[np.ndarray] = []
     labels: list[np.ndarray] = []
+    episode_of: list[int] = []
     steps = plans = episodes = arrivals = unplanned = 0
     t0 = time.perf_counter()
     for seed in job["seeds"]:
@@ -178,6 +179,7 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
             if want_label and label is not None:
                 obs_rows.append(obs[0].copy())
                 labels.append(label)
+                episode_of.append(episodes - 1)
             if teacher_acts and label is not None:
                 action = label
                 j += 1
@@ -191,7 +193,7 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
             arrivals += int(done and bool(info["is_success"][0]))
     obs_dim = env.single_observation_space.shape[0]
     return {"obs": np.array(obs_rows, np.float32).reshape(-1, obs_dim),
-            "actions": np.array(labels, np.float32).reshape(-1, 2),
+            "actions": np.array(labels, np.float32).reshape(-1, 2), "episode": np.array(episode_of, np.int64),
             "steps": steps, "plans": plans, "episodes": episodes, "arrivals": arrivals, "unplanned": unplanned,
             "wall_s": time.perf_counter() - t0}
 
@@ -212,8 +214,10 @@ def label_stage(cfg: TrainConfig, teacher: TeacherConfig, stage: int, steps: int
 
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             parts = list(pool.map(fly_and_label, jobs))
+    first = np.cumsum([0] + [p["episodes"] for p in parts])
     out: dict[str, Any] = {"obs": np.concatenate([p["obs"] for p in parts]),
-                           "actions": np.concatenate([p["actions"] for p in parts])}
+                           "actions": np.concatenate([p["actions"] for p in parts]),
+                           "episode": np.concatenate([p["episode"] + first[w] for w, p in enumerate(parts)])}
     for key in ("steps", "plans", "episodes", "arrivals", "unplanned"):
         out[key] = int(sum(p[key] for p in parts))
     out["wall_s"] = max(p["wall_s"] for p in parts)
@@ -222,14 +226,40 @@ def label_stage(cfg: TrainConfig, teacher: TeacherConfig, stage: int, steps: int
 
 def save_labels(path: Path, part: dict[str, Any]) -> None:
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez(f, obs=part["obs"], actions=part["actions"],
+        np.savez(f, obs=part["obs"], actions=part["actions"], episode=part["episode"],
                  counts=np.array([part[k] for k in ("steps", "plans", "episodes", "arrivals", "unplanned")],
                                  np.int64))
 
 
-def load_labels(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def load_labels(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(observations, the planner's actions, each row's episode number) of a stage's labels."""
     with np.load(path, allow_pickle=False) as data:
-        return data["obs"], data["actions"]
+        return data["obs"], data["actions"], data["episode"]
+
+
+def hierarchy_labels(obs: np.ndarray, actions: np.ndarray, episode: np.ndarray, geometry,
+                     interval: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """H-PPO's labels from the planner's own flights (every state of each flight, in order).
+
+    The high level at every state: the action whose sub-goal is where the planner is ``interval``
+    steps later (the target, where its flight ends sooner). The low level: each flight cut into
+    intervals of ``interval`` steps from its start, as the deployed policy opens them; at step k
+    of an interval its view of the interval's sub-goal (the planner's position at the interval's
+    end) and the planner's action. Returns (high obs, high actions, low obs, low actions)."""
+    pos, _, _, target = geometry.state(obs)
+    n = len(obs)
+    idx = np.arange(n)
+    start = np.r_[0, np.flatnonzero(np.diff(episode)) + 1]
+    first = np.repeat(start, np.diff(np.r_[start, n]))
+    last = np.repeat(np.r_[start[1:], n] - 1, np.diff(np.r_[start, n]))
+    # where the planner is `interval` steps ahead (the target once its flight has ended)
+    ahead = idx + interval
+    goal_high = np.where((ahead <= last)[:, None], pos[np.minimum(ahead, n - 1)], target)
+    k = (idx - first) % interval
+    end = idx - k + interval
+    goal_low = np.where((end <= last)[:, None], pos[np.minimum(end, n - 1)], target)
+    high_act = geometry.action_for(obs, goal_high)
+    return obs, high_act, geometry.low_obs(obs, goal_low, k), actions
 
 
 # -- learning (in the main process) ----------------------------------------------------------------
@@ -312,23 +342,35 @@ def warm_critic(trainer: Trainer, teacher: TeacherConfig, seed: int) -> dict[str
 
 
 # -- the pipeline ----------------------------------------------------------------------------------
+def _levels(trainer: Trainer):
+    return [(name, learner) for name, learner in (("low", trainer.low), ("high", trainer.high)) if learner is not None]
+
+
 def _student_tensors(trainer: Trainer) -> dict[str, torch.Tensor]:
-    return {f"model.{k}": v.detach().clone() for k, v in trainer.low.model.state_dict().items()}
+    """Every level's whole network (actor, critic, normaliser), under ``low.model.`` / ``high.model.``."""
+    return {f"{name}.model.{k}": v.detach().clone() for name, learner in _levels(trainer)
+            for k, v in learner.model.state_dict().items()}
 
 
 def _load_student(trainer: Trainer, base: Path) -> None:
     tensors, _ = load_pair(base)
-    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
-    trainer.low.model.load_state_dict(state, strict=True)
+    for name, learner in _levels(trainer):
+        prefix = f"{name}.model."
+        learner.model.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)},
+                                      strict=True)
 
 
 class TeacherRun:
     """The whole pipeline in one run folder; ``run`` skips every stage whose file is on disk."""
 
     def __init__(self, cfg: TrainConfig, teacher: TeacherConfig, out: Path) -> None:
-        if cfg.algo != "ppo" or cfg.env_id is not None:
-            raise UserError("--teacher trains flat PPO on the UAV world: use --algo ppo")
+        if cfg.env_id is not None:
+            raise UserError("--teacher trains on the UAV world, not on a Gymnasium task (env_id)")
         teacher.check()
+        self.hier = cfg.algo == "hppo"
+        if self.hier and (teacher.dagger_rounds or teacher.warmup_steps):
+            # H-PPO is cloned from the planner's flights alone (docs/teacher.md says why)
+            teacher = dataclasses.replace(teacher, dagger_rounds=0, warmup_steps=0)
         self.teacher = teacher
         self.total = cfg.total_steps
         flown = teacher.flown_steps(cfg.batch_steps)
@@ -388,7 +430,7 @@ class TeacherRun:
             self._teach(trainer, prog, say)
         else:
             say("teacher: stages done; resuming PPO from its checkpoint")
-        title = f"ppo from the planner's clone on {cfg.scenario}"
+        title = f"{cfg.algo} from the planner's clone on {cfg.scenario}"
         if make_bar is None:
             row = trainer.run(progress)
         else:
@@ -421,7 +463,7 @@ class TeacherRun:
                 say(f"teacher: {'planner flights' if r == 0 else f'DAgger round {r} (beta {beta:g})'}: "
                     f"{part['steps']:,} env steps, {part['plans']:,} plans, {len(part['actions']):,} labels, "
                     f"{part['arrivals']}/{part['episodes']} arrived ({time.perf_counter() - t0:.0f} s)")
-            o, a = load_labels(labels)
+            o, a, e = load_labels(labels)
             obs_parts.append(o)
             act_parts.append(a)
             if r:
@@ -430,8 +472,15 @@ class TeacherRun:
                 _load_student(trainer, student)
                 continue
             t0 = time.perf_counter()
-            loss = clone(trainer.low.model, np.concatenate(obs_parts), np.concatenate(act_parts), teacher,
-                         cfg.seed + r, set_normaliser=r == 0)
+            if self.hier:
+                assert trainer.high is not None
+                ho, ha, lo, la = hierarchy_labels(o, a, e, trainer.geometry, cfg.subgoals.interval)
+                high_loss = clone(trainer.high.model, ho, ha, teacher, cfg.seed + 100, set_normaliser=True)
+                say(f"teacher: high level cloned on {len(ha):,} waypoints, loss {high_loss:.4f}")
+                x, y = lo, la  # H-PPO: the planner's flights only (no DAgger round)
+            else:
+                x, y = np.concatenate(obs_parts), np.concatenate(act_parts)
+            loss = clone(trainer.low.model, x, y, teacher, cfg.seed + r, set_normaliser=r == 0)
             save_pair(student, _student_tensors(trainer), {"kind": "teacher-student", "round": r})
             # The student as a flat PPO policy file, which the next DAgger round's workers fly.
             trainer.save_policy(d / f"student-{r}-policy")
