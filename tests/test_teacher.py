@@ -28,25 +28,29 @@ def test_training_layouts_are_never_test_or_validation_layouts():
     assert len(set(seeds)) == len(seeds)
 
 
-def test_the_planners_flights_are_labelled_with_its_plan_and_the_labels_fly_it_home():
+@pytest.mark.parametrize("margin", [0.0, 15.0])
+def test_the_planners_flights_are_labelled_with_its_plan_and_the_labels_fly_it_home(margin):
     job = {"scenario": "paper-5", "world": {}, "steps": 10_000, "beta": 1.0, "label_every": 1, "student": None,
-           "seeds": layout_seeds(3, 0, 0, 2)}
+           "seeds": layout_seeds(3, 0, 0, 2), "margin_m": margin}
     part = fly_and_label(job)
     assert part["episodes"] == 2 and part["plans"] == 2 and part["steps"] == len(part["actions"]) == len(part["obs"])
     # Oracle: replay the labels open-loop in a fresh env from the same layouts; each flight must see the
     # recorded observations and arrive (the world is deterministic and the planner flew it).
     env = ManeuverVectorEnv(1, "paper-5", autoreset_mode="Disabled")
-    row, arrived = 0, 0
+    row, arrived, clearance = 0, 0, np.inf
     for seed in job["seeds"]:
         obs, _ = env.reset(seed=[seed])
         while True:
             np.testing.assert_allclose(obs[0], part["obs"][row], atol=1e-6)
             obs, _, term, trunc, info = env.step(part["actions"][row][None].astype(np.float64))
+            clearance = min(clearance, float(info["clearance_m"][0]))
             row += 1
             if term[0] or trunc[0]:
                 arrived += int(info["event"][0] == EV_ARRIVAL)
                 break
     assert row == part["steps"] and arrived == part["arrivals"] == 2
+    # With a margin the plans (found around the grown threats on these layouts) keep it, as the world measures.
+    assert clearance >= margin
 
 
 def test_cloning_fits_a_known_mapping():

@@ -84,6 +84,9 @@ class TeacherConfig:
     """Passes of the critic's regression over each warm-up rollout."""
     workers: int = 2
     """Processes that fly and label (at most 2 on this machine)."""
+    margin_m: float = 0.0
+    """The planner plans as if every threat were this much larger (a teacher that keeps clear of what the
+    student's rays may miss); where that finds no plan, with the true threats (0: the true threats only)."""
 
     def check(self) -> None:
         def fail(why: str):
@@ -100,6 +103,8 @@ class TeacherConfig:
         for name in ("beta", "beta_decay"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 fail(f"{name} must lie in [0, 1], got {getattr(self, name)}")
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0):
+            fail(f"margin_m must be a finite number >= 0, got {self.margin_m}")
         if not self.bc_learning_rate > 0:
             fail(f"bc_learning_rate must be > 0, got {self.bc_learning_rate}")
 
@@ -131,6 +136,20 @@ def layout_seeds(run_seed: int, stage: int, worker: int, count: int) -> list[int
     return [int(s) for s in seq.generate_state(count)]
 
 
+def plan_with_margin(planner, single, margin_m: float):
+    """The planner's plan from a single env's state (``Planner.plan_env``), every threat grown by
+    ``margin_m`` first; where that finds none, the plan around the true threats."""
+    if margin_m > 0:
+        b = single.batch
+        radius = b.threat_radius[0]
+        plan = planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
+                            np.where(radius > 0, radius + margin_m, 0.0), int(b.steps[0]),
+                            tuple(a[0] for a in b.state.polygons))
+        if plan.found:
+            return plan
+    return planner.plan_env(single)
+
+
 def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     """Fly ``job["steps"]`` env steps on the job's layouts and label states with the planner.
 
@@ -152,6 +171,7 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     student = TrainedPolicy.load(job["student"]) if job["student"] else None
     rng = np.random.default_rng(job["seeds"][0])
     beta, every = float(job["beta"]), int(job["label_every"])
+    margin = float(job.get("margin_m", 0.0))
     single = SimpleNamespace(batch=env)
     obs_rows: list[np.ndarray] = []
     labels: list[np.ndarray] = []
@@ -170,7 +190,7 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
             teacher_acts = student is None or rng.random() < beta
             want_label = student is None or t % every == 0
             if (want_label or teacher_acts) and plan is None:
-                plan, j = planner.plan_env(single), 0
+                plan, j = plan_with_margin(planner, single, margin), 0
                 plans += 1
                 if student is None and not plan.found:
                     unplanned += 1
@@ -204,7 +224,8 @@ def label_stage(cfg: TrainConfig, teacher: TeacherConfig, stage: int, steps: int
     workers = max(1, min(teacher.workers, 2))
     share = [steps // workers + (w < steps % workers) for w in range(workers)]
     jobs = [{"scenario": cfg.scenario, "world": cfg.world, "steps": share[w], "beta": beta,
-             "label_every": teacher.label_every, "student": str(student) if student else None,
+             "label_every": teacher.label_every, "margin_m": teacher.margin_m,
+             "student": str(student) if student else None,
              # more layouts than can be flown: a flight is at least one step
              "seeds": layout_seeds(cfg.seed, stage, w, max(1, share[w]))} for w in range(workers)]
     if workers == 1:
