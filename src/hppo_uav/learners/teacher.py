@@ -9,11 +9,11 @@ layout seeds spawned from the run seed, disjoint from the test and validation se
 2. **Behaviour cloning.** The student's actor (the same ``ActorCritic`` as flat PPO, so its policy
    file is a flat PPO policy file) regresses the planner's actions (mean squared error on the
    Gaussian's mean; the normaliser is set from the labelled observations) (``student-0``).
-3. **DAgger** (Ross, Gordon and Bagnell 2011), ``dagger_rounds`` times: the student flies, and at
-   each step the planner's action is taken instead with probability beta (halved each round); every
-   ``label_every``-th state it visits is relabelled by the planner replanning from that state; the
-   labels are aggregated and the student trained further on all of them (``labels-R.npz``,
-   ``student-R``).
+3. **DAgger** (Ross, Gordon and Bagnell 2011), ``dagger_rounds`` times: each episode is the
+   planner's with probability beta (halved each round), else the student's, and every
+   ``label_every``-th state the student visits is relabelled by the planner replanning from that
+   state (its first search, ``relabel_expansions``); the labels are aggregated and the student
+   trained further on all of them (``labels-R.npz``, ``student-R``).
 4. **Critic warm-up.** The student flies with PPO's sampling noise and its critic alone regresses
    the GAE returns, so the first PPO updates see meaningful advantages (``warm``).
 5. **PPO fine-tuning** from the warmed network: the one PPO core (``learners/train.Trainer``) in the
@@ -67,12 +67,15 @@ class TeacherConfig:
     dagger_steps: int = 20_000
     """Env steps the (mixed) student flies in each DAgger round."""
     beta: float = 0.5
-    """Probability that the planner's action is flown instead of the student's, first DAgger round."""
+    """Probability that a DAgger episode is the planner's flight instead of the student's, first round."""
     beta_decay: float = 0.5
     """beta is multiplied by this after each round."""
     label_every: int = 4
-    """In a DAgger flight, every this many states are relabelled by the planner (a replan each)."""
-    bc_epochs: int = 10
+    """In a student's DAgger flight, every this many states are relabelled by the planner (a replan each)."""
+    relabel_expansions: int = 2_000
+    """Expansion budget of a DAgger replan (the planner's first search only; 0: the full planner with its
+    three searches). A replan from a student's state near a threat can take seconds at full budget."""
+    bc_epochs: int = 5
     """Passes over the aggregated labels after each round."""
     bc_learning_rate: float = 1e-3
     """Adam step size of the cloning."""
@@ -97,7 +100,7 @@ class TeacherConfig:
         for name in ("label_steps", "bc_epochs", "bc_batch", "label_every", "workers"):
             if int(getattr(self, name)) < 1:
                 fail(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("dagger_rounds", "dagger_steps", "warmup_steps", "warmup_epochs"):
+        for name in ("dagger_rounds", "dagger_steps", "warmup_steps", "warmup_epochs", "relabel_expansions"):
             if int(getattr(self, name)) < 0:
                 fail(f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("beta", "beta_decay"):
@@ -153,13 +156,15 @@ def plan_with_margin(planner, single, margin_m: float):
 def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     """Fly ``job["steps"]`` env steps on the job's layouts and label states with the planner.
 
-    Without a student (the planner's flights) each layout is planned once and the plan flown, every
-    state labelled with the plan's action; a layout without a plan is skipped (no step flown). With a
-    student (a policy file, flown deterministically) each step flies the planner's action with
-    probability ``beta`` (the plan from the last replan, while the flight stays on it), else the
-    student's; every ``label_every``-th state is labelled by a replan from it. Returns the
-    observations, the labels, and counts (steps, plans, episodes, arrivals)."""
-    from hppo_uav.controllers.planner import Planner
+    Each episode is the planner's with probability ``beta`` (always, without a student): planned once
+    from the start (threats grown by ``margin_m``, ``plan_with_margin``), the plan flown and every
+    state labelled with its action; a layout without a plan is skipped (no step flown). Otherwise the
+    student (a policy file, its deterministic action) flies it, and every ``label_every``-th state
+    it visits is labelled with the first action of a replan from there: DAgger's mixture at the level
+    of episodes. The replans use the planner's first search with a budget of ``relabel_expansions``
+    (0: the full planner); a state without a plan gets no label. Returns the observations, the
+    labels, each label's episode, and counts (steps, plans, episodes, arrivals, unplanned)."""
+    from hppo_uav.controllers.planner import Planner, PlannerConfig
     from hppo_uav.envs.vector import ManeuverVectorEnv
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.threads import limit_threads
@@ -168,6 +173,10 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     env = ManeuverVectorEnv(1, job["scenario"], autoreset_mode=AutoresetMode.DISABLED, **job["world"])
     arena = env.scenario.arena
     planner = Planner(env.config, (arena.length_m, arena.width_m))
+    budget = int(job.get("relabel_expansions", 0))
+    # The relabelling search: the planner's first (time-free, near-optimal) search with its own budget.
+    relabeller = (Planner(env.config, (arena.length_m, arena.width_m),
+                          PlannerConfig(searches=((1.5, budget, False, 10.0),))) if budget else planner)
     student = TrainedPolicy.load(job["student"]) if job["student"] else None
     rng = np.random.default_rng(job["seeds"][0])
     beta, every = float(job["beta"]), int(job["label_every"])
@@ -178,34 +187,39 @@ def fly_and_label(job: dict[str, Any]) -> dict[str, Any]:
     episode_of: list[int] = []
     steps = plans = episodes = arrivals = unplanned = 0
     t0 = time.perf_counter()
+
+    def record(action: np.ndarray) -> None:
+        obs_rows.append(obs[0].copy())
+        labels.append(action)
+        episode_of.append(episodes - 1)
+
     for seed in job["seeds"]:
         if steps >= job["steps"]:
             break
         obs, _ = env.reset(seed=[seed])
-        if student is not None:
+        teacher_flies = student is None or rng.random() < beta
+        if teacher_flies:  # the planner's episode: one plan, flown, every state labelled
+            plan = plan_with_margin(planner, single, margin)
+            plans += 1
+            if not plan.found:
+                unplanned += 1
+                continue
+            flight = iter(plan.actions)
+        else:
             student.reset()
-        plan, j, t, done = None, 0, 0, False
         episodes += 1
+        t, done = 0, False
         while not done and steps < job["steps"]:
-            teacher_acts = student is None or rng.random() < beta
-            want_label = student is None or t % every == 0
-            if (want_label or teacher_acts) and plan is None:
-                plan, j = plan_with_margin(planner, single, margin), 0
-                plans += 1
-                if student is None and not plan.found:
-                    unplanned += 1
-                    break
-            label = plan.actions[j] if plan is not None and plan.found and j < len(plan.actions) else None
-            if want_label and label is not None:
-                obs_rows.append(obs[0].copy())
-                labels.append(label)
-                episode_of.append(episodes - 1)
-            if teacher_acts and label is not None:
-                action = label
-                j += 1
+            if teacher_flies:
+                action = next(flight, np.zeros(2))
+                record(action)
             else:
-                action = student(obs)[0] if student is not None else np.zeros(2)
-                plan = None
+                if t % every == 0:
+                    relabel = plan_with_margin(relabeller, single, margin)
+                    plans += 1
+                    if relabel.found:
+                        record(relabel.actions[0])
+                action = student(obs)[0]
             obs, _, term, trunc, info = env.step(np.asarray(action, np.float64)[None])
             steps += 1
             t += 1
@@ -225,6 +239,7 @@ def label_stage(cfg: TrainConfig, teacher: TeacherConfig, stage: int, steps: int
     share = [steps // workers + (w < steps % workers) for w in range(workers)]
     jobs = [{"scenario": cfg.scenario, "world": cfg.world, "steps": share[w], "beta": beta,
              "label_every": teacher.label_every, "margin_m": teacher.margin_m,
+             "relabel_expansions": teacher.relabel_expansions,
              "student": str(student) if student else None,
              # more layouts than can be flown: a flight is at least one step
              "seeds": layout_seeds(cfg.seed, stage, w, max(1, share[w]))} for w in range(workers)]
