@@ -49,6 +49,7 @@ from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners.checkpoint import load_pair, save_pair
 from hppo_uav.learners.train import TrainConfig, Trainer
 from hppo_uav.settings import coerce as _coerce
+from hppo_uav.threads import torch_threads
 
 TEACHERS = ("planner",)
 """The teachers ``hppo-uav train --teacher`` takes."""
@@ -480,6 +481,10 @@ class TeacherRun:
         return row
 
     def _teach(self, trainer: Trainer, prog: dict[str, Any], say: Callable[[str], None]) -> None:
+        """The stages before PPO. The cloning and the warm-up run on ``rollout_threads`` torch threads
+        (one by default): on this shared, loaded 2-core machine a flat cloning on 30,000 labels took
+        290-320 s on torch's two threads, waiting at every barrier for a core another process holds;
+        H-PPO's, of both levels on as many labels, 38 s on one."""
         cfg, teacher, d = self.cfg, self.teacher, self.dir
         obs_parts: list[np.ndarray] = []
         act_parts: list[np.ndarray] = []
@@ -511,12 +516,14 @@ class TeacherRun:
             if self.hier:
                 assert trainer.high is not None
                 ho, ha, lo, la = hierarchy_labels(o, a, e, trainer.geometry, cfg.subgoals.interval)
-                high_loss = clone(trainer.high.model, ho, ha, teacher, cfg.seed + 100, set_normaliser=True)
+                with torch_threads(cfg.rollout_threads):
+                    high_loss = clone(trainer.high.model, ho, ha, teacher, cfg.seed + 100, set_normaliser=True)
                 say(f"teacher: high level cloned on {len(ha):,} waypoints, loss {high_loss:.4f}")
                 x, y = lo, la  # H-PPO: the planner's flights only (no DAgger round)
             else:
                 x, y = np.concatenate(obs_parts), np.concatenate(act_parts)
-            loss = clone(trainer.low.model, x, y, teacher, cfg.seed + r, set_normaliser=r == 0)
+            with torch_threads(cfg.rollout_threads):
+                loss = clone(trainer.low.model, x, y, teacher, cfg.seed + r, set_normaliser=r == 0)
             save_pair(student, _student_tensors(trainer), {"kind": "teacher-student", "round": r})
             # The student as a flat PPO policy file, which the next DAgger round's workers fly.
             trainer.save_policy(d / f"student-{r}-policy")
@@ -526,7 +533,8 @@ class TeacherRun:
                 f"({time.perf_counter() - t0:.0f} s)")
         if teacher.warmup_steps and not (d / "warm.json").is_file():
             t0 = time.perf_counter()
-            warm = warm_critic(trainer, teacher, cfg.seed)
+            with torch_threads(cfg.rollout_threads):
+                warm = warm_critic(trainer, teacher, cfg.seed)
             save_pair(d / "warm", _student_tensors(trainer), {"kind": "teacher-warm"})
             self._record(prog, "warmup", warm | {"wall_s": round(time.perf_counter() - t0, 1)})
             say(f"teacher: critic warmed on {warm['steps']:,} env steps, value loss {warm['value_loss']:.3f}")
