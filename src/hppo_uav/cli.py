@@ -467,8 +467,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
-    from hppo_uav.learners.ppo import NonFiniteError
-    from hppo_uav.learners.train import Interrupted, SuspectSettingWarning, Trainer
+    from hppo_uav.learners.train import SuspectSettingWarning, Trainer
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", SuspectSettingWarning)
@@ -483,14 +482,9 @@ def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
         print(f"hppo-uav: note: {cfg.total_steps:,} steps rounded up to {total:,}, whole batches of "
               f"num_envs x num_steps = {cfg.batch_steps:,}", file=sys.stderr)
     with _training_bar(f"{cfg.algo} on {cfg.scenario}", total, trainer.global_step, quiet) as progress:
-        try:
-            row = trainer.run(progress)
-        except Interrupted as exc:
-            print(f"hppo-uav: interrupted: {exc}", file=sys.stderr)
-            return 130
-        except NonFiniteError as exc:
-            print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
-            return 1
+        row = _stopped_or(lambda: trainer.run(progress), out)
+    if isinstance(row, int):
+        return row
     if not row:
         print(f"{out}: already trained for {trainer.global_step:,} steps; wrote {out}/policy.safetensors")
         return 0
@@ -498,6 +492,22 @@ def _train_ppo(cfg, out: Path, resume: bool, quiet: bool) -> int:
           f"last iteration: success {100 * row.get('charts/success_rate', float('nan')):.0f} %, "
           f"{row['charts/SPS']:,.0f} steps/s; wrote {out}/policy.safetensors")
     return 0
+
+
+def _stopped_or(train, out: Path):
+    """``train()``'s last metrics, or the command's exit code where the run was interrupted (130,
+    checkpoint saved) or diverged (1, the last good checkpoint kept), said in one line."""
+    from hppo_uav.learners.ppo import NonFiniteError
+    from hppo_uav.learners.train import Interrupted
+
+    try:
+        return train()
+    except Interrupted as exc:
+        print(f"hppo-uav: interrupted: {exc}", file=sys.stderr)
+        return 130
+    except NonFiniteError as exc:
+        print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
+        return 1
 
 
 def _teacher_settings(args: argparse.Namespace):
@@ -521,13 +531,11 @@ def _teacher_settings(args: argparse.Namespace):
 
 
 def _train_teacher(cfg, teacher, out: Path, resume: bool, quiet: bool) -> int:
-    from hppo_uav.learners.ppo import NonFiniteError
     from hppo_uav.learners.teacher import TeacherRun
-    from hppo_uav.learners.train import Interrupted
 
     if resume:
         run = TeacherRun.from_folder(out)
-        if teacher is not None and teacher != run.teacher:
+        if teacher is not None and TeacherRun(cfg, teacher, out).teacher != run.teacher:
             raise UserError(f"--resume: {out} holds a teacher run with other teacher settings "
                             f"({out}/teacher/teacher.json); drop the teacher's --set items")
     else:
@@ -537,16 +545,11 @@ def _train_teacher(cfg, teacher, out: Path, resume: bool, quiet: bool) -> int:
         if not quiet:
             print(line, file=sys.stderr)
 
-    try:
-        row = run.run(say, make_bar=lambda title, total, done: _training_bar(title, total, done, quiet),
-                      fresh=not resume)
-    except Interrupted as exc:
-        print(f"hppo-uav: interrupted: {exc}", file=sys.stderr)
-        return 130
-    except NonFiniteError as exc:
-        print(f"hppo-uav: error: {exc}; the last good checkpoint is kept in {out}", file=sys.stderr)
-        return 1
-    print(f"trained ppo with the planner teacher on {cfg.scenario} for {row['env_steps']:,} env steps "
+    row = _stopped_or(lambda: run.run(say, make_bar=lambda title, total, done: _training_bar(title, total, done, quiet),
+                                      fresh=not resume), out)
+    if isinstance(row, int):
+        return row
+    print(f"trained {cfg.algo} with the planner teacher on {cfg.scenario} for {row['env_steps']:,} env steps "
           f"({row['teacher_steps']:,} flown by the teacher's stages, the rest PPO; seed {cfg.seed}); "
           f"wrote {out}/policy.safetensors")
     return 0
