@@ -98,6 +98,10 @@ def test_one_command_trains_writes_each_piece_and_resumes(tmp_path, capsys):
     assert main(["train", "--resume", str(out), "--quiet"]) == 0
     assert (d / "labels-1.npz").read_bytes() == labels
     assert "500 env steps" in capsys.readouterr().out
+    # A fresh start in the folder is refused without --force, and nothing is touched.
+    assert main(["train", "--algo", "ppo", "--teacher", "planner", "--steps", "500", "--out", str(out), *TINY]) == 2
+    assert "holds a run already" in capsys.readouterr().err
+    assert (d / "labels-1.npz").read_bytes() == labels
 
 
 @pytest.mark.parametrize("bad, fragment", [

@@ -454,10 +454,12 @@ class TeacherRun:
         total, completed)`` gives the fine-tuning's progress callback as a context. ``fresh``: a
         new run (the stages' files are removed first); else finished stages are skipped and the
         fine-tuning resumes from its checkpoint if it has one."""
-        if fresh and self.dir.exists():
+        if fresh:  # nothing of an earlier run in this folder (--force) may be resumed later
             import shutil
 
-            shutil.rmtree(self.dir)
+            shutil.rmtree(self.dir, ignore_errors=True)
+            for name in ("checkpoint.json", "checkpoint.safetensors", "policy.json", "policy.safetensors"):
+                (self.out / name).unlink(missing_ok=True)
         self.write_settings()
         cfg = self.cfg
         resume = not fresh and (self.out / "checkpoint.json").exists()
