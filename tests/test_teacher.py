@@ -110,6 +110,8 @@ def test_one_command_trains_writes_each_piece_and_resumes(tmp_path, capsys):
     (["--set", "teacher.label_steps=0"], "teacher.label_steps must be >= 1"),
     (["--steps", "200"], "leaving less than one PPO batch"),
     (["--set", "env_id=Pendulum-v1"], "not on a Gymnasium task"),
+    (["--set", "low.recurrent=gru"], "clones a feed-forward policy"),
+    (["--set", "curriculum=paper-5:0.5,paper-10"], "does not follow a curriculum"),
 ])
 def test_bad_teacher_input_is_one_line_exit_2_nothing_written(tmp_path, capsys, bad, fragment):
     out = tmp_path / "x"

@@ -403,6 +403,12 @@ class TeacherRun:
     def __init__(self, cfg: TrainConfig, teacher: TeacherConfig, out: Path) -> None:
         if cfg.env_id is not None:
             raise UserError("--teacher trains on the UAV world, not on a Gymnasium task (env_id)")
+        if cfg.low.recurrent != "none":
+            raise UserError(f"--teacher clones a feed-forward policy; low.recurrent={cfg.low.recurrent} is not "
+                            "supported with it")
+        if cfg.curriculum:
+            raise UserError("--teacher labels the run's own scenario; it does not follow a curriculum "
+                            "(drop --set curriculum=...)")
         teacher.check()
         self.hier = cfg.algo == "hppo"
         if self.hier and (teacher.dagger_rounds or teacher.warmup_steps):
