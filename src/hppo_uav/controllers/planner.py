@@ -985,11 +985,15 @@ class Planner:
         row.poly_avoided[:] = True
         return row, physics.StepOutputs.zeros(1, self._obs_size)
 
-    def plan_env(self, env) -> Plan:
-        """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge."""
+    def plan_env(self, env, margin_m: float = 0.0) -> Plan:
+        """Plan from the current state of a single environment (``ManeuverEnv``): full knowledge.
+        ``margin_m`` > 0 grows every circular threat by that much first."""
         b = env.batch
+        radius = b.threat_radius[0]
+        if margin_m > 0:
+            radius = np.where(radius > 0, radius + margin_m, 0.0)
         return self.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
-                         b.threat_radius[0], int(b.steps[0]), tuple(a[0] for a in b.state.polygons))
+                         radius, int(b.steps[0]), tuple(a[0] for a in b.state.polygons))
 
 
 class PlannerController:

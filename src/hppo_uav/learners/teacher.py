@@ -144,11 +144,7 @@ def plan_with_margin(planner, single, margin_m: float):
     """The planner's plan from a single env's state (``Planner.plan_env``), every threat grown by
     ``margin_m`` first; where that finds none, the plan around the true threats."""
     if margin_m > 0:
-        b = single.batch
-        radius = b.threat_radius[0]
-        plan = planner.plan(b.pos[0], b.speed[0], b.heading[0], b.target[0], b.threat_pos[0], b.threat_vel[0],
-                            np.where(radius > 0, radius + margin_m, 0.0), int(b.steps[0]),
-                            tuple(a[0] for a in b.state.polygons))
+        plan = planner.plan_env(single, margin_m)
         if plan.found:
             return plan
     return planner.plan_env(single)
