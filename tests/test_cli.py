@@ -28,6 +28,17 @@ def test_demo_writes_table_png_and_gif(tmp_path, capsys):
     assert Image.open(tmp_path / "demo.gif").n_frames > 1
 
 
+def test_demo_behind_the_shield_names_it_and_counts_its_vetoes(tmp_path, capsys):
+    assert main(["demo", "--episodes", "3", "--out", str(tmp_path), "--json", "--shield"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    shield = result["shield"]
+    assert shield["check"] in ("hold", "recover") and shield["horizon_steps"] >= 1
+    flown = sum(result["per_episode"]["time_s"])  # one decision a second: the evaluation's flights only
+    assert shield["decisions"] == flown and 0 <= shield["interventions"] <= flown
+    assert main(["demo", "--episodes", "2", "--out", str(tmp_path), "--shield-steps", "3"]) == 2
+    assert "need --shield" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("preset", ["paper-5", "paper-10", "paper-15"])
 def test_shipped_policies_load_and_fly(preset):
     from hppo_uav.cli import _policy_env, shipped_policy

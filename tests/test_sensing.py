@@ -301,16 +301,72 @@ def _fly(env, ctl, n=200):
     return events
 
 
-def test_shield_keeps_a_straight_flyer_off_the_wall_and_out_of_a_threat():
+@pytest.mark.parametrize("recover", [False, True])
+def test_shield_keeps_a_straight_flyer_off_the_wall_and_out_of_a_threat(recover):
+    settings = ShieldConfig(recover=recover)
     wall = fmap((500.0, 300.0), (100.0, 100.0), heading_deg=0.0, speed=15.0)
     env = ManeuverEnv(wall)
     assert _fly(env, Straight())[-1] == "out_of_bounds"
-    shield = Shield(Straight(), env)
+    shield = Shield(Straight(), env, settings)
     assert _fly(env, shield)[-1] != "out_of_bounds" and shield.interventions > 0
     threat = fmap((100.0, 300.0), (900.0, 300.0), speed=10.0, static=[(400.0, 300.0, 60.0)])
     env = ManeuverEnv(threat)
     assert _fly(env, Straight())[-1] == "collision"
-    assert "collision" not in _fly(env, Shield(Straight(), env))
+    assert "collision" not in _fly(env, Shield(Straight(), env, settings))
+
+
+class Wobbly:
+    """Seeded random commands, biased to turn left: a controller that often needs the shield."""
+
+    def __init__(self):
+        self.rng = np.random.default_rng(3)
+
+    def __call__(self, obs):
+        return np.clip(self.rng.normal([0.3, 0.4], 0.6, size=(len(obs), 2)), -1, 1)
+
+
+def _busy_map():
+    return fmap((150.0, 150.0), (850.0, 450.0), speed=12.0, static=[(400.0, 250.0, 70.0), (650.0, 420.0, 60.0)],
+                moving=[(500.0, 500.0, 40.0, 90.0, 6.0)])
+
+
+def test_the_shield_checks_the_grid_only_on_a_veto_and_decides_the_same():
+    """Looking ahead the controller's action first is a shortcut: flying the whole grid at every
+    decision (as the shield once did) picks the same actions, so the flights are identical."""
+    actions = {}
+    for always in (False, True):
+        env = ManeuverEnv(_busy_map())
+        shield = Shield(Wobbly(), env)
+        shield.grid_always = always
+        obs = env.reset(seed=0)[0]
+        actions[always] = []
+        for _ in range(150):
+            a = shield(obs[None, :])
+            actions[always].append(a.copy())
+            obs, _, term, trunc, _ = env.step(a[0])
+            if term or trunc:
+                break
+        assert shield.interventions > 5
+    np.testing.assert_array_equal(np.concatenate(actions[False]), np.concatenate(actions[True]))
+
+
+def test_the_recovery_check_vetoes_only_what_holding_vetoes():
+    """An action safe when held for the look-ahead is safe with a recovery too (holding it on is
+    one of the recoveries), so in every state the recovery check vetoes a subset of what the hold
+    check vetoes; here strictly fewer."""
+    env = ManeuverEnv(_busy_map())
+    hold, recover = Shield(Wobbly(), env), Shield(Wobbly(), env, ShieldConfig(recover=True))
+    obs = env.reset(seed=0)[0]
+    for _ in range(150):
+        before = (hold.interventions, recover.interventions)
+        a = hold(obs[None, :])
+        recover(obs[None, :])
+        vetoed = (hold.interventions > before[0], recover.interventions > before[1])
+        assert vetoed[0] or not vetoed[1]
+        obs, _, term, trunc, _ = env.step(a[0])
+        if term or trunc:
+            break
+    assert 0 < recover.interventions < hold.interventions
 
 
 def test_shield_leaves_safe_actions_alone():
@@ -375,13 +431,15 @@ def test_evaluate_scores_the_same_flights_with_either_reward(capsys):
 
 
 def test_evaluate_behind_the_shield_reports_its_interventions(capsys):
-    out = _evaluate_json(capsys, "--shield", "--shield-steps", "3")
-    assert out["shield"]["horizon_steps"] == 3 and out["shield"]["decisions"] == sum(out["per_episode"]["time_s"])
+    out = _evaluate_json(capsys, "--shield", "--shield-steps", "3", "--shield-check", "recover")
+    assert out["shield"]["horizon_steps"] == 3 and out["shield"]["check"] == "recover"
+    assert out["shield"]["decisions"] == sum(out["per_episode"]["time_s"])
     assert 0 <= out["shield"]["interventions"] <= out["shield"]["decisions"]
 
 
 @pytest.mark.parametrize("args, fragment", [
-    (["--shield-steps", "3"], "--shield-steps and --shield-margin need --shield"),
+    (["--shield-steps", "3"], "--shield-steps, --shield-margin and --shield-check need --shield"),
+    (["--shield-check", "recover"], "--shield-steps, --shield-margin and --shield-check need --shield"),
     (["--shield", "--shield-steps", "0"], "--shield-steps must be >= 1"),
     (["--shield", "--shield-margin", "-1"], "--shield-margin must be >= 0"),
     (["--shield", "--sweep", "wind_mps=0,2"], "--shield works with a plain evaluation"),

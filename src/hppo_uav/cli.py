@@ -52,6 +52,20 @@ def _seed(text: str) -> int:
     return value
 
 
+
+def _add_shield_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--shield", action="store_true",
+                        help="fly behind the safety shield: an action whose constant-action look-ahead enters "
+                             "a threat within range or leaves the arena is replaced by the nearest safe one")
+    parser.add_argument("--shield-steps", type=int, default=None, metavar="N",
+                        help="the shield's look-ahead in steps (default 8)")
+    parser.add_argument("--shield-margin", type=float, default=None, metavar="M",
+                        help="the shield grows each threat by M metres (default 0)")
+    parser.add_argument("--shield-check", choices=("hold", "recover"), default=None,
+                        help="hold: an action is safe when holding it for the look-ahead is; recover: when, "
+                             "after one step of it, some constant action keeps the rest safe (default: "
+                             "docs/sensing.md)")
+
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hppo-uav", description="UAV maneuvering past static and moving threats.")
     p.add_argument("--version", action="store_true", help="print the version and exit")
@@ -65,6 +79,7 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")
     d.add_argument("--controller", choices=("shipped", *CONTROLLERS), default="shipped",
                    help="shipped (the trained H-PPO policy of the preset, default), greedy or straight")
+    _add_shield_arguments(d)
 
     t = sub.add_parser("train", help="train H-PPO, PPO or an SB3 baseline; metrics to CSV and TensorBoard")
     t.add_argument("--algo", choices=TRAIN_ALGOS, default="hppo",
@@ -120,13 +135,7 @@ def _build_parser() -> argparse.ArgumentParser:
     e.add_argument("--reward", choices=REWARD_MODES, default=None,
                    help="score the flights with this reward (paper or aligned; the flights do not change) "
                         "instead of the policy's own: the mean return in the output")
-    e.add_argument("--shield", action="store_true",
-                   help="fly behind the safety shield: an action whose constant-action look-ahead enters a "
-                        "threat within range or leaves the arena is replaced by the nearest safe one")
-    e.add_argument("--shield-steps", type=int, default=None, metavar="N",
-                   help="the shield's look-ahead in steps (default 8)")
-    e.add_argument("--shield-margin", type=float, default=None, metavar="M",
-                   help="the shield grows each threat by M metres (default 0)")
+    _add_shield_arguments(e)
 
     r = sub.add_parser("render", help="draw one flight like the paper's Fig. 13 (and Fig. 14 with --gif)")
     r.add_argument("--scenario", required=True, help="preset name or scenario YAML")
@@ -259,8 +268,18 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ctl = _controller(args.controller, env.config)
         who = f"Scripted {args.controller} controller"
         made = {}
+    shield = _shield_settings(args)
+    if shield is not None:
+        from hppo_uav.controllers.shield import Shield
+
+        ctl = Shield(ctl, env, shield)
+        who += ", behind the safety shield"
+        made["shield"] = {"horizon_steps": shield.horizon_steps, "margin_m": shield.margin_m,
+                          "check": "recover" if shield.recover else "hold"}
     seed = TEST_SEED_BASE + args.seed
     result = _evaluate_with_bar(env, ctl, episodes, seed)
+    if shield is not None:
+        made["shield"].update(interventions=ctl.interventions, decisions=ctl.decisions)
     # The picture: the first test flight that arrives (the first one, if none does).
     shown = 0
     for j in range(episodes):
@@ -278,7 +297,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                           "png": str(png), "gif": str(gif)}, indent=2))
         return 0
     _print_result(f"{who} on {env.scenario.name} ({episodes} test episodes, test seeds "
-                  f"{args.seed}..{args.seed + episodes - 1})", result)
+                  f"{args.seed}..{args.seed + episodes - 1})", result,
+                  {"shield": made["shield"]} if shield is not None else None)
     which = "the first of the test flights to arrive" if flight.event == "arrival" else "no test flight arrived"
     print(f"wrote {png} and {gif}: test seed {args.seed + shown}, {which} "
           f"({flight.event} after {flight.flight_time_s:.0f} s, {flight.path_length_m:.0f} m)")
@@ -795,6 +815,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         extra["planner"] = ctl.summary()
     if shield is not None:
         extra["shield"] = {"horizon_steps": shield.horizon_steps, "margin_m": shield.margin_m,
+                           "check": "recover" if shield.recover else "hold",
                            "interventions": ctl.interventions, "decisions": ctl.decisions}
     if reference is not None:
         from hppo_uav.evaluation import near_optimal_plans, optimality_gap, success_over_planner_solved
@@ -840,8 +861,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 def _shield_settings(args: argparse.Namespace):
     """The shield's settings from --shield (and --shield-steps, --shield-margin), or None."""
     if not args.shield:
-        if args.shield_steps is not None or args.shield_margin is not None:
-            raise UserError("--shield-steps and --shield-margin need --shield")
+        if args.shield_steps is not None or args.shield_margin is not None or args.shield_check is not None:
+            raise UserError("--shield-steps, --shield-margin and --shield-check need --shield")
         return None
     from hppo_uav.controllers.shield import ShieldConfig
 
@@ -852,6 +873,8 @@ def _shield_settings(args: argparse.Namespace):
         if not args.shield_margin >= 0:
             raise UserError(f"--shield-margin must be >= 0, got {args.shield_margin}")
         kw["margin_m"] = args.shield_margin
+    if args.shield_check is not None:
+        kw["recover"] = args.shield_check == "recover"
     return ShieldConfig(**kw)
 
 

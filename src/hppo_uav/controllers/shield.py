@@ -6,7 +6,8 @@ constant, with the world's own step (``physics.step_one``), against the threats 
 (the geofence). If that flight enters a threat (grown by ``margin_m``) or leaves the arena, the
 action is replaced by the nearest safe one (Euclidean distance in the action box) among a grid of
 constant actions; when none is safe, by the one whose first violation comes latest. An arrival
-ends a look-ahead as safe.
+ends a look-ahead as safe. The grid is flown only when the controller's action is vetoed, so a
+safe decision costs one look-ahead.
 
 What it knows is more than the rays give: the position, radius and velocity of every threat within
 range (a tracker's picture), never those beyond it. Look-aheads run in one compiled loop.
@@ -14,6 +15,7 @@ range (a tracker's picture), never those beyond it. Look-aheads run in one compi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba as nb
@@ -34,6 +36,11 @@ class ShieldConfig:
     """Acceleration commands of the replacement grid."""
     turns: int = 9
     """Turn-rate commands of the replacement grid: this many, evenly over [-1, 1]."""
+    recover: bool = False
+    """False: an action is safe when holding it for the whole look-ahead is. True: when, after one
+    step of it, holding it on or switching to any action of the grid for the rest of the look-ahead
+    is safe (a recovery manoeuvre exists); less conservative, and the grid's actions are judged the
+    same way, at up to 28 times the look-aheads per vetoed decision."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and self.horizon_steps >= 1):
@@ -44,35 +51,98 @@ class ShieldConfig:
             raise UserError(f"shield: turns must be an integer >= 2 (got {self.turns!r})")
 
 
+@nb.njit(cache=True, inline="always")
+def _copy(src, dst):
+    dst.pos[:] = src.pos
+    dst.speed[:] = src.speed
+    dst.heading[:] = src.heading
+    dst.steps[:] = src.steps
+    dst.target[:] = src.target
+    dst.threat_pos[:] = src.threat_pos
+    dst.threat_vel[:] = src.threat_vel
+    dst.threat_radius[:] = src.threat_radius
+    dst.engaged[:] = src.engaged
+    dst.avoided[:] = src.avoided
+
+
 @nb.njit(cache=True)
-def _first_violation(candidates, horizon, P, rays, start, row, out, first):
-    """For each candidate action (C, 2): the step (1..horizon) at which its constant-action flight
-    from the one-env state ``start`` first collides or leaves the arena, or horizon + 1 when it
-    stays safe (arrival included). ``row`` and ``out`` are scratch (a one-env WorldState and
-    StepOutputs)."""
+def _hold(a0, a1, steps, P, rays, row, out, act):
+    """Fly the command (a0, a1) held for ``steps`` steps from the one-env state ``row`` (moved in
+    place): the step (1..steps) of its first collision or exit, or steps + 1 when none (an arrival
+    ends the flight as safe)."""
+    act[0, 0] = a0
+    act[0, 1] = a1
+    for h in range(steps):
+        physics.step_one(0, act, P, rays, row, out)
+        ev = out.event[0]
+        if ev == physics.EV_COLLISION or ev == physics.EV_OUT_OF_BOUNDS:
+            return h + 1
+        if ev != physics.EV_NONE:
+            return steps + 1
+    return steps + 1
+
+
+@nb.njit(cache=True)
+def _first_violation(candidates, lo, hi, horizon, recover, P, rays, start, row, mid, out, first):
+    """For each candidate action ``candidates[lo:hi]`` (rows of (C, 2)), written to ``first[c]``:
+    the step (1..horizon) at which its flight from the one-env state ``start`` first collides or
+    leaves the arena, or horizon + 1 when it stays safe (arrival included).
+
+    ``recover`` False: the candidate is held for the whole horizon. True: it is held for one step,
+    then held on, or replaced by any action of ``candidates[1:]`` (the grid), for horizon - 1 steps;
+    the best of these continuations counts. ``row``, ``mid`` and ``out`` are scratch."""
     act = np.zeros((1, 2))
-    for c in range(candidates.shape[0]):
-        row.pos[:] = start.pos  # the start state, afresh for each candidate
-        row.speed[:] = start.speed
-        row.heading[:] = start.heading
-        row.steps[:] = start.steps
-        row.target[:] = start.target
-        row.threat_pos[:] = start.threat_pos
-        row.threat_vel[:] = start.threat_vel
-        row.threat_radius[:] = start.threat_radius
-        row.engaged[:] = start.engaged
-        row.avoided[:] = start.avoided
-        act[0, 0] = candidates[c, 0]
-        act[0, 1] = candidates[c, 1]
-        first[c] = horizon + 1
-        for h in range(horizon):
-            physics.step_one(0, act, P, rays, row, out)
-            ev = out.event[0]
-            if ev == physics.EV_COLLISION or ev == physics.EV_OUT_OF_BOUNDS:
-                first[c] = h + 1
-                break
-            if ev != physics.EV_NONE:
-                break
+    for c in range(lo, hi):
+        _copy(start, row)
+        if not recover:
+            first[c] = _hold(candidates[c, 0], candidates[c, 1], horizon, P, rays, row, out, act)
+            continue
+        if _hold(candidates[c, 0], candidates[c, 1], 1, P, rays, row, out, act) == 1:
+            first[c] = 1
+            continue
+        _copy(row, mid)
+        best = 1 + _hold(candidates[c, 0], candidates[c, 1], horizon - 1, P, rays, row, out, act)
+        r = 1
+        while best <= horizon and r < candidates.shape[0]:
+            _copy(mid, row)
+            best = max(best, 1 + _hold(candidates[r, 0], candidates[r, 1], horizon - 1, P, rays, row, out, act))
+            r += 1
+        first[c] = best
+
+
+@nb.njit(cache=True, inline="always")
+def _load_start(state, start, detection_m, margin_m):
+    """Copy env 0 of the world's ``state`` into the one-env ``start`` with only the threats within
+    ``detection_m`` of the UAV (edge distance), each grown by ``margin_m``; the others emptied."""
+    x = state.pos[0, 0]
+    y = state.pos[0, 1]
+    start.pos[0, 0] = x
+    start.pos[0, 1] = y
+    start.speed[0] = state.speed[0]
+    start.heading[0] = state.heading[0]
+    start.steps[0] = state.steps[0]
+    start.target[0, 0] = state.target[0, 0]
+    start.target[0, 1] = state.target[0, 1]
+    for k in range(state.threat_radius.shape[1]):
+        r = state.threat_radius[0, k]
+        px = state.threat_pos[0, k, 0]
+        py = state.threat_pos[0, k, 1]
+        start.threat_pos[0, k, 0] = px
+        start.threat_pos[0, k, 1] = py
+        start.threat_vel[0, k, 0] = state.threat_vel[0, k, 0]
+        start.threat_vel[0, k, 1] = state.threat_vel[0, k, 1]
+        seen = r > 0 and math.hypot(px - x, py - y) - r < detection_m
+        start.threat_radius[0, k] = r + margin_m if seen else 0.0
+        start.avoided[0, k] = True  # no avoidance bookkeeping in a look-ahead
+
+
+@nb.njit(cache=True)
+def _check_own_action(state, detection_m, margin_m, candidates, horizon, recover, P, rays, start, row, mid, out,
+                      first):
+    """``_load_start`` then ``_first_violation`` of ``candidates[0]`` (the controller's action) in
+    one compiled call: a safe decision pays one dispatch."""
+    _load_start(state, start, detection_m, margin_m)
+    _first_violation(candidates, 0, 1, horizon, recover, P, rays, start, row, mid, out, first)
 
 
 class Shield:
@@ -96,13 +166,18 @@ class Shield:
         self._candidates = np.zeros((len(self._grid) + 1, 2))
         self._candidates[1:] = self._grid
         self._first = np.zeros(len(self._candidates), np.int64)
+        self._detection_m = float(env.config.detection_range_m)
         k = max(1, env.scenario.n_threats)
         self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
         self._start = physics.WorldState.zeros(1, k)
         self._row = physics.WorldState.zeros(1, k)
+        self._mid = physics.WorldState.zeros(1, k)
         self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
         self.interventions = 0
         self.decisions = 0
+        self.grid_always = False
+        """True: fly the whole grid at every decision, as the shield did before it checked the
+        controller's action first (same choices; benchmarks/bench_shield.py times both)."""
 
     def reset(self) -> None:
         reset = getattr(self.controller, "reset", None)
@@ -117,24 +192,21 @@ class Shield:
         action = np.clip(np.asarray(self.controller(obs), np.float64), -1.0, 1.0)
         if action.shape[0] != 1:
             raise UserError("the shield flies one UAV: give it one observation at a time")
-        b = self.env.batch
         s = self.settings
-        x, y = b.pos[0]
-        edge = np.hypot(b.threat_pos[0, :, 0] - x, b.threat_pos[0, :, 1] - y) - b.threat_radius[0]
-        seen = (b.threat_radius[0] > 0) & (edge < self.env.config.detection_range_m)
-        radius = np.where(seen, b.threat_radius[0] + s.margin_m, 0.0)
         cand = self._candidates
         cand[0] = action[0]
-        start = self._start
-        for name in ("pos", "speed", "heading", "steps", "target", "threat_pos", "threat_vel"):
-            getattr(start, name)[0] = getattr(b, name)[0]
-        start.threat_radius[0] = radius
-        start.avoided[0] = True  # no avoidance bookkeeping in a look-ahead
-        _first_violation(cand, s.horizon_steps, self._params, self._rays, start, self._row, self._out, self._first)
+        args = (s.horizon_steps, s.recover, self._params, self._rays, self._start, self._row, self._mid, self._out,
+                self._first)
+        # The controller's own action first: most decisions are safe, and then the grid is never flown.
+        _check_own_action(self.env.batch.state, self._detection_m, s.margin_m, cand, *args)
+        if self.grid_always:
+            _first_violation(cand, 1, len(cand), *args)
         self.decisions += 1
         if self._first[0] > s.horizon_steps:
             return action
         self.interventions += 1
+        if not self.grid_always:
+            _first_violation(cand, 1, len(cand), *args)
         first = self._first[1:]
         dist = np.hypot(self._grid[:, 0] - action[0, 0], self._grid[:, 1] - action[0, 1])
         best = first.max()
