@@ -191,3 +191,11 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
     assert [r.split("|")[3].strip() for r in rows] == ["planner", "sac"]
     assert rows[0].split("|")[-2].strip() == "" and rows[0].count("|") == rows[1].count("|")
     assert all(r.split("|")[6].strip().endswith(")*") for r in rows), "one run: its interval is over episodes, marked"
+    plain = (tmp_path / "sac-paper-5-smoke-s0" / "eval.json").read_text()
+    shielded = targets.run_one({**job("sac", "sac-paper-5-smoke-s0", 200, ["learning_starts=50", "num_envs=4"]),
+                                "shield": "hold"})
+    assert (tmp_path / "sac-paper-5-smoke-s0" / "eval.json").read_text() == plain, "the run is not tested again"
+    assert shielded["tag"] == "+shield-hold" and shielded["commit"] == sac["commit"]
+    assert shielded["shield"]["decisions"] == sum(shielded["per_episode"]["time_s"])
+    rows = [line for line in targets.summarize(targets.collect(tmp_path)).splitlines() if "| paper-5 |" in line]
+    assert [r.split("|")[3].strip() for r in rows] == ["planner", "sac", "sac (+shield-hold)"]

@@ -48,10 +48,15 @@ class Job:
     """The swept value of a sweep's run."""
     split: str = "test"
     """"test" or "validation" (``SPLITS``)."""
+    shield: str = ""
+    """Also test the trained run behind the safety shield with this check ("hold" or "recover";
+    "" for none): a second record, ``eval-shield-CHECK.json``."""
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise UserError(f"job {self.name}: split must be one of {', '.join(SPLITS)}, got {self.split!r}")
+        if self.shield not in ("", "hold", "recover"):
+            raise UserError(f"job {self.name}: shield must be '', 'hold' or 'recover', got {self.shield!r}")
         object.__setattr__(self, "sets", tuple(self.sets))
 
     @property

@@ -5,7 +5,9 @@ held-out scenarios, and tabulate mean and 95% CI over seeds.
     python -m hppo_uav.experiments.targets --summarize runs/targets        # the markdown table again
 
 Resumable: each finished run leaves ``RUN/eval.json``; running the command again skips it, and a
-run killed half-way resumes from its checkpoint. ``--set KEY=VALUE`` changes a TrainConfig setting
+run killed half-way resumes from its checkpoint. ``--shield hold|recover`` also tests each trained
+run behind the safety shield (``RUN/eval-shield-CHECK.json``, a row of its own tagged
+``TAG+shield-CHECK``); on a finished grid it only adds those tests. ``--set KEY=VALUE`` changes a TrainConfig setting
 for every run of the grid (ablations), and ``--tag`` names the variant in the folder names.
 """
 
@@ -49,12 +51,41 @@ def run_one(job: Job | dict[str, Any]) -> dict[str, Any]:
         job = Job.from_dict(job)
     folder = Path(job.dir)
     done = folder / "eval.json"
-    if done.exists():
-        old = json.loads(done.read_text())
-        if "per_episode" in old:
-            return old
+    plain = json.loads(done.read_text()) if done.exists() else {}
+    shielded = folder / f"eval-shield-{job.shield}.json"
+    if "per_episode" in plain and (not job.shield or shielded.exists()):
+        return json.loads(shielded.read_text()) if job.shield else plain
     with hold(folder, "run folder", what=f"run {folder.name} of a grid (parent pid {os.getppid()})"):
-        return _train_and_test(job)
+        if "per_episode" not in plain:
+            plain = _train_and_test(job)
+        return _test_behind_shield(job, plain, shielded) if job.shield else plain
+
+
+def _test_behind_shield(job: Job, plain: dict[str, Any], done: Path) -> dict[str, Any]:
+    """Test a trained run on the same scenarios as ``plain`` (its eval.json) behind the shield."""
+    from hppo_uav.controllers.shield import Shield, ShieldConfig
+    from hppo_uav.envs.single import ManeuverEnv
+    from hppo_uav.evaluation import SEED_BASES, evaluate
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.learners.train import git_commit
+    from hppo_uav.threads import limit_threads
+
+    limit_threads(job.threads)
+    policy = TrainedPolicy.load(Path(job.dir))
+    env = ManeuverEnv(job.scenario, config=policy.world)
+    settings = ShieldConfig(recover=job.shield == "recover")
+    shield = Shield(policy, env, settings)
+    t0 = time.perf_counter()
+    res = evaluate(env, shield, plain["episodes"], seed=SEED_BASES[plain["split"]])
+    tag = f"{plain.get('tag', '')}+shield-{job.shield}"
+    out = {**{k: plain[k] for k in ("algo", "scenario", "budget", "split", "seed", "steps", "train_s", "commit",
+                                    "set")},
+           "tag": tag, "eval_s": time.perf_counter() - t0, "shield_commit": git_commit(),
+           "shield": {"check": job.shield, "horizon_steps": settings.horizon_steps, "margin_m": settings.margin_m,
+                      "interventions": shield.interventions, "decisions": shield.decisions},
+           **res.as_dict()}
+    _write_record(done, out)
+    return out
 
 
 def _train_and_test(job: Job) -> dict[str, Any]:
@@ -204,7 +235,8 @@ def summarize(results: list[dict[str, Any]]) -> str:
 
 
 def collect(out: Path) -> list[dict[str, Any]]:
-    return [json.loads(p.read_text()) for p in sorted(out.glob("*/eval.json"))]
+    """Every record under ``out``: each run's eval.json, and its tests behind the shield."""
+    return [json.loads(p.read_text()) for p in sorted([*out.glob("*/eval.json"), *out.glob("*/eval-shield-*.json")])]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -226,6 +258,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--summarize", nargs="+", default=None, metavar="DIR",
                    help="only print the table of the runs in these folders")
     p.add_argument("--tags", nargs="+", default=None, help="with --summarize: only these variants ('' = untagged)")
+    p.add_argument("--shield", choices=("hold", "recover"), default="",
+                   help="also test each trained run behind the safety shield with this check (a row tagged "
+                        "TAG+shield-CHECK)")
     args = p.parse_args(argv)
     try:
         if args.summarize:
@@ -244,7 +279,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise UserError(f"--variant {spec!r}: expected TAG:KEY=VALUE[,KEY=VALUE...]")
             variants.append((tag, list(args.set) + [x for x in sets.split(",") if x]))
         jobs = [Job(a, s, seed, args.budget, BUDGETS[args.budget][s], args.episodes,
-                    str(run_dir(out, a, s, args.budget, seed, tag)), tuple(sets), tag, threads, split=args.split)
+                    str(run_dir(out, a, s, args.budget, seed, tag)), tuple(sets), tag, threads, split=args.split,
+                    shield=args.shield)
                 for tag, sets in variants for s in args.scenarios for a in args.algos if a not in EVAL_ALGOS
                 for seed in args.seeds]
         # Controllers without training: once per scenario, first (the planner is the slowest job).
@@ -257,7 +293,8 @@ def main(argv: list[str] | None = None) -> int:
             for j, r in enumerate(pool.imap_unordered(run_one, [job.to_dict() for job in jobs]), 1):
                 results.append(r)
                 print(f"[{j}/{len(jobs)}, {time.perf_counter() - t0:.0f} s] {r['algo']} {r['scenario']} seed "
-                      f"{r['seed']}: success {100 * r['success_rate']:.1f} %", flush=True)
+                      f"{r['seed']}{' behind the shield' if 'shield' in r else ''}: success "
+                      f"{100 * r['success_rate']:.1f} %", flush=True)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
