@@ -334,20 +334,21 @@ def test_the_shield_checks_the_grid_only_on_a_veto_and_decides_the_same():
     """Looking ahead the controller's action first is a shortcut: flying the whole grid at every
     decision (as the shield once did) picks the same actions, so the flights are identical."""
     actions = {}
-    for always in (False, True):
+    for always, recover in ((False, False), (True, False), (False, True), (True, True)):
         env = ManeuverEnv(_busy_map())
-        shield = Shield(Wobbly(), env)
+        shield = Shield(Wobbly(), env, ShieldConfig(recover=recover))
         shield.grid_always = always
         obs = env.reset(seed=0)[0]
-        actions[always] = []
+        actions[always, recover] = []
         for _ in range(150):
             a = shield(obs[None, :])
-            actions[always].append(a.copy())
+            actions[always, recover].append(a.copy())
             obs, _, term, trunc, _ = env.step(a[0])
             if term or trunc:
                 break
         assert shield.interventions > 5
-    np.testing.assert_array_equal(np.concatenate(actions[False]), np.concatenate(actions[True]))
+    for recover in (False, True):
+        np.testing.assert_array_equal(np.concatenate(actions[False, recover]), np.concatenate(actions[True, recover]))
 
 
 def test_the_recovery_check_vetoes_only_what_holding_vetoes():
@@ -355,7 +356,8 @@ def test_the_recovery_check_vetoes_only_what_holding_vetoes():
     one of the recoveries), so in every state the recovery check vetoes a subset of what the hold
     check vetoes; here strictly fewer."""
     env = ManeuverEnv(_busy_map())
-    hold, recover = Shield(Wobbly(), env), Shield(Wobbly(), env, ShieldConfig(recover=True))
+    hold = Shield(Wobbly(), env, ShieldConfig(recover=False))
+    recover = Shield(Wobbly(), env, ShieldConfig(recover=True))
     obs = env.reset(seed=0)[0]
     for _ in range(150):
         before = (hold.interventions, recover.interventions)

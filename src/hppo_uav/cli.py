@@ -52,19 +52,18 @@ def _seed(text: str) -> int:
     return value
 
 
-
 def _add_shield_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--shield", action="store_true",
-                        help="fly behind the safety shield: an action whose constant-action look-ahead enters "
-                             "a threat within range or leaves the arena is replaced by the nearest safe one")
+                        help="fly behind the safety shield: an action whose look-ahead enters a threat within "
+                             "range or leaves the arena is replaced by the nearest safe one")
     parser.add_argument("--shield-steps", type=int, default=None, metavar="N",
-                        help="the shield's look-ahead in steps (default 8)")
+                        help="the shield's look-ahead in steps (default 16)")
     parser.add_argument("--shield-margin", type=float, default=None, metavar="M",
                         help="the shield grows each threat by M metres (default 0)")
     parser.add_argument("--shield-check", choices=("hold", "recover"), default=None,
-                        help="hold: an action is safe when holding it for the look-ahead is; recover: when, "
-                             "after one step of it, some constant action keeps the rest safe (default: "
-                             "docs/sensing.md)")
+                        help="hold: an action is safe when holding it for the look-ahead is; recover (default): "
+                             "when, after one step of it, holding on or some constant action keeps the rest safe")
+
 
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hppo-uav", description="UAV maneuvering past static and moving threats.")

@@ -1,13 +1,15 @@
 """A safety shield around any controller: it vetoes an action whose short look-ahead is unsafe.
 
-Before each step the shield flies the controller's action for ``horizon_steps`` steps held
-constant, with the world's own step (``physics.step_one``), against the threats the UAV can see
-(edge within the detection range, each moving on at its present velocity) and the arena border
-(the geofence). If that flight enters a threat (grown by ``margin_m``) or leaves the arena, the
-action is replaced by the nearest safe one (Euclidean distance in the action box) among a grid of
-constant actions; when none is safe, by the one whose first violation comes latest. An arrival
-ends a look-ahead as safe. The grid is flown only when the controller's action is vetoed, so a
-safe decision costs one look-ahead.
+Before each step the shield flies the controller's action ahead for ``horizon_steps`` steps, with
+the world's own step (``physics.step_one``), against the threats the UAV can see (edge within the
+detection range, each moving on at its present velocity) and the arena border (the geofence):
+held constant (the hold check), or for one step and then held on or switched to any constant
+action of a grid (the recovery check, the default: some way out must remain). If no such flight
+stays clear of the threats (grown by ``margin_m``) and inside the arena, the action is replaced by
+the nearest safe one (Euclidean distance in the action box) among the grid, judged the same way;
+when none is safe, by the one whose first violation comes latest. An arrival ends a look-ahead as
+safe. The grid is flown only when the controller's action fails its first flight, so most
+decisions cost one look-ahead.
 
 What it knows is more than the rays give: the position, radius and velocity of every threat within
 range (a tracker's picture), never those beyond it. Look-aheads run in one compiled loop.
@@ -27,20 +29,22 @@ from hppo_uav.world import physics
 
 @dataclass(frozen=True)
 class ShieldConfig:
-    horizon_steps: int = 8
-    """Steps of the constant-action look-ahead (8 s at dt = 1 s: 120 m at V_max). Chosen among 5, 8
-    and 12 on 500 validation scenarios of the shipped paper-5 policy (docs/sensing.md)."""
+    horizon_steps: int = 16
+    """Steps of the look-ahead (16 s at dt = 1 s: 240 m at V_max). Chosen with ``recover`` on 500
+    validation scenarios each of the shipped paper-5 and paper-15 policies, among the hold check at
+    8 and 12 steps and the recovery check at 8, 12, 16 and 24 (docs/sensing.md)."""
     margin_m: float = 0.0
     """Threats are grown by this much in the look-ahead (0: entering a threat is what is vetoed)."""
     accels: tuple[float, ...] = (-1.0, 0.0, 1.0)
     """Acceleration commands of the replacement grid."""
     turns: int = 9
     """Turn-rate commands of the replacement grid: this many, evenly over [-1, 1]."""
-    recover: bool = False
-    """False: an action is safe when holding it for the whole look-ahead is. True: when, after one
-    step of it, holding it on or switching to any action of the grid for the rest of the look-ahead
-    is safe (a recovery manoeuvre exists); less conservative, and the grid's actions are judged the
-    same way, at up to 28 times the look-aheads per vetoed decision."""
+    recover: bool = True
+    """False (the hold check): an action is safe when holding it for the whole look-ahead is. True
+    (the recovery check): when, after one step of it, holding it on or switching to any action of
+    the grid for the rest of the look-ahead is safe (a recovery manoeuvre exists). It vetoes a
+    subset of what the hold check vetoes (a tenth to a quarter as often on the presets), and the
+    grid's actions are judged the same way, at up to 28 look-aheads per candidate of a veto."""
 
     def __post_init__(self) -> None:
         if not (isinstance(self.horizon_steps, int) and self.horizon_steps >= 1):
