@@ -4,12 +4,12 @@
 
 Flies the same validation episodes (seeds from 2^33, as ``evaluate --split validation``) four
 ways, interleaved episode by episode so that all see the same load: the policy alone; behind the
-shield with the hold check (the controller's action is looked ahead first, the grid of 27
-constant actions only when it is vetoed); the same shield flying the whole grid at every decision
-(as it did before; the same choices, so the same flights); and the shield with the recovery check
-(``--shield-check recover``). Prints the median decision time of each in microseconds, the ratios
-to the policy alone, the share of decisions each shield replaced, its arrivals, and checks that
-both hold shields flew the same flights.
+shield with the earlier default (the hold check, 8 steps), looking the controller's action ahead
+first and the grid of 27 constant actions only when it is vetoed; the same shield flying the
+whole grid at every decision (as it did before; the same choices, so the same flights); and the
+shield at today's default (the recovery check, 16 steps). Prints the median decision time of each
+in microseconds, the ratios to the policy alone, the share of decisions each shield replaced, its
+arrivals, and checks that both hold-8 shields flew the same flights.
 """
 
 from __future__ import annotations
@@ -37,15 +37,18 @@ def main() -> None:
     limit_threads(1)
     source = _policy_source(args.policy)
     ways = {}
-    for name in ("alone", "shield", "shield, whole grid", "shield, recover"):
+    settings = {"hold 8": ShieldConfig(horizon_steps=8, recover=False),
+                "hold 8, whole grid": ShieldConfig(horizon_steps=8, recover=False),
+                "recover 16 (default)": ShieldConfig()}
+    for name in ("alone", *settings):
         policy = TrainedPolicy.load(source)
         env = _policy_env(policy, None)
-        ctl = policy if name == "alone" else Shield(policy, env, ShieldConfig(recover=name.endswith("recover")))
-        if name == "shield, whole grid":
+        ctl = policy if name == "alone" else Shield(policy, env, settings[name])
+        if name == "hold 8, whole grid":
             ctl.grid_always = True
         ways[name] = {"env": env, "ctl": ctl, "times": [], "events": [], "lengths": []}
     base = SEED_BASES["validation"]
-    for name in ("shield", "shield, recover"):  # compile the look-aheads first
+    for name in settings:  # compile the look-aheads first
         fly(ways[name]["env"], ways[name]["ctl"], seed=base)
         ways[name]["ctl"].interventions = ways[name]["ctl"].decisions = 0
     for j in range(args.episodes):
@@ -55,22 +58,22 @@ def main() -> None:
             w["lengths"].append(round(flight.path_length_m, 6))
     alone = float(np.median(ways["alone"]["times"]) * 1e6)
     out = {"policy": str(args.policy), "episodes": args.episodes,
-           "same_flights": ways["shield"]["events"] == ways["shield, whole grid"]["events"]
-           and ways["shield"]["lengths"] == ways["shield, whole grid"]["lengths"],
+           "same_flights": ways["hold 8"]["events"] == ways["hold 8, whole grid"]["events"]
+           and ways["hold 8"]["lengths"] == ways["hold 8, whole grid"]["lengths"],
            "median_us": {}, "ratio_to_alone": {}, "arrived": {}, "interventions_per_100_decisions": {}}
     for name, w in ways.items():
         us = float(np.median(w["times"]) * 1e6)
         out["median_us"][name] = round(us, 1)
         out["ratio_to_alone"][name] = round(us / alone, 2)
         out["arrived"][name] = arrived = sum(e == "arrival" for e in w["events"])
-        line = (f"{name:>20}: median {us:7.1f} us per decision ({us / alone:4.2f}x alone), "
+        line = (f"{name:>22}: median {us:7.1f} us per decision ({us / alone:4.2f}x alone), "
                 f"{arrived}/{args.episodes} arrived, {len(w['times'])} decisions")
         if name != "alone":
             c = w["ctl"]
             out["interventions_per_100_decisions"][name] = share = round(100 * c.interventions / c.decisions, 1)
             line += f", {share} of 100 replaced"
         print(line)
-    print(f"both hold shields flew the same flights: {out['same_flights']}")
+    print(f"both hold-8 shields flew the same flights: {out['same_flights']}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)
