@@ -305,10 +305,10 @@ def test_one_uav_fast_path_matches_the_batch_path(tmp_path, world):
         pair[:] = obs
         a_batch = batch(pair)  # two rows: the batch path
         np.testing.assert_allclose(a_fast[0], a_batch[0], atol=1e-5)
-        if world:  # a wider input: one row and two rows go through different BLAS kernels
-            np.testing.assert_allclose(fast.goal[0], batch.goal[0], atol=1e-6)
-        else:
-            np.testing.assert_array_equal(fast.goal[0], batch.goal[0])
+        # One row and two rows may go through different BLAS kernels (by the input's width and by the
+        # machine's CPU: on 2026-12-21's machine they differed in the 10th digit for the paper's
+        # observation too), so the sub-goals agree to a tolerance rather than bit for bit.
+        np.testing.assert_allclose(fast.goal[0], batch.goal[0], atol=1e-6)
         obs, _, term, trunc, _ = env.step(a_fast[0])
         if term or trunc:
             break
