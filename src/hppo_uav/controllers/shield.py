@@ -108,8 +108,9 @@ def _first_violation(candidates, lo, hi, horizon, recover, P, rays, start, row, 
         best = 1 + _hold(candidates[c, 0], candidates[c, 1], horizon - 1, P, rays, row, out, act)
         r = 1
         while best <= horizon and r < candidates.shape[0]:
-            _copy(mid, row)
-            best = max(best, 1 + _hold(candidates[r, 0], candidates[r, 1], horizon - 1, P, rays, row, out, act))
+            if r != c:  # holding the candidate on was flown above
+                _copy(mid, row)
+                best = max(best, 1 + _hold(candidates[r, 0], candidates[r, 1], horizon - 1, P, rays, row, out, act))
             r += 1
         first[c] = best
 
@@ -203,14 +204,13 @@ class Shield:
                 self._first)
         # The controller's own action first: most decisions are safe, and then the grid is never flown.
         _check_own_action(self.env.batch.state, self._detection_m, s.margin_m, cand, *args)
-        if self.grid_always:
-            _first_violation(cand, 1, len(cand), *args)
         self.decisions += 1
-        if self._first[0] > s.horizon_steps:
+        safe = self._first[0] > s.horizon_steps
+        if self.grid_always or not safe:
+            _first_violation(cand, 1, len(cand), *args)
+        if safe:
             return action
         self.interventions += 1
-        if not self.grid_always:
-            _first_violation(cand, 1, len(cand), *args)
         first = self._first[1:]
         dist = np.hypot(self._grid[:, 0] - action[0, 0], self._grid[:, 1] - action[0, 1])
         best = first.max()

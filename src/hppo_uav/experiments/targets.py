@@ -7,8 +7,9 @@ held-out scenarios, and tabulate mean and 95% CI over seeds.
 Resumable: each finished run leaves ``RUN/eval.json``; running the command again skips it, and a
 run killed half-way resumes from its checkpoint. ``--shield hold|recover`` also tests each trained
 run behind the safety shield (``RUN/eval-shield-CHECK.json``, a row of its own tagged
-``TAG+shield-CHECK``); on a finished grid it only adds those tests. ``--set KEY=VALUE`` changes a TrainConfig setting
-for every run of the grid (ablations), and ``--tag`` names the variant in the folder names.
+``TAG+shield-CHECK``); on a finished grid it only adds those tests. ``--set KEY=VALUE`` changes a
+TrainConfig setting for every run of the grid (ablations), and ``--tag`` names the variant in the
+folder names.
 """
 
 from __future__ import annotations
