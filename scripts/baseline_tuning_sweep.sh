@@ -5,10 +5,11 @@
 #   bash scripts/baseline_tuning_sweep.sh [sb3-ppo|sac|ddpg ...]   # default: all three, in this order
 #   bash scripts/baseline_tuning_sweep.sh --report                 # only print the table from results/tuning
 # One trial at a time (--workers 1): SAC and DDPG runs take 5-15 minutes each on this 2-core machine.
+# THREADS=1 bash scripts/baseline_tuning_sweep.sh sac   # one thread per trial, when two sweeps share the cores
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=results/tuning
-T="python -m hppo_uav.experiments.targets --budget paper --scenarios paper-5 --episodes 500 --split validation --seeds 0 --workers 1"
+T="python -m hppo_uav.experiments.targets --budget paper --scenarios paper-5 --episodes 500 --split validation --seeds 0 --workers 1 --threads ${THREADS:-2}"
 ALGOS=("$@")
 [ ${#ALGOS[@]} -eq 0 ] && ALGOS=(sb3-ppo sac ddpg)
 if [ "${1:-}" != "--report" ]; then

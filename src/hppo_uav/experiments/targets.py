@@ -251,6 +251,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="test on the held-out test scenarios (default) or on validation scenarios drawn "
                         "like the training layouts (tuning sweeps: never look at the test set)")
     p.add_argument("--workers", type=int, default=2, help="runs at once (default 2, one torch thread each)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch and numba threads per run (default: 1 with several workers, else 2); 1 when "
+                        "another job shares a 2-core machine")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--tag", default="", help="variant name in folder names and tables")
     p.add_argument("--variant", action="append", default=[], metavar="TAG:KEY=VALUE[,KEY=VALUE...]",
@@ -270,9 +273,11 @@ def main(argv: list[str] | None = None) -> int:
                 rows = [r for r in rows if r.get("tag", "") in args.tags]
             print(summarize(rows))
             return 0
+        if args.threads < 0:
+            raise UserError(f"--threads {args.threads}: expected 1 or more (0 = the default)")
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        threads = 1 if args.workers > 1 else 2
+        threads = args.threads or (1 if args.workers > 1 else 2)
         variants = [(args.tag, list(args.set))]
         for spec in args.variant:
             tag, sep, sets = spec.partition(":")
