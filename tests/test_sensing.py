@@ -378,6 +378,42 @@ def test_shield_leaves_safe_actions_alone():
     assert events[-1] == "arrival" and shield.interventions == 0 and shield.decisions == len(events)
 
 
+def _polygon_map(start, target, polygons, speed=10.0):
+    from hppo_uav.world.scenario import PolygonThreat
+
+    return FixedMap(start_xy_m=start, target_xy_m=target, speed_mps=speed, name="shield-polygons",
+                    polygon_threats=tuple(PolygonThreat(tuple(map(tuple, shell))) for shell in polygons))
+
+
+def test_the_shield_sees_polygon_zones_within_range_and_keeps_out_of_them():
+    """A straight flight into a thin polygon wall collides; behind the shield it does not. The shield
+    knows the polygons whose nearest edge is within the detection range (shapely's distance is the
+    oracle), packed into its look-ahead's first slots, and none beyond."""
+    from shapely.geometry import Polygon
+
+    wall = [(400.0, 150.0), (402.0, 150.0), (402.0, 450.0), (400.0, 450.0)]
+    env = ManeuverEnv(_polygon_map((100.0, 300.0), (900.0, 300.0), [wall]))
+    assert _fly(env, Straight())[-1] == "collision"
+    shield = Shield(Straight(), env)
+    events = _fly(env, shield, 300)
+    assert "collision" not in events and shield.interventions > 0
+
+    squares = [[(x, y), (x + 40.0, y), (x + 40.0, y + 40.0), (x, y + 40.0)]
+               for x, y in ((250.0, 280.0), (120.0, 480.0), (700.0, 100.0), (20.0, 20.0), (310.0, 60.0))]
+    env = ManeuverEnv(_polygon_map((100.0, 300.0), (900.0, 300.0), squares))
+    env.reset(seed=0)
+    shield = Shield(Straight(), env)
+    shield(np.zeros((1, 14), np.float32))
+    seen = [sq for sq in squares if Polygon(sq).distance(Point(100.0, 300.0)) < env.config.detection_range_m]
+    assert 0 < len(seen) < len(squares)
+    start = shield._start
+    packed = [start.poly_edges[0, start.poly_first[0, q]:start.poly_first[0, q + 1], :2]
+              for q in range(start.poly_bound.shape[1]) if start.poly_bound[0, q, 2] > 0]
+    assert len(packed) == len(seen)
+    for edges, sq in zip(packed, seen):
+        np.testing.assert_allclose(np.sort(edges, axis=0), np.sort(np.array(sq), axis=0))
+
+
 def test_shield_settings_are_checked():
     with pytest.raises(UserError, match="horizon_steps"):
         ShieldConfig(horizon_steps=0)

@@ -12,7 +12,9 @@ safe. The grid is flown only when the controller's action fails its first flight
 decisions cost one look-ahead.
 
 What it knows is more than the rays give: the position, radius and velocity of every threat within
-range (a tracker's picture), never those beyond it. Look-aheads run in one compiled loop.
+range (a tracker's picture), never those beyond it, and every static polygon threat (a no-fly zone,
+a building) whose nearest edge lies within range, at its true edges (``margin_m`` grows circles
+only). Look-aheads run in one compiled loop.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 
 from hppo_uav.errors import UserError
 from hppo_uav.world import physics
+from hppo_uav.world.polygons import layout_signed_distance
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,8 @@ class ShieldConfig:
 
 @nb.njit(cache=True, inline="always")
 def _copy(src, dst):
+    """The moving part of a one-env state; the polygon arrays are shared by every scratch state
+    (static in a look-ahead, their avoidance bookkeeping switched off)."""
     dst.pos[:] = src.pos
     dst.speed[:] = src.speed
     dst.heading[:] = src.heading
@@ -139,6 +144,26 @@ def _load_start(state, start, detection_m, margin_m):
         seen = r > 0 and math.hypot(px - x, py - y) - r < detection_m
         start.threat_radius[0, k] = r + margin_m if seen else 0.0
         start.avoided[0, k] = True  # no avoidance bookkeeping in a look-ahead
+    # The polygons whose nearest edge is within range, packed into the first slots (as the world
+    # fills them: an empty first slot means none), the rest emptied.
+    e = 0
+    q = 0
+    for p in range(state.poly_bound.shape[1]):
+        if state.poly_bound[0, p, 2] <= 0.0 or layout_signed_distance(
+                0, p, x, y, state.poly_edges, state.poly_first, state.poly_bound, detection_m) >= detection_m:
+            continue
+        start.poly_first[0, q] = e
+        for j in range(state.poly_first[0, p], state.poly_first[0, p + 1]):
+            for c in range(4):
+                start.poly_edges[0, e, c] = state.poly_edges[0, j, c]
+            e += 1
+        for c in range(3):
+            start.poly_bound[0, q, c] = state.poly_bound[0, p, c]
+        q += 1
+    for p in range(q, start.poly_bound.shape[1]):
+        start.poly_first[0, p] = e
+        start.poly_bound[0, p, 2] = 0.0
+    start.poly_first[0, start.poly_bound.shape[1]] = e
 
 
 @nb.njit(cache=True)
@@ -172,17 +197,30 @@ class Shield:
         self._candidates[1:] = self._grid
         self._first = np.zeros(len(self._candidates), np.int64)
         self._detection_m = float(env.config.detection_range_m)
-        k = max(1, env.scenario.n_threats)
         self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
-        self._start = physics.WorldState.zeros(1, k)
-        self._row = physics.WorldState.zeros(1, k)
-        self._mid = physics.WorldState.zeros(1, k)
+        self._shape = None
+        self._allocate()
         self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
         self.interventions = 0
         self.decisions = 0
         self.grid_always = False
         """True: fly the whole grid at every decision, as the shield did before it checked the
         controller's action first (same choices; benchmarks/bench_shield.py times both)."""
+
+    def _allocate(self) -> None:
+        """Scratch states shaped like the env's: its threat slots and its room for polygons."""
+        world = self.env.batch.state
+        shape = (world.threat_radius.shape[1], world.poly_bound.shape[1], world.poly_edges.shape[1])
+        if shape == self._shape:
+            return
+        self._shape = shape
+        k, n_polygons, n_edges = shape
+        self._start = start = physics.WorldState.zeros(1, k, 0.0, n_polygons, n_edges)
+        start.poly_avoided[:] = True  # no avoidance bookkeeping in a look-ahead
+        shared = {f: getattr(start, f) for f in ("poly_edges", "poly_first", "poly_bound", "poly_engaged",
+                                                  "poly_avoided")}
+        self._row = physics.WorldState.zeros(1, k)._replace(**shared)
+        self._mid = physics.WorldState.zeros(1, k)._replace(**shared)
 
     def reset(self) -> None:
         reset = getattr(self.controller, "reset", None)
@@ -198,6 +236,7 @@ class Shield:
         if action.shape[0] != 1:
             raise UserError("the shield flies one UAV: give it one observation at a time")
         s = self.settings
+        self._allocate()
         cand = self._candidates
         cand[0] = action[0]
         args = (s.horizon_steps, s.recover, self._params, self._rays, self._start, self._row, self._mid, self._out,
