@@ -410,7 +410,7 @@ def test_the_shield_sees_polygon_zones_within_range_and_keeps_out_of_them():
     packed = [start.poly_edges[0, start.poly_first[0, q]:start.poly_first[0, q + 1], :2]
               for q in range(start.poly_bound.shape[1]) if start.poly_bound[0, q, 2] > 0]
     assert len(packed) == len(seen)
-    for edges, sq in zip(packed, seen):
+    for edges, sq in zip(packed, seen, strict=True):
         np.testing.assert_allclose(np.sort(edges, axis=0), np.sort(np.array(sq), axis=0))
 
 

@@ -81,6 +81,44 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 
 
+CRITIC_THREAT_FEATURES = 7
+"""Entries per threat of ``true_threats``."""
+
+
+def true_threats(state: physics.WorldState, k: int, detection_m: float, max_speed_mps: float,
+                 rows: np.ndarray | None = None) -> np.ndarray:
+    """The true list of each UAV's ``k`` nearest circular threats (by edge distance, nearest
+    first), seen or not: what an asymmetric critic sees in training and no policy ever does.
+
+    Per threat, in the UAV's body frame (x forward, y left): the centre's offset x, y / detection
+    range; the radius / detection range; the velocity forward, left / V_max; the edge distance /
+    detection range (negative inside); 1 for a threat (0: an empty slot, all its entries 0).
+    Returns (rows, k * CRITIC_THREAT_FEATURES) float32; ``rows`` None: every env."""
+    sel = slice(None) if rows is None else np.asarray(rows)
+    pos, heading = state.pos[sel], state.heading[sel]
+    rel = state.threat_pos[sel] - pos[:, None, :]
+    radius = state.threat_radius[sel]
+    present = radius > 0.0
+    edge = np.where(present, np.hypot(rel[..., 0], rel[..., 1]) - radius, np.inf)
+    order = np.argsort(edge, axis=1, kind="stable")[:, :k]
+    c, s = np.cos(heading)[:, None], np.sin(heading)[:, None]
+    vel = state.threat_vel[sel]
+    parts = (
+        (rel[..., 0] * c + rel[..., 1] * s) / detection_m,
+        (-rel[..., 0] * s + rel[..., 1] * c) / detection_m,
+        radius / detection_m,
+        (vel[..., 0] * c + vel[..., 1] * s) / max_speed_mps,
+        (-vel[..., 0] * s + vel[..., 1] * c) / max_speed_mps,
+        np.where(present, edge, 0.0) / detection_m,
+        present.astype(np.float64),
+    )
+    feats = np.stack([np.take_along_axis(a, order, axis=1) for a in parts], axis=-1)
+    feats *= np.take_along_axis(present, order, axis=1)[..., None]
+    out = np.zeros((len(pos), k, CRITIC_THREAT_FEATURES), np.float32)
+    out[:, :feats.shape[1]] = feats
+    return out.reshape(len(pos), k * CRITIC_THREAT_FEATURES)
+
+
 class ManeuverVectorEnv(VectorEnv):
     """N independent UAV maneuvering episodes stepped as one array program.
 
@@ -92,6 +130,9 @@ class ManeuverVectorEnv(VectorEnv):
         seed: the seed used by the first ``reset()`` that is given none (sub-env i gets seed + i).
         autoreset_mode: Gymnasium's ``AutoresetMode`` (NEXT_STEP by default, as Gymnasium).
         copy: return copies of the observation buffer (True) or the buffer itself.
+        critic_threats: k > 0 adds ``info["final_true_threats"]`` (N, 7 k) in SAME_STEP mode, the
+            ``true_threats`` of each ended sub-env's final state (masked by ``_final_true_threats``);
+            ``true_threats()`` gives the current ones (for an asymmetric critic in training).
 
     Actions are in [-1, 1]^2 and scale to (a / a_max, omega / omega_max). ``info`` holds, per
     sub-env: ``event`` (codes of ``EVENT_NAMES``), ``reward_terms`` (the unweighted R_app, R_safe,
@@ -102,9 +143,12 @@ class ManeuverVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 1, scenario: str | Scenario = "paper-5",
                  config: WorldConfig | dict[str, Any] | None = None, *, seed: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP, copy: bool = True,
-                 render_mode: str | None = None, **overrides: Any) -> None:
+                 render_mode: str | None = None, critic_threats: int = 0, **overrides: Any) -> None:
         if not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise UserError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not isinstance(critic_threats, (int, np.integer)) or critic_threats < 0:
+            raise UserError(f"critic_threats must be an integer >= 0, got {critic_threats!r}")
+        self.critic_threats = int(critic_threats)
         if render_mode is not None:
             raise UserError("the vector env does not render; use ManeuverEnv(render_mode='rgb_array')")
         self.scenario: Scenario = load_scenario(scenario)
@@ -229,12 +273,22 @@ class ManeuverVectorEnv(VectorEnv):
                 final_obs[i] = obs[i].copy()
             info["final_info"], info["_final_info"] = _with_masks(values, done), done.copy()
             info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+            if self.critic_threats:
+                final_threats = np.zeros((self.num_envs, self.critic_threats * CRITIC_THREAT_FEATURES), np.float32)
+                final_threats[ended] = self.true_threats(ended)
+                info["final_true_threats"], info["_final_true_threats"] = final_threats, done.copy()
             self._reset_envs(ended)
             obs = self._out(self._frames)
             self._needs_reset[:] = False
         else:
             self._needs_reset[:] = done
         return obs, out.reward.copy(), out.terminated.copy(), out.truncated.copy(), info
+
+    def true_threats(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """``true_threats`` of the sub-envs ``rows`` (None: all) now, ``critic_threats`` of them
+        (the scenario's threat slots when 0)."""
+        k = self.critic_threats or self.state.threat_radius.shape[1]
+        return true_threats(self.state, k, self.config.detection_range_m, self.config.max_speed_mps, rows)
 
     # -- internals -----------------------------------------------------------------------------
 

@@ -80,6 +80,11 @@ class PPOConfig:
     bptt_steps: int = 32
     """Truncated back-propagation through time: the update cuts each env's rollout into chunks of this
     many steps, each started from the hidden state the rollout had there (recurrent: gru)."""
+    critic_threats: int = 0
+    """An asymmetric critic (flat PPO): k > 0 feeds the critic, beside the observation, the true list
+    of the k nearest threats (``envs.vector.true_threats``) with its own running normaliser; the
+    actor, and so the policy file, never sees it (docs/teacher.md). 0: the critic sees what the actor
+    sees (the paper)."""
 
     def check(self, where: str = "ppo") -> None:
         from hppo_uav.errors import UserError
@@ -112,6 +117,11 @@ class PPOConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 fail(f"{name} must be an integer >= 1, got {value!r}")
+        k = self.critic_threats
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            fail(f"critic_threats must be an integer >= 0, got {k!r}")
+        if k and self.recurrent != "none":
+            fail("critic_threats: the asymmetric critic is for a feed-forward learner (recurrent none)")
 
     @property
     def memory_size(self) -> int:
@@ -173,16 +183,19 @@ def mlp(n_in: int, hidden: tuple[int, ...], n_out: int, activation: str, out_gai
 class ActorCritic(nn.Module):
     """Separate actor and critic MLPs on normalised observations; a diagonal Gaussian policy."""
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, critic_extra: int = 0) -> None:
         super().__init__()
-        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.obs_dim, self.act_dim, self.critic_extra = obs_dim, act_dim, critic_extra
         self.state_independent = cfg.state_independent_log_std
         self.norm_obs = cfg.norm_obs
         self.obs_rms = RunningMeanStd(obs_dim)
         out = act_dim if self.state_independent else 2 * act_dim
         n_in = obs_dim + cfg.memory_size
         self.actor = mlp(n_in, cfg.hidden, out, cfg.activation, 0.01, cfg.ortho_init)
-        self.critic = mlp(n_in, cfg.hidden, 1, cfg.activation, 1.0, cfg.ortho_init)
+        self.critic = mlp(n_in + critic_extra, cfg.hidden, 1, cfg.activation, 1.0, cfg.ortho_init)
+        if critic_extra:  # made after the networks: a symmetric learner's state and seeds are unchanged
+            self.critic_rms = RunningMeanStd(critic_extra)
+            """The asymmetric critic's normaliser of its extra inputs (not in policy files)."""
         self.log_std = nn.Parameter(torch.full((act_dim,), float(cfg.init_log_std)))
         if not self.state_independent:
             with torch.no_grad():
@@ -216,6 +229,9 @@ class ActorCritic(nn.Module):
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
         return self.obs_rms(obs) if self.norm_obs else obs
+
+    def normalize_extra(self, extra: torch.Tensor) -> torch.Tensor:
+        return self.critic_rms(extra) if self.norm_obs else extra
 
     def mean_and_log_std(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         return self.policy_head(self.actor(x))
@@ -422,14 +438,17 @@ class PPO:
     """One PPO learner: network, optimiser, buffer. ``act`` during collection, ``update`` after."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: PPOConfig, num_envs: int, capacity: int,
-                 name: str = "") -> None:
+                 name: str = "", critic_extra: int = 0) -> None:
         cfg.check(name.strip() or "ppo")
         self.cfg = cfg
         self.name = name
-        self.model = ActorCritic(obs_dim, act_dim, cfg)
+        self.model = ActorCritic(obs_dim, act_dim, cfg, critic_extra)
+        self.obs_dim, self.critic_extra = obs_dim, critic_extra
+        """An asymmetric critic's buffer rows hold the normalised observation, then its normalised
+        extra inputs; the actor reads the first obs_dim columns."""
         # The fused kernel is bit-for-bit deterministic on CPU and ~30 % faster than the default here.
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.learning_rate, eps=1e-5, fused=True)
-        self.buffer = Buffer(capacity, num_envs, obs_dim, act_dim)
+        self.buffer = Buffer(capacity, num_envs, obs_dim + critic_extra, act_dim)
         act = cfg.activation
         self._act_actor, self._act_critic = MLPPass(self.model.actor, act), MLPPass(self.model.critic, act)
         """Forward passes of the rollout (buffers of one batch of envs)."""
@@ -450,10 +469,11 @@ class PPO:
 
     # -- collection ------------------------------------------------------------------------------
     @torch.inference_mode()
-    def act(self, obs: np.ndarray, update_stats: bool = True,
-            memory: Memory | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def act(self, obs: np.ndarray, update_stats: bool = True, memory: Memory | None = None,
+            extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Sample actions for a batch of raw observations. Returns (normalised obs, actions,
-        log-probabilities, values); the normalised obs is what the buffer stores.
+        log-probabilities, values); the normalised obs is what the buffer stores. An asymmetric
+        critic also takes its raw ``extra`` inputs (rows as obs), appended normalised to that obs.
 
         A recurrent learner acts on every env of its buffer at once from ``memory``: it records the
         state each env starts the step from at the buffer's next slot, then advances ``memory``.
@@ -468,8 +488,19 @@ class PPO:
         if memory is not None:
             return self._act_recurrent(xn, memory)
         action, logp = self._sample(self._act_actor.forward(xn))
+        if self.critic_extra:
+            xn = torch.cat((xn, self._extra(extra, update_stats)), dim=1)
         value = self._act_critic.forward(xn)[:, 0].clone()
         return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
+
+    def _extra(self, extra: np.ndarray | None, update_stats: bool = False) -> torch.Tensor:
+        """An asymmetric critic's extra inputs, normalised (its statistics updated in collection)."""
+        if extra is None:
+            raise RuntimeError("this learner's critic is asymmetric: give it its extra inputs")
+        e = torch.as_tensor(extra, dtype=torch.float32)
+        if update_stats and self.cfg.norm_obs:
+            self.model.critic_rms.update(e)
+        return self.model.normalize_extra(e)
 
     def _act_recurrent(self, xn: torch.Tensor, memory: Memory) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         slot = int(self.buffer.ptr[0])
@@ -485,14 +516,16 @@ class PPO:
         return xn.numpy(), action.numpy(), logp.numpy(), value.numpy()
 
     @torch.inference_mode()
-    def value(self, obs: np.ndarray, hidden: np.ndarray | None = None) -> np.ndarray:
+    def value(self, obs: np.ndarray, hidden: np.ndarray | None = None, extra: np.ndarray | None = None) -> np.ndarray:
         """Values of raw observations; a recurrent learner's from ``hidden``, the (rows, H) state the
-        step that sees them starts from."""
+        step that sees them starts from; an asymmetric critic's with its raw ``extra`` inputs."""
         if len(obs) == 0:
             return np.zeros(0, np.float32)
         xn = self.model.normalize(torch.as_tensor(obs, dtype=torch.float32))
         if hidden is not None:
             xn = self.model.features(xn, torch.as_tensor(hidden, dtype=torch.float32))[0]
+        if self.critic_extra:
+            xn = torch.cat((xn, self._extra(extra)), dim=1)
         return self._act_critic.forward(xn)[:, 0].clone().numpy()
 
     def _sample(self, actor_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -549,7 +582,8 @@ class PPO:
             for start in range(0, n, mb_size):
                 mb_obs, mb_act, mb_logp, mb_adv, mb_ret, mb_val = (c[start:start + mb_size] for c in shuffled)
                 with torch.no_grad():
-                    actor_out = actor.forward(mb_obs).detach().requires_grad_()
+                    actor_in = mb_obs[:, :self.obs_dim] if self.critic_extra else mb_obs
+                    actor_out = actor.forward(actor_in).detach().requires_grad_()
                     critic_out = critic.forward(mb_obs).detach().requires_grad_()
                 loss, pg_loss, v_loss, entropy, approx_kl, old_approx_kl = self._loss(
                     actor_out, critic_out, mb_act, mb_logp, mb_adv, mb_ret, mb_val, clipfracs)

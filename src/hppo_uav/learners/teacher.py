@@ -405,6 +405,8 @@ class TeacherRun:
         if cfg.curriculum:
             raise UserError("--teacher labels the run's own scenario; it does not follow a curriculum "
                             "(drop --set curriculum=...)")
+        if cfg.low.critic_threats:
+            raise UserError("--teacher warms a critic that sees the observation only; drop --set low.critic_threats")
         teacher.check()
         self.hier = cfg.algo == "hppo"
         if self.hier and (teacher.dagger_rounds or teacher.warmup_steps):

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from gymnasium.vector import AutoresetMode
 
-from hppo_uav.envs.vector import ManeuverVectorEnv
+from hppo_uav.envs.vector import CRITIC_THREAT_FEATURES, ManeuverVectorEnv
 from hppo_uav.errors import UserError
 from hppo_uav.files import atomic_path, write_atomic
 from hppo_uav.learners import ALGOS
@@ -121,6 +121,11 @@ class TrainConfig:
         if self.high.recurrent != "none":
             raise UserError("high.recurrent: only the low level (or flat PPO) can be recurrent; the high level "
                             "decides once per sub-goal interval (use low.recurrent=gru)")
+        if self.low.critic_threats and (self.algo != "ppo" or self.env_id is not None):
+            raise UserError("low.critic_threats: the asymmetric critic is built for flat PPO on the UAV world "
+                            "(algo ppo, no env_id)")
+        if self.high.critic_threats:
+            raise UserError("high.critic_threats: the asymmetric critic is built for flat PPO (low.critic_threats)")
         self.subgoals.check()
         if self.curriculum:
             if self.env_id is not None:
@@ -256,7 +261,8 @@ class Trainer:
             # One more slot than steps: an interval left open by the last rollout sits in front.
             self.high: PPO | None = PPO(obs_dim, 2, cfg.high, n, t + 1, name="high ")
         else:
-            self.low = PPO(obs_dim, act_dim, cfg.low, n, t)
+            k = cfg.low.critic_threats
+            self.low = PPO(obs_dim, act_dim, cfg.low, n, t, critic_extra=k * CRITIC_THREAT_FEATURES)
             self.high = None
         self.carried = SubgoalState.zeros(n)
         """H-PPO's open sub-goal intervals, carried from rollout to rollout (``SubgoalState``)."""
@@ -293,7 +299,7 @@ class Trainer:
             self.curriculum = Curriculum.parse(cfg.curriculum)
         scenario = self.curriculum.spec() if self.curriculum is not None else cfg.scenario
         env = ManeuverVectorEnv(cfg.num_envs, scenario, autoreset_mode=AutoresetMode.SAME_STEP,
-                                **cfg.world)
+                                critic_threats=cfg.low.critic_threats, **cfg.world)
         self._curriculum_stage(env, 0)
         return env, env.config
 
@@ -398,19 +404,23 @@ class Trainer:
         cfg, ppo = self.cfg, self.low
         everyone = np.arange(cfg.num_envs)
         stats = self._new_stats()
+        asymmetric = cfg.low.critic_threats > 0
         for _ in range(cfg.num_steps):
-            xn, action, logp, value = ppo.act(self.obs, memory=self.memory)
+            extra = self.env.true_threats() if asymmetric else None
+            xn, action, logp, value = ppo.act(self.obs, memory=self.memory, extra=extra)
             ppo.buffer.add(everyone, xn, action, logp, value)
             obs, final, reward, _term, trunc, done, info = self._step_env(action)
             r = self._learn_reward(reward, done)
             if cfg.low.bootstrap_truncation and trunc.any():
-                r[trunc] += cfg.low.gamma * ppo.value(final[trunc], self._hidden(trunc))
+                final_extra = info["final_true_threats"][trunc] if asymmetric else None
+                r[trunc] += cfg.low.gamma * ppo.value(final[trunc], self._hidden(trunc), extra=final_extra)
             ppo.buffer.finish(everyone, r, cfg.low.gamma, done)
             self._forget(done)
             self._episodes(stats, reward, done, info)
             self.obs = obs
             self.global_step += cfg.num_envs
-        stats["bootstrap_low"] = ppo.value(self.obs, self._hidden())
+        stats["bootstrap_low"] = ppo.value(self.obs, self._hidden(),
+                                           extra=self.env.true_threats() if asymmetric else None)
         return stats
 
     def _hidden(self, rows: np.ndarray | None = None) -> np.ndarray | None:
@@ -570,7 +580,7 @@ class Trainer:
         for prefix, learner in (("low", self.low), ("high", self.high)):
             if learner is not None:
                 out.update({f"{prefix}.model.{k}": v.detach().clone() for k, v in learner.model.state_dict().items()
-                            if not k.startswith("critic.")})
+                            if not k.startswith(("critic.", "critic_rms."))})
         return out
 
     def save_policy(self, base: str | Path) -> None:
