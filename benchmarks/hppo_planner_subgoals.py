@@ -1,0 +1,116 @@
+"""Can H-PPO's hierarchy carry what its high level lacks? Its low level steered by the planner's sub-goals.
+
+    python benchmarks/hppo_planner_subgoals.py [--policy paper-5] [--scenario S] [--episodes 200] [--json OUT]
+
+A diagnostic of the teacher-supervised high level (docs/teacher.md): an H-PPO policy flies the same
+validation scenarios (seeds from 2^33, as ``evaluate --split validation``) twice:
+
+- **its own high level** (the policy as shipped);
+- **the planner's sub-goals**: wherever the policy would choose a sub-goal (every M steps, or on
+  reaching one), the full-knowledge planner plans from the env's true state, the plan's first M
+  actions are flown in a copy of the env, and the sub-goal is where that flight ends (the target
+  where the plan ends sooner), given to the low level through the high level's own action space
+  (``SubgoalGeometry.action_for``), exactly what the teacher taught the high level to output.
+  Without a plan the policy's own high level decides.
+
+The low level is the policy's in both. If the second way arrives far more often, the hierarchy can
+carry the planner's knowledge and the high level's learning is what falls short; if not, the low
+level cannot follow such sub-goals and a better high level would not help. Prints both success
+rates with their events, and the share of sub-goals the planner supplied.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+
+class PlannerHighLevel:
+    """A stand-in for an H-PPO policy's high-level actor: the action of the planner's sub-goal."""
+
+    def __init__(self, env, policy, own_high) -> None:
+        from gymnasium.vector import AutoresetMode
+
+        from hppo_uav.controllers.planner import Planner
+        from hppo_uav.envs.vector import ManeuverVectorEnv
+
+        arena = env.scenario.arena
+        self.env, self.policy, self.own = env, policy, own_high
+        self.planner = Planner(env.config, (arena.length_m, arena.width_m))
+        self.sim = ManeuverVectorEnv(1, env.batch.scenario, env.batch.config, autoreset_mode=AutoresetMode.DISABLED)
+        self.planned = self.asked = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self.asked += 1
+        plan = self.planner.plan_env(self.env)
+        if not plan.found:
+            return self.own(obs)
+        self.planned += 1
+        geo = self.policy.geometry
+        sim = self.sim
+        sim.set_state(*self.env.batch.get_state())
+        goal = geo.state(obs)[3]  # the target, where the plan ends within the interval
+        for action in plan.actions[:geo.cfg.interval]:
+            _, _, terminated, truncated, _ = sim.step(action[None, :])
+            if terminated[0] or truncated[0]:
+                break
+        else:
+            goal = sim.pos[:1].copy()
+        return geo.action_for(obs, goal)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", default="paper-5", help="an H-PPO policy: a shipped name, run folder or file")
+    parser.add_argument("--scenario", default=None, help="preset or YAML (default: the policy's own)")
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+
+    from hppo_uav.cli import _policy_env, _policy_source
+    from hppo_uav.errors import UserError
+    from hppo_uav.evaluation import SEED_BASES
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.rollout import fly
+    from hppo_uav.threads import limit_threads
+
+    limit_threads(1)
+    source = _policy_source(args.policy)
+    out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation"}
+    base = SEED_BASES["validation"]
+    for way in ("own high level", "planner's sub-goals"):
+        policy = TrainedPolicy.load(source)
+        if not policy.hier:
+            raise SystemExit(f"error: {args.policy}: not an H-PPO policy (it has no high level)")
+        try:
+            env = _policy_env(policy, args.scenario)
+        except UserError as exc:
+            raise SystemExit(f"error: {exc}") from None
+        stand_in = None
+        if way != "own high level":
+            stand_in = policy.high = PlannerHighLevel(env, policy, policy.high)
+        events: dict[str, int] = {}
+        t0 = time.perf_counter()
+        for j in range(args.episodes):
+            event = fly(env, policy, seed=base + j).event
+            events[event] = events.get(event, 0) + 1
+        row = {"success_rate": events.get("arrival", 0) / args.episodes, "events": events,
+               "seconds": round(time.perf_counter() - t0, 1)}
+        if stand_in is not None:
+            row["subgoals_from_the_planner"] = stand_in.planned
+            row["subgoals_chosen"] = stand_in.asked
+        out[way] = row
+        extra = (f"; the planner supplied {stand_in.planned} of {stand_in.asked} sub-goals"
+                 if stand_in is not None else "")
+        print(f"{way}: {100 * row['success_rate']:.1f} % of {args.episodes} ({events}){extra}", flush=True)
+    out["scenario"] = env.scenario.name
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
