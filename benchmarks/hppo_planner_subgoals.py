@@ -1,6 +1,7 @@
 """Can H-PPO's hierarchy carry what its high level lacks? Its low level steered by the planner's sub-goals.
 
-    python benchmarks/hppo_planner_subgoals.py [--policy paper-5] [--scenario S] [--episodes 200] [--json OUT]
+    python benchmarks/hppo_planner_subgoals.py [--policy paper-5] [--scenario S] [--episodes 200]
+        [--margin M ...] [--json OUT]
 
 A diagnostic of the teacher-supervised high level (docs/teacher.md): an H-PPO policy flies the same
 validation scenarios (seeds from 2^33, as ``evaluate --split validation``) twice:
@@ -11,7 +12,9 @@ validation scenarios (seeds from 2^33, as ``evaluate --split validation``) twice
   actions are flown in a copy of the env, and the sub-goal is where that flight ends (the target
   where the plan ends sooner), given to the low level through the high level's own action space
   (``SubgoalGeometry.action_for``), exactly what the teacher taught the high level to output.
-  Without a plan the policy's own high level decides.
+  Without a plan the policy's own high level decides. ``--margin M`` plans around threats grown by
+  M metres first (the teacher's ``plan_with_margin``: the true threats where that finds no plan),
+  one flight set per margin.
 
 The low level is the policy's in both. If the second way arrives far more often, the hierarchy can
 carry the planner's knowledge and the high level's learning is what falls short; if not, the low
@@ -31,21 +34,23 @@ import numpy as np
 class PlannerHighLevel:
     """A stand-in for an H-PPO policy's high-level actor: the action of the planner's sub-goal."""
 
-    def __init__(self, env, policy, own_high) -> None:
+    def __init__(self, env, policy, own_high, margin_m: float = 0.0) -> None:
         from gymnasium.vector import AutoresetMode
 
         from hppo_uav.controllers.planner import Planner
         from hppo_uav.envs.vector import ManeuverVectorEnv
 
         arena = env.scenario.arena
-        self.env, self.policy, self.own = env, policy, own_high
+        self.env, self.policy, self.own, self.margin_m = env, policy, own_high, margin_m
         self.planner = Planner(env.config, (arena.length_m, arena.width_m))
         self.sim = ManeuverVectorEnv(1, env.batch.scenario, env.batch.config, autoreset_mode=AutoresetMode.DISABLED)
         self.planned = self.asked = 0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         self.asked += 1
-        plan = self.planner.plan_env(self.env)
+        from hppo_uav.learners.teacher import plan_with_margin
+
+        plan = plan_with_margin(self.planner, self.env, self.margin_m)
         if not plan.found:
             return self.own(obs)
         self.planned += 1
@@ -67,6 +72,8 @@ def main() -> None:
     parser.add_argument("--policy", default="paper-5", help="an H-PPO policy: a shipped name, run folder or file")
     parser.add_argument("--scenario", default=None, help="preset or YAML (default: the policy's own)")
     parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--margin", type=float, nargs="+", default=[0.0],
+                        help="plan around threats grown by this many metres (one flight set per value)")
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
 
@@ -81,7 +88,10 @@ def main() -> None:
     source = _policy_source(args.policy)
     out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation"}
     base = SEED_BASES["validation"]
-    for way in ("own high level", "planner's sub-goals"):
+    if any(not m >= 0 for m in args.margin):
+        raise SystemExit("error: --margin: every margin must be >= 0 metres")
+    ways = [("own high level", None)] + [(f"planner's sub-goals, margin {m:g} m", m) for m in args.margin]
+    for way, margin in ways:
         policy = TrainedPolicy.load(source)
         if not policy.hier:
             raise SystemExit(f"error: {args.policy}: not an H-PPO policy (it has no high level)")
@@ -90,8 +100,8 @@ def main() -> None:
         except UserError as exc:
             raise SystemExit(f"error: {exc}") from None
         stand_in = None
-        if way != "own high level":
-            stand_in = policy.high = PlannerHighLevel(env, policy, policy.high)
+        if margin is not None:
+            stand_in = policy.high = PlannerHighLevel(env, policy, policy.high, margin)
         events: dict[str, int] = {}
         t0 = time.perf_counter()
         for j in range(args.episodes):
