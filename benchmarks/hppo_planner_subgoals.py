@@ -86,7 +86,9 @@ def main() -> None:
 
     limit_threads(1)
     source = _policy_source(args.policy)
-    out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation"}
+    from hppo_uav.learners.train import git_commit
+
+    out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation", "commit": git_commit()}
     base = SEED_BASES["validation"]
     if any(not m >= 0 for m in args.margin):
         raise SystemExit("error: --margin: every margin must be >= 0 metres")
