@@ -199,3 +199,13 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
     assert shielded["shield"]["decisions"] == sum(shielded["per_episode"]["time_s"])
     rows = [line for line in targets.summarize(targets.collect(tmp_path)).splitlines() if "| paper-5 |" in line]
     assert [r.split("|")[3].strip() for r in rows] == ["planner", "sac", "sac (+shield-hold)"]
+
+
+def test_targets_bad_threads_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
+    from hppo_uav.experiments import targets
+
+    out = tmp_path / "grid"
+    assert targets.main(["--threads", "-1", "--algos", "ppo", "--scenarios", "paper-5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --threads -1") and "\n" not in err
+    assert not out.exists()
