@@ -57,6 +57,11 @@ if [ "${1:-}" != "--report" ]; then
           --variant "e10-ls1-mb8:n_epochs=10,log_std_init=-1.0,num_minibatches=8" \
           --variant "e10:n_epochs=10" \
           --variant "e10-ls1-ent:n_epochs=10,log_std_init=-1.0,ent_coef=0.005" ;;
+      ddpg-round2)  # round 1's best: start5k 82.6 %, noise02 76.0 %, lr1e3 74.0 %
+        $T $R2 --algos ddpg --out $OUT/ddpg-round2 \
+          --variant "start5k:learning_starts=5000" \
+          --variant "noise02:action_noise_std=0.2" \
+          --variant "lr1e3:learning_rate=0.001" ;;
       *) echo "baseline_tuning_sweep.sh: unknown learner $a (sb3-ppo, sac, ddpg, sb3-ppo-round2, sac-round2, ddpg-round2)" >&2; exit 2 ;;
     esac
   done
