@@ -62,6 +62,11 @@ if [ "${1:-}" != "--report" ]; then
           --variant "start5k:learning_starts=5000" \
           --variant "noise02:action_noise_std=0.2" \
           --variant "lr1e3:learning_rate=0.001" ;;
+      sac-round2)  # round 1's best: b512 89.6 %, tau01 89.4 %, envs8 88.8 % (tied with g0995, whose flights took 169 s)
+        $T $R2 --algos sac --out $OUT/sac-round2 \
+          --variant "b512:batch_size=512" \
+          --variant "tau01:tau=0.01" \
+          --variant "envs8:num_envs=8" ;;
       *) echo "baseline_tuning_sweep.sh: unknown learner $a (sb3-ppo, sac, ddpg, sb3-ppo-round2, sac-round2, ddpg-round2)" >&2; exit 2 ;;
     esac
   done
