@@ -2,6 +2,7 @@
 
     python benchmarks/hppo_planner_subgoals.py [--policy paper-5] [--scenario S] [--episodes 200]
         [--margin M ...] [--json OUT]
+    python benchmarks/hppo_planner_subgoals.py --table OUT.json ...   # the docs' table from the records
 
 A diagnostic of the teacher-supervised high level (docs/teacher.md): an H-PPO policy flies the same
 validation scenarios (seeds from 2^33, as ``evaluate --split validation``) twice:
@@ -26,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -67,6 +69,35 @@ class PlannerHighLevel:
         return geo.action_for(obs, goal)
 
 
+def _fail(message: str) -> None:
+    """Bad input: one line on stderr, exit 2, nothing written."""
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
+
+
+def table(paths: list[str]) -> str:
+    """The markdown table of one or more ``--json`` records: a row per way of choosing sub-goals."""
+    from hppo_uav.stats import wilson_interval
+
+    lines = ["| preset (commit) | sub-goals from | success % (Wilson 95% CI) | collision / out of bounds / timeout of "
+             "the flights | planner's share of the sub-goals |", "|---|---|---|---|---|"]
+    for path in paths:
+        with open(path) as f:
+            rec = json.load(f)
+        n = rec["episodes"]
+        for way, row in rec.items():
+            if not isinstance(row, dict):
+                continue
+            ev = row["events"]
+            lo, hi = wilson_interval(ev.get("arrival", 0), n)
+            share = (f"{row['subgoals_from_the_planner']} of {row['subgoals_chosen']}"
+                     if "subgoals_chosen" in row else "-")
+            lines.append(f"| {rec['scenario']} ({rec['commit']}) | {way} | {100 * row['success_rate']:.1f} "
+                         f"({100 * lo:.1f}-{100 * hi:.1f}) | {ev.get('collision', 0)} / {ev.get('out_of_bounds', 0)}"
+                         f" / {ev.get('timeout', 0)} of {n} | {share} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--policy", default="paper-5", help="an H-PPO policy: a shipped name, run folder or file")
@@ -75,7 +106,15 @@ def main() -> None:
     parser.add_argument("--margin", type=float, nargs="+", default=[0.0],
                         help="plan around threats grown by this many metres (one flight set per value)")
     parser.add_argument("--json", default=None)
+    parser.add_argument("--table", nargs="+", default=None, metavar="JSON",
+                        help="print the markdown table of these --json records and exit")
     args = parser.parse_args()
+    if args.table:
+        try:
+            print(table(args.table))
+        except (OSError, ValueError, KeyError) as exc:
+            _fail(f"error: --table: {exc}")
+        return
 
     from hppo_uav.cli import _policy_env, _policy_source
     from hppo_uav.errors import UserError
@@ -85,22 +124,26 @@ def main() -> None:
     from hppo_uav.threads import limit_threads
 
     limit_threads(1)
-    source = _policy_source(args.policy)
+    try:
+        source = _policy_source(args.policy)
+        TrainedPolicy.load(source)
+    except UserError as exc:
+        _fail(f"error: {exc}")
     from hppo_uav.learners.train import git_commit
 
     out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation", "commit": git_commit()}
     base = SEED_BASES["validation"]
     if any(not m >= 0 for m in args.margin):
-        raise SystemExit("error: --margin: every margin must be >= 0 metres")
+        _fail("error: --margin: every margin must be >= 0 metres")
     ways = [("own high level", None)] + [(f"planner's sub-goals, margin {m:g} m", m) for m in args.margin]
     for way, margin in ways:
         policy = TrainedPolicy.load(source)
         if not policy.hier:
-            raise SystemExit(f"error: {args.policy}: not an H-PPO policy (it has no high level)")
+            _fail(f"error: {args.policy}: not an H-PPO policy (it has no high level)")
         try:
             env = _policy_env(policy, args.scenario)
         except UserError as exc:
-            raise SystemExit(f"error: {exc}") from None
+            _fail(f"error: {exc}")
         stand_in = None
         if margin is not None:
             stand_in = policy.high = PlannerHighLevel(env, policy, policy.high, margin)
