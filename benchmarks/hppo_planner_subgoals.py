@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -69,81 +70,65 @@ class PlannerHighLevel:
         return geo.action_for(obs, goal)
 
 
-def _fail(message: str) -> None:
-    """Bad input: one line on stderr, exit 2, nothing written."""
-    print(message, file=sys.stderr)
-    raise SystemExit(2)
-
-
 def table(paths: list[str]) -> str:
     """The markdown table of one or more ``--json`` records: a row per way of choosing sub-goals."""
+    from hppo_uav.errors import UserError
     from hppo_uav.stats import wilson_interval
 
     lines = ["| preset (commit) | sub-goals from | success % (Wilson 95% CI) | collision / out of bounds / timeout of "
              "the flights | planner's share of the sub-goals |", "|---|---|---|---|---|"]
     for path in paths:
-        with open(path) as f:
-            rec = json.load(f)
-        n = rec["episodes"]
-        for way, row in rec.items():
-            if not isinstance(row, dict):
-                continue
-            ev = row["events"]
-            lo, hi = wilson_interval(ev.get("arrival", 0), n)
-            share = (f"{row['subgoals_from_the_planner']} of {row['subgoals_chosen']}"
-                     if "subgoals_chosen" in row else "-")
-            lines.append(f"| {rec['scenario']} ({rec['commit']}) | {way} | {100 * row['success_rate']:.1f} "
-                         f"({100 * lo:.1f}-{100 * hi:.1f}) | {ev.get('collision', 0)} / {ev.get('out_of_bounds', 0)}"
-                         f" / {ev.get('timeout', 0)} of {n} | {share} |")
+        try:
+            with open(path) as f:
+                rec = json.load(f)
+            n = rec["episodes"]
+            if not isinstance(n, int) or n < 1:
+                raise ValueError("episodes must be a whole number >= 1")
+            rows = [(way, row) for way, row in rec.items() if isinstance(row, dict)]
+            for way, row in rows:
+                ev = row["events"]
+                lo, hi = wilson_interval(ev.get("arrival", 0), n)
+                share = (f"{row['subgoals_from_the_planner']} of {row['subgoals_chosen']}"
+                         if "subgoals_chosen" in row else "-")
+                lines.append(f"| {rec['scenario']} ({rec['commit']}) | {way} | {100 * row['success_rate']:.1f} "
+                             f"({100 * lo:.1f}-{100 * hi:.1f}) | {ev.get('collision', 0)} / "
+                             f"{ev.get('out_of_bounds', 0)} / {ev.get('timeout', 0)} of {n} | {share} |")
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise UserError(f"--table: {path}: not a record of this benchmark ({exc})") from None
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--policy", default="paper-5", help="an H-PPO policy: a shipped name, run folder or file")
-    parser.add_argument("--scenario", default=None, help="preset or YAML (default: the policy's own)")
-    parser.add_argument("--episodes", type=int, default=200)
-    parser.add_argument("--margin", type=float, nargs="+", default=[0.0],
-                        help="plan around threats grown by this many metres (one flight set per value)")
-    parser.add_argument("--json", default=None)
-    parser.add_argument("--table", nargs="+", default=None, metavar="JSON",
-                        help="print the markdown table of these --json records and exit")
-    args = parser.parse_args()
+def run(args: argparse.Namespace) -> None:
+    """Fly the flight sets (or print the table); bad input raises UserError before anything is written."""
+    from hppo_uav.errors import UserError
+
     if args.table:
-        try:
-            print(table(args.table))
-        except (OSError, ValueError, KeyError) as exc:
-            _fail(f"error: --table: {exc}")
+        print(table(args.table))
         return
+    if args.episodes < 1:
+        raise UserError(f"--episodes: {args.episodes}: must be >= 1")
+    if any(not m >= 0 for m in args.margin):
+        raise UserError("--margin: every margin must be >= 0 metres")
+    if args.json and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
+        raise UserError(f"--json: {args.json}: its folder does not exist")
 
     from hppo_uav.cli import _policy_env, _policy_source
-    from hppo_uav.errors import UserError
     from hppo_uav.evaluation import SEED_BASES
     from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.learners.train import git_commit
     from hppo_uav.rollout import fly
     from hppo_uav.threads import limit_threads
 
     limit_threads(1)
-    try:
-        source = _policy_source(args.policy)
-        TrainedPolicy.load(source)
-    except UserError as exc:
-        _fail(f"error: {exc}")
-    from hppo_uav.learners.train import git_commit
-
+    source = _policy_source(args.policy)
+    if not TrainedPolicy.load(source).hier:
+        raise UserError(f"{args.policy}: not an H-PPO policy (it has no high level)")
     out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation", "commit": git_commit()}
     base = SEED_BASES["validation"]
-    if any(not m >= 0 for m in args.margin):
-        _fail("error: --margin: every margin must be >= 0 metres")
     ways = [("own high level", None)] + [(f"planner's sub-goals, margin {m:g} m", m) for m in args.margin]
     for way, margin in ways:
         policy = TrainedPolicy.load(source)
-        if not policy.hier:
-            _fail(f"error: {args.policy}: not an H-PPO policy (it has no high level)")
-        try:
-            env = _policy_env(policy, args.scenario)
-        except UserError as exc:
-            _fail(f"error: {exc}")
+        env = _policy_env(policy, args.scenario)
         stand_in = None
         if margin is not None:
             stand_in = policy.high = PlannerHighLevel(env, policy, policy.high, margin)
@@ -165,6 +150,26 @@ def main() -> None:
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", default="paper-5", help="an H-PPO policy: a shipped name, run folder or file")
+    parser.add_argument("--scenario", default=None, help="preset or YAML (default: the policy's own)")
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--margin", type=float, nargs="+", default=[0.0],
+                        help="plan around threats grown by this many metres (one flight set per value)")
+    parser.add_argument("--json", default=None)
+    parser.add_argument("--table", nargs="+", default=None, metavar="JSON",
+                        help="print the markdown table of these --json records and exit")
+    args = parser.parse_args()
+    from hppo_uav.errors import UserError
+
+    try:
+        run(args)
+    except UserError as exc:  # bad input: one line, exit 2, nothing written
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

@@ -201,11 +201,12 @@ def test_grid_runner_tests_controllers_and_sb3_runs_and_tabulates_the_gap(tmp_pa
     assert [r.split("|")[3].strip() for r in rows] == ["planner", "sac", "sac (+shield-hold)"]
 
 
-def test_targets_bad_threads_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
+@pytest.mark.parametrize("flag", [["--threads", "-1"], ["--workers", "0"]])
+def test_targets_bad_threads_or_workers_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, flag):
     from hppo_uav.experiments import targets
 
     out = tmp_path / "grid"
-    assert targets.main(["--threads", "-1", "--algos", "ppo", "--scenarios", "paper-5", "--out", str(out)]) == 2
+    assert targets.main([*flag, "--algos", "ppo", "--scenarios", "paper-5", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: --threads -1") and "\n" not in err
+    assert err.startswith(f"error: {' '.join(flag)}") and "\n" not in err
     assert not out.exists()

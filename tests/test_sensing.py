@@ -399,8 +399,13 @@ def test_the_shield_sees_polygon_zones_within_range_and_keeps_out_of_them():
     assert "collision" not in events and shield.interventions > 0
 
     squares = [[(x, y), (x + 40.0, y), (x + 40.0, y + 40.0), (x, y + 40.0)]
-               for x, y in ((250.0, 280.0), (120.0, 480.0), (700.0, 100.0), (20.0, 20.0), (310.0, 60.0))]
+               for x, y in ((250.0, 280.0), (120.0, 480.0), (700.0, 100.0), (20.0, 20.0), (310.0, 60.0),
+                            (305.0, 280.0))]
     env = ManeuverEnv(_polygon_map((100.0, 300.0), (900.0, 300.0), squares))
+    # The last square's nearest edge is 205 m away, beyond range, though its enclosing circle (centre
+    # 225 m away, radius 28 m) comes within it: a filter on circles would wrongly let it in.
+    rng = env.config.detection_range_m
+    assert Polygon(squares[-1]).distance(Point(100.0, 300.0)) > rng > 225.0 - 20.0 * np.sqrt(2.0)
     env.reset(seed=0)
     shield = Shield(Straight(), env)
     shield(np.zeros((1, 14), np.float32))

@@ -275,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.threads < 0:
             raise UserError(f"--threads {args.threads}: expected 1 or more (0 = the default)")
+        if args.workers < 1:
+            raise UserError(f"--workers {args.workers}: expected 1 or more")
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
         threads = args.threads or (1 if args.workers > 1 else 2)
