@@ -94,8 +94,8 @@ class SB3Config:
 
     @classmethod
     def for_algo(cls, algo: str) -> SB3Config:
-        if algo == "sb3-ppo":
-            return cls(algo=algo, num_envs=32, hidden=(256, 256, 256), gamma=0.995)
+        if algo == "sb3-ppo":  # 10 epochs: the tuning sweep's choice, as for our PPO (docs/tuning.md); 4 before
+            return cls(algo=algo, num_envs=32, hidden=(256, 256, 256), gamma=0.995, n_epochs=10)
         return cls(algo=algo)
 
     @classmethod
