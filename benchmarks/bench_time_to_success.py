@@ -166,9 +166,13 @@ def main() -> None:
         merged: dict = {}
         for f in args.from_json:
             try:
-                merged.update(json.loads(Path(f).read_text()))
+                loaded = json.loads(Path(f).read_text())
             except (OSError, ValueError) as e:
                 p.exit(2, f"bench_time_to_success: cannot read {f}: {e}\n")
+            stem = Path(f).stem
+            for algo, r in loaded.items():  # a file named ALGO-WHAT.json is labelled "ALGO (WHAT)"
+                tail = stem.removeprefix(f"{algo}-")
+                merged[algo if stem == algo or tail == stem else f"{algo} ({tail})"] = r
         plot_curves(merged, args.scenario, Path(args.plot), args.target)
         return
     limit_threads(args.threads)
