@@ -94,6 +94,10 @@ def _run_sb3(cfg, folder: Path, args) -> dict:
 
     env, venv = make_env(cfg)
     model = make_model(cfg, env)
+    if cfg.algo == "sb3-ppo" and cfg.anneal_lr:
+        # learn() in chunks would restart SB3's progress at each chunk, annealing the rate to zero in every
+        # one; anneal it over the whole budget instead, as one train run does.
+        model.lr_schedule = lambda _: cfg.learning_rate * max(0.0, 1.0 - model.num_timesteps / cfg.total_steps)
     evals: list[dict] = []
     train_s, hit = 0.0, None
     while model.num_timesteps < cfg.total_steps:
