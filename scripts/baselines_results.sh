@@ -12,7 +12,8 @@ if [ "${1:-}" != "--report" ]; then
   # The tuning budget: one variant of each learner, paper-5, seed 0 (docs/baselines.md).
   $T --budget paper --algos sac --scenarios paper-5 --seeds 0 --out $OUT --tag utd-1-8 --set gradient_steps=2
   $T --budget paper --algos ddpg --scenarios paper-5 --seeds 0 --out $OUT --tag noise-0.3 --set action_noise_std=0.3
-  $T --budget paper --algos sb3-ppo --scenarios paper-5 --seeds 0 --out $OUT --tag 10-epochs --set n_epochs=10
+  # SB3 PPO's default is 10 epochs since the tuning sweep (docs/tuning.md): its variant is now the first 4.
+  $T --budget paper --algos sb3-ppo --scenarios paper-5 --seeds 0 --out $OUT --tag 4-epochs --set n_epochs=4
   # The cross-check: our PPO without value-loss clipping, which SB3's PPO does not do by default.
   $T --budget paper --algos ppo --scenarios paper-5 --seeds 0 1 2 --out $OUT --tag no-value-clip --set low.clip_vloss=false
   # H-PPO and PPO of scripts/hppo_ppo_results.sh, tested again for their per-episode records (the gap).
