@@ -96,7 +96,8 @@ def _run_sb3(cfg, folder: Path, args) -> dict:
     model = make_model(cfg, env)
     if cfg.algo == "sb3-ppo" and cfg.anneal_lr:
         # learn() in chunks would restart SB3's progress at each chunk, annealing the rate to zero in every
-        # one; anneal it over the whole budget instead, as one train run does.
+        # one; anneal it over the whole budget instead, as one train run does (held at zero past the budget,
+        # where one run's last rollout takes SB3's rate slightly below zero).
         model.lr_schedule = lambda _: cfg.learning_rate * max(0.0, 1.0 - model.num_timesteps / cfg.total_steps)
     evals: list[dict] = []
     train_s, hit = 0.0, None
