@@ -19,8 +19,9 @@ policy on the 1,000 test scenarios as a check (a 200-episode estimate has a 95% 
 
 ``--full`` trains every learner to the end of its budget instead of stopping at the first crossing:
 the evaluations are then a learning curve (validation success against env steps and against
-training seconds), and ``--plot`` draws every learner's curve on one figure, two panels; ``--from``
-redraws it from the JSON files of earlier runs (their learners merged, a later file winning).
+training seconds), the run's last policy is flown on the 1,000 test scenarios as well, and
+``--plot`` draws every learner's curve on one figure, two panels; ``--from`` redraws it from the
+JSON files of earlier runs (their learners merged, a later file winning).
 
 SB3 learners (sac, ddpg, sb3-ppo) train with ``model.learn`` in chunks of ``--every`` steps on the
 project's batched world, exported by ``hppo_uav.learners.baselines.export_policy`` between chunks.
@@ -194,22 +195,26 @@ def main() -> None:
             r = (_run_sb3 if algo in SB3_ALGOS else _run_ours)(cfg, folder, args)
             if r["reached"] is not None:
                 r["test_success"] = _score(folder / "hit", args.scenario, 1000, TEST_SEED_BASE)
+            if args.full and r["evals"]:  # the run's last policy, flown on the test set too
+                r["final_test_success"] = _score(folder / "snapshot", args.scenario, 1000, TEST_SEED_BASE)
             r["settings"] = sets
             results[algo] = r
     print(f"\n{platform.node()}, {args.scenario}, target {100 * args.target:.0f} % on {args.episodes} validation "
           f"scenarios every {args.every:,} steps, {args.threads} thread(s)\n")
+    final = " | last policy on the 1,000 test scenarios %" if args.full else ""
     print("| learner | reached | env steps | training s | validation success % | that policy on the 1,000 test "
-          "scenarios % |")
-    print("|---|---|---|---|---|---|")
+          f"scenarios %{final} |")
+    print("|---|---|---|---|---|---|" + ("---|" if args.full else ""))
     for algo, r in results.items():
         hit = r["reached"]
+        tail = f" {100 * r['final_test_success']:.1f} |" if "final_test_success" in r else (" |" if args.full else "")
         if hit is None:
             last = r["evals"][-1] if r["evals"] else {"step": 0, "train_s": 0.0, "success": float("nan")}
-            print(f"| {algo} | no (best {100 * max(e['success'] for e in r['evals']):.1f} %) | {last['step']:,} | "
-                  f"{last['train_s']:.0f} | | |")
+            best = f"best {100 * max(e['success'] for e in r['evals']):.1f} %" if r["evals"] else "no evaluation"
+            print(f"| {algo} | no ({best}) | {last['step']:,} | {last['train_s']:.0f} | | |{tail}")
         else:
             print(f"| {algo} | yes | {hit['step']:,} | {hit['train_s']:.0f} | {100 * hit['success']:.1f} | "
-                  f"{100 * r['test_success']:.1f} |")
+                  f"{100 * r['test_success']:.1f} |{tail}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
     if args.plot:
