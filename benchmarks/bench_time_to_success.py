@@ -42,6 +42,7 @@ from hppo_uav.evaluation import TEST_SEED_BASE, VALIDATION_SEED_BASE, evaluate
 from hppo_uav.learners import SB3_ALGOS
 from hppo_uav.learners.policy import TrainedPolicy
 from hppo_uav.learners.run_config import PAPER_BUDGETS, train_config
+from hppo_uav.learners.train import git_commit
 from hppo_uav.threads import limit_threads
 
 
@@ -198,6 +199,7 @@ def main() -> None:
             if args.full and r["evals"]:  # the run's last policy, flown on the test set too
                 r["final_test_success"] = _score(folder / "snapshot", args.scenario, 1000, TEST_SEED_BASE)
             r["settings"] = sets
+            r["commit"] = git_commit()
             results[algo] = r
     print(f"\n{platform.node()}, {args.scenario}, target {100 * args.target:.0f} % on {args.episodes} validation "
           f"scenarios every {args.every:,} steps, {args.threads} thread(s)\n")
