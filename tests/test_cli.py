@@ -63,6 +63,12 @@ def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
     by_file = json.loads(capsys.readouterr().out)
     assert by_name["scenario"] == "paper-5" and by_name["algo"] == "hppo"
     assert by_name["per_episode"]["event"] == by_file["per_episode"]["event"]
+    # the record names the code that flew it and the code that trained the policy
+    from hppo_uav.learners.train import git_commit
+
+    shipped_meta = json.loads(shipped_policy("paper-5").with_suffix(".json").read_text())
+    assert by_name["commit"] == git_commit()
+    assert by_name["trained_commit"] == shipped_meta["commit"] != ""
 
 
 def test_demo_without_a_shipped_policy_is_a_clear_error(tmp_path, capsys):

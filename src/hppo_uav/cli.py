@@ -800,6 +800,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             env = _with_disturbances(env, fixed)
         env = _with_reward(env, args.reward)
         algo, title = ctl.algo, ctl.describe()
+        trained_commit = ctl.meta.get("commit", "unknown")
     if shield is not None:
         from hppo_uav.controllers.shield import Shield
 
@@ -809,7 +810,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise UserError(f"--reference {args.reference}: made on scenario {reference['scenario']!r}, this "
                         f"evaluation runs on {env.scenario.name!r}: the episodes would not match")
     result = _evaluate_with_bar(env, ctl, episodes, base + args.seed)
-    extra: dict = {"reward_mode": env.config.reward.mode}
+    from hppo_uav.learners.train import git_commit
+
+    extra: dict = {"reward_mode": env.config.reward.mode, "commit": git_commit()}  # the code that flew it
+    if args.algo is None:
+        extra["trained_commit"] = trained_commit
     if args.algo == "planner":
         extra["planner"] = ctl.summary()
     if shield is not None:
