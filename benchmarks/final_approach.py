@@ -32,7 +32,9 @@ from hppo_uav.world.config import TERM_NAMES
 
 def approach_stats(policy_ref: str, scenario: str, episodes: int, split: str):
     """Per-flight figures of one policy, and the first timed-out flight (or the first flight)."""
-    policy = TrainedPolicy.load(policy_ref)
+    from hppo_uav.cli import _policy_source  # a shipped name (paper-5) as its file, as evaluate takes it
+
+    policy = TrainedPolicy.load(_policy_source(policy_ref))
     env = ManeuverEnv(scenario, config=policy.world)
     rows, shown = [], None
     for ep in range(episodes):
@@ -59,7 +61,8 @@ def main() -> None:
     p.add_argument("--json", default=None)
     args = p.parse_args()
     if args.episodes < 1:
-        sys.exit("final_approach: --episodes must be >= 1")
+        print(f"final_approach: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
+        sys.exit(2)
     out: dict[str, list[dict]] = {}
     first_shown = None
     try:
