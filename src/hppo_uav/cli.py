@@ -782,6 +782,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         if shield is not None:
             raise UserError("--shield works with a plain evaluation, not with --sweep")
         return _sweep(args, episodes, fixed)
+    trained: dict = {}
     if args.algo is not None:
         from hppo_uav.controllers import baseline_controller
         from hppo_uav.envs.single import ManeuverEnv
@@ -800,7 +801,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             env = _with_disturbances(env, fixed)
         env = _with_reward(env, args.reward)
         algo, title = ctl.algo, ctl.describe()
-        trained_commit = ctl.meta.get("commit", "unknown")
+        trained = {"trained_commit": ctl.meta.get("commit", "unknown")}  # the code that trained the policy
     if shield is not None:
         from hppo_uav.controllers.shield import Shield
 
@@ -812,9 +813,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     result = _evaluate_with_bar(env, ctl, episodes, base + args.seed)
     from hppo_uav.learners.train import git_commit
 
-    extra: dict = {"reward_mode": env.config.reward.mode, "commit": git_commit()}  # the code that flew it
-    if args.algo is None:
-        extra["trained_commit"] = trained_commit
+    # commit: the code that flew it
+    extra: dict = {"reward_mode": env.config.reward.mode, "commit": git_commit(), **trained}
     if args.algo == "planner":
         extra["planner"] = ctl.summary()
     if shield is not None:
