@@ -1,12 +1,25 @@
 #!/usr/bin/env bash
-# Make the shipped H-PPO policies (src/hppo_uav/policies/PRESET.{safetensors,json}) that the main job
-# flies: H-PPO with the rich observation (16 rays and threat velocities), seed 0, one torch thread,
-# 10M steps each (the shipped files; the same configuration as runs/long of scripts/hppo_ppo_results.sh).
-#   bash scripts/train_shipped.sh                # about 26 minutes per preset on a 2-core machine
-#   STEPS=paper bash scripts/train_shipped.sh    # the paper's budgets instead: 300k / 480k / 720k steps
+# Make the shipped policies (src/hppo_uav/policies/NAME.{safetensors,json}):
+# - general: the policy the main job flies by default, one for every scenario: SB3 SAC with 16 threat
+#   rays, trained on the mixed generator for 1.5M steps, seed 0 (scripts/general_policy_runs.sh,
+#   docs/curriculum.md); about 40 minutes on one core;
+# - paper-5, paper-10, paper-15: H-PPO with the rich observation (16 rays and threat velocities),
+#   seed 0, one torch thread, 10M steps each (the same configuration as runs/long of
+#   scripts/hppo_ppo_results.sh); about 26 minutes per preset on a 2-core machine.
+#   bash scripts/train_shipped.sh                # all four
+#   ONLY=general bash scripts/train_shipped.sh   # the general policy only (ONLY=hppo: the three H-PPO ones)
+#   STEPS=paper bash scripts/train_shipped.sh    # H-PPO at the paper's budgets instead: 300k / 480k / 720k steps
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A BUDGET=([paper-5]=300000 [paper-10]=480000 [paper-15]=720000)
+if [ "${ONLY:-}" != hppo ]; then
+  run="${RUNS:-runs/general}/sac-rays16-mixed-s0"
+  [ -f "$run/policy.json" ] || RUNS="$(dirname "$run")" bash scripts/general_policy_runs.sh train 0
+  cp "$run/policy.safetensors" src/hppo_uav/policies/general.safetensors
+  cp "$run/policy.json" src/hppo_uav/policies/general.json
+  hppo-uav evaluate general --scenario paper-5 --episodes 1000
+fi
+[ "${ONLY:-}" = general ] && exit 0
 for preset in paper-5 paper-10 paper-15; do
   steps="${STEPS:-10000000}"
   [ "$steps" = paper ] && steps="${BUDGET[$preset]}"

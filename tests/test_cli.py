@@ -15,11 +15,11 @@ from hppo_uav.cli import main
 
 
 def test_demo_writes_table_png_and_gif(tmp_path, capsys):
-    """The main job flies the shipped H-PPO policy of paper-5."""
+    """The main job flies the shipped general policy on paper-5."""
     assert main(["demo", "--episodes", "4", "--out", str(tmp_path), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["controller"] == "shipped"
-    shipped = json.loads((Path(__file__).resolve().parents[1] / "src/hppo_uav/policies/paper-5.json").read_text())
+    assert result["controller"] == "shipped" and result["scenario"] == "paper-5"
+    shipped = json.loads((Path(__file__).resolve().parents[1] / "src/hppo_uav/policies/general.json").read_text())
     assert result["policy_commit"] == shipped["commit"] and f"commit {shipped['commit']}" in result["policy"]
     assert result["episodes"] == 4
     assert sum(result["events"].values()) == 4
@@ -51,6 +51,19 @@ def test_shipped_policies_load_and_fly(preset):
     assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
 
 
+def test_the_general_policy_is_sac_with_16_rays_trained_on_the_mixture():
+    from hppo_uav.cli import _policy_env, demo_policy
+    from hppo_uav.learners.policy import TrainedPolicy
+    from hppo_uav.rollout import fly
+
+    policy = TrainedPolicy.load(demo_policy(None, "paper-15"))
+    assert policy.algo == "sac" and policy.scenario == "mixed" and policy.world.n_rays == 16
+    env = _policy_env(policy, "paper-15")
+    assert env.scenario.name == "paper-15" and env.observation_space.shape == (8 + 16,)
+    flight = fly(env, policy, seed=2**32)
+    assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
+
+
 def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
     """`evaluate paper-5` flies the shipped paper-5 policy (as replay and export accept the name),
     and gives the same episodes as naming its file."""
@@ -71,10 +84,22 @@ def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
     assert by_name["trained_commit"] == shipped_meta["commit"] != ""
 
 
-def test_demo_without_a_shipped_policy_is_a_clear_error(tmp_path, capsys):
+def test_demo_flies_the_general_policy_on_any_map_and_hppo_on_its_preset(tmp_path, capsys):
+    """The general policy flies a fixed map of no preset; --policy hppo flies the preset's H-PPO
+    policy, which a map without a preset does not have (a clear error, exit 2)."""
     crossing = Path(__file__).resolve().parents[1] / "scenarios" / "crossing.yaml"
-    assert main(["demo", "--scenario", str(crossing), "--out", str(tmp_path)]) == 2
-    assert "no shipped policy" in capsys.readouterr().err
+    assert main(["demo", "--scenario", str(crossing), "--episodes", "1", "--out", str(tmp_path), "--json"]) == 0
+    general = json.loads(capsys.readouterr().out)
+    assert general["scenario"] == "crossing" and general["policy"].startswith("SAC")
+    assert main(["demo", "--policy", "hppo", "--episodes", "2", "--out", str(tmp_path), "--json"]) == 0
+    hppo = json.loads(capsys.readouterr().out)
+    assert hppo["policy"].startswith("H-PPO") and hppo["scenario"] == "paper-5"
+    assert main(["demo", "--policy", "paper-5", "--episodes", "2", "--out", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["per_episode"] == hppo["per_episode"]
+    assert main(["demo", "--policy", "hppo", "--scenario", str(crossing), "--out", str(tmp_path)]) == 2
+    assert "no shipped H-PPO policy for" in capsys.readouterr().err
+    assert main(["demo", "--policy", "general", "--controller", "greedy", "--out", str(tmp_path)]) == 2
+    assert "only the shipped controller flies a policy" in capsys.readouterr().err
 
 
 def test_render_png_and_gif_next_to_it(tmp_path, capsys):

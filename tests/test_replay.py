@@ -151,3 +151,18 @@ def test_evaluate_replay_writes_the_first_failure_of_each_kind(tmp_path, capsys)
     for name in want:
         data = _embedded((folder / name).read_text())
         assert data["flights"][0]["event"] == name.split("-seed")[0]
+
+
+def test_the_general_policy_flies_a_map_that_shipped_has_no_policy_for(monkeypatch):
+    """`general` names the shipped general policy; it flies a fixed map of no preset, in its own
+    (16-ray) world, where `shipped` has no H-PPO policy to offer."""
+    from hppo_uav.errors import UserError
+    from hppo_uav.replays import fly_replay, resolve
+
+    monkeypatch.chdir(Path(__file__).resolve().parent.parent)
+    flyer = resolve("general", "scenarios/crossing.yaml")
+    assert flyer.label.startswith("SAC (shipped general)")
+    flight = fly_replay(flyer, "scenarios/crossing.yaml", 0).flight
+    assert flight.ray_fractions.shape[1] == 16
+    with pytest.raises(UserError, match="no shipped policy for scenario 'crossing'"):
+        resolve("shipped", "scenarios/crossing.yaml")

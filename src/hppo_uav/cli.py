@@ -28,7 +28,7 @@ from typing import NoReturn
 
 from hppo_uav.controllers import BASELINES as EVAL_ALGOS
 from hppo_uav.errors import UserError
-from hppo_uav.learners import ALGOS, SB3_ALGOS, SHIPPED_POLICIES
+from hppo_uav.learners import ALGOS, GENERAL_POLICY, SB3_ALGOS, SHIPPED_POLICIES
 from hppo_uav.world.config import REWARD_MODES
 
 CONTROLLERS = ("greedy", "straight")
@@ -77,7 +77,11 @@ def _build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="out", help="folder for demo.png and demo.gif (default ./out)")
     d.add_argument("--json", action="store_true", help="print the metrics as JSON")
     d.add_argument("--controller", choices=("shipped", *CONTROLLERS), default="shipped",
-                   help="shipped (the trained H-PPO policy of the preset, default), greedy or straight")
+                   help="shipped (a trained policy, default: see --policy), greedy or straight")
+    d.add_argument("--policy", default=None, metavar="NAME_OR_FILE",
+                   help=f"the trained policy that flies: {GENERAL_POLICY} (one policy for every scenario, "
+                        "the default), hppo (the preset's H-PPO policy, the paper's method), a shipped "
+                        "policy's name (paper-5), or a run folder or policy file")
     _add_shield_arguments(d)
 
     t = sub.add_parser("train", help="train H-PPO, PPO or an SB3 baseline; metrics to CSV and TensorBoard")
@@ -237,12 +241,23 @@ SHIPPED = SHIPPED_POLICIES
 
 
 def shipped_policy(scenario: str) -> Path:
+    """The shipped H-PPO policy of a preset (src/hppo_uav/policies/PRESET)."""
     base = SHIPPED / Path(scenario).stem
-    if not base.with_suffix(".json").is_file():
-        names = sorted(p.stem for p in SHIPPED.glob("*.json"))
-        raise UserError(f"no shipped policy for {scenario!r} (shipped: {', '.join(names) or 'none'}); "
-                        "use --controller greedy, or hppo-uav evaluate with your own run")
+    if not base.with_suffix(".json").is_file() or base.stem == GENERAL_POLICY:
+        names = sorted(p.stem for p in SHIPPED.glob("*.json") if p.stem != GENERAL_POLICY)
+        raise UserError(f"no shipped H-PPO policy for {scenario!r} (shipped: {', '.join(names) or 'none'}); "
+                        f"use --policy {GENERAL_POLICY}, --controller greedy, or hppo-uav evaluate with your own run")
     return base
+
+
+def demo_policy(policy: str | None, scenario: str) -> str | Path:
+    """What ``demo --policy`` names: the general policy (None or its name), the scenario's H-PPO
+    policy (``hppo``), a shipped policy's name, or a run folder or policy file."""
+    if policy is None or policy == GENERAL_POLICY:
+        return SHIPPED / GENERAL_POLICY
+    if policy == "hppo":
+        return shipped_policy(scenario)
+    return _policy_source(policy)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -255,10 +270,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a folder")
+    if args.policy is not None and args.controller != "shipped":
+        raise UserError(f"--policy {args.policy}: only the shipped controller flies a policy "
+                        f"(drop --controller {args.controller})")
     if args.controller == "shipped":
         from hppo_uav.learners.policy import TrainedPolicy
 
-        ctl = TrainedPolicy.load(shipped_policy(args.scenario))
+        ctl = TrainedPolicy.load(demo_policy(args.policy, args.scenario))
         env = _policy_env(ctl, args.scenario)
         who = f"Shipped {ctl.describe()}"
         made = {"policy": ctl.describe(), "policy_commit": ctl.meta.get("commit")}
@@ -842,7 +860,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
                 _writable_dir(Path(args.gif).parent, "--gif")
                 written.append(str(save_gif(flight, Path(args.gif))))
     if args.replay is not None:
-        from hppo_uav.replays import ALGO_NAMES, failure_pages
+        from hppo_uav.learners import ALGO_NAMES
+        from hppo_uav.replays import failure_pages
 
         pages = failure_pages(env, ctl, ALGO_NAMES.get(algo, algo), result.per_episode["event"], args.seed,
                               _writable_dir(Path(args.replay), "--replay"))

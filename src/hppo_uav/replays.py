@@ -4,7 +4,8 @@ A flyer is named by one word (docs/replay.md):
 
 - ``planner`` or ``reactive``: the controllers without learning (``hppo_uav.controllers``);
 - a run folder or a policy / checkpoint file (``.json`` or ``.safetensors``);
-- ``shipped``: the shipped H-PPO policy of the scenario; or a shipped policy's name (``paper-5``, ...).
+- ``shipped``: the shipped H-PPO policy of the scenario; or a shipped policy's name (``paper-5``, ...,
+  ``general``: the general policy that ``hppo-uav demo`` flies by default).
 
 A path that exists wins over a word. All of them fly the same held-out test scenario (test seed
 ``2^32 + K``, as ``evaluate --seed K`` numbers them), and the page (``viz.replay``) overlays them.
@@ -21,13 +22,9 @@ from hppo_uav.controllers import BASELINES
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.errors import UserError
 from hppo_uav.evaluation import TEST_SEED_BASE, policy_env
-from hppo_uav.learners import SHIPPED_POLICIES
+from hppo_uav.learners import ALGO_NAMES, SHIPPED_POLICIES
 from hppo_uav.rollout import Controller, fly
 from hppo_uav.viz.replay import ReplayFlight, save_replay
-
-ALGO_NAMES = {"hppo": "H-PPO", "ppo": "PPO", "sac": "SAC", "ddpg": "DDPG", "sb3-ppo": "SB3 PPO",
-              "planner": "planner", "reactive": "reactive"}
-"""How each method is named on a page."""
 
 FAILURES = ("collision", "out_of_bounds", "timeout")
 """The endings ``evaluate --replay`` writes a page for (the first test episode of each)."""

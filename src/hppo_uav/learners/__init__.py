@@ -6,5 +6,11 @@ ALGOS = ("hppo", "ppo")
 """Our own PPO core: H-PPO (two levels) and flat PPO (hppo_uav.learners.train)."""
 SB3_ALGOS = ("sac", "ddpg", "sb3-ppo")
 """The Stable-Baselines3 baselines (hppo_uav.learners.baselines)."""
+ALGO_NAMES = {"hppo": "H-PPO", "ppo": "PPO", "sac": "SAC", "ddpg": "DDPG", "sb3-ppo": "SB3 PPO",
+              "planner": "planner", "reactive": "reactive"}
+"""How each method is named to a reader (pages, tables, a policy's description)."""
 SHIPPED_POLICIES = Path(__file__).resolve().parent.parent / "policies"
-"""Trained H-PPO policies for the presets (NAME.json + NAME.safetensors), made by ``scripts/train_shipped.sh``."""
+"""The shipped policies (NAME.json + NAME.safetensors), made by ``scripts/train_shipped.sh``: H-PPO
+for each preset (paper-5, paper-10, paper-15) and the general policy (GENERAL_POLICY)."""
+GENERAL_POLICY = "general"
+"""The shipped policy that ``hppo-uav demo`` flies by default: one policy for every scenario."""

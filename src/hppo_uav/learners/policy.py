@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from hppo_uav.errors import UserError
+from hppo_uav.learners import ALGO_NAMES
 from hppo_uav.learners.checkpoint import check_shapes, load_pair, resolve_policy_path
 from hppo_uav.learners.subgoals import SUBGOAL_FEATURES, SubgoalConfig, SubgoalGeometry
 from hppo_uav.world.config import WorldConfig
@@ -263,5 +264,8 @@ class TrainedPolicy:
         steps = self.meta.get("global_step")
         commit = self.meta.get("commit")
         made = f", made at commit {commit}" if isinstance(commit, str) and commit else ""
-        return (f"{self.algo} policy, {steps:,} training steps on {self.scenario}, seed {self.meta['config']['seed']}"
-                f"{made}" if isinstance(steps, int) else f"{self.algo} policy{made}")
+        w = self.world
+        sees = f" with {w.n_rays} rays{' and border rays' if w.border_rays else ''}"
+        name = f"{ALGO_NAMES.get(self.algo, self.algo)} policy{sees}"
+        return (f"{name}, {steps:,} training steps on {self.scenario}, seed {self.meta['config']['seed']}"
+                f"{made}" if isinstance(steps, int) else f"{name}{made}")
