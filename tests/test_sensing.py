@@ -267,6 +267,40 @@ def test_aligned_forfeits_the_bonuses_in_a_collision():
         assert rp == [0.0] * 49 + [100.0] + [0.0] * 14 + [last]
 
 
+def test_timeout_forfeits_takes_the_bonuses_back_when_time_runs_out():
+    # The paper pays 100 at step 50 for the threat left behind; with timeout_forfeits a timeout at
+    # step 70 takes it back (R_p -100 on the last step), so the episode's R_p sums to 0. Without
+    # it, or when the flight ends otherwise, nothing changes.
+    m = fmap((50.0, 300.0), (950.0, 300.0), static=[(495.0, 350.0, 20.0)])
+    for forfeits, last in ((False, 0.0), (True, -100.0)):
+        env = ManeuverEnv(m, max_steps=70, reward={"avoid_engage_range_m": 50.0, "timeout_forfeits": forfeits})
+        env.reset(seed=0)
+        rp, events = [], []
+        for _ in range(80):
+            _, _, term, trunc, info = env.step(np.zeros(2))
+            rp.append(info["reward_terms"]["threats"])
+            events.append(info["event"])
+            if term or trunc:
+                break
+        assert events[-1] == "timeout" and len(rp) == 70
+        assert rp == [0.0] * 49 + [100.0] + [0.0] * 19 + [last]
+        assert sum(rp) == (0.0 if forfeits else 100.0)
+    # A flight that arrives keeps its bonus: the target 700 m ahead, reached within 70 steps.
+    near = fmap((50.0, 300.0), (750.0, 300.0), static=[(495.0, 350.0, 20.0)])
+    env = ManeuverEnv(near, max_steps=120, reward={"avoid_engage_range_m": 50.0, "timeout_forfeits": True})
+    env.reset(seed=0)
+    total, event = 0.0, None
+    for _ in range(120):
+        _, _, term, trunc, info = env.step(np.zeros(2))
+        total += info["reward_terms"]["threats"]
+        if term or trunc:
+            event = info["event"]
+            break
+    assert event == "arrival" and total == 100.0
+    with pytest.raises(UserError, match="reward.timeout_forfeits: expected true or false"):
+        ManeuverEnv(m, reward={"timeout_forfeits": "yes"})
+
+
 def test_aligned_r_safe_is_continuous():
     # Nothing seen: paper +1, aligned 0. When a ray first sees the threat (495, 350) R 20 the
     # paper's R_safe drops by 1 more than the aligned one.

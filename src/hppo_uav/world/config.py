@@ -76,6 +76,11 @@ class RewardConfig:
     """R_s when the episode ends without arrival (the paper prints "5"; read as -5)."""
     time_penalty_per_s: float = 0.001
     """R_s at other times is -time_penalty_per_s * t, t the elapsed time in seconds."""
+    timeout_forfeits: bool = False
+    """A timeout takes back every avoidance bonus of the episode (R_p), as the aligned reward's
+    collisions and exits do, so that a flight circling until time runs out is paid less than one
+    that arrives. Off in both modes (docs/sensing.md: SAC with border rays, where timeouts were paid
+    almost what arrivals were)."""
     avoid_engage_range_m: float = 50.0
     """The warning band of R_p: a threat is engaged once the UAV comes closer than this to its edge,
     and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
@@ -253,6 +258,7 @@ class WorldConfig:
             ("frame_stack", isinstance(self.frame_stack, int) and self.frame_stack >= 1, "must be an integer >= 1"),
             ("reward.mode", self.reward.mode in REWARD_MODES, f"must be one of {', '.join(REWARD_MODES)}"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
+            ("reward.timeout_forfeits", isinstance(self.reward.timeout_forfeits, bool), "must be true or false"),
         ]
         for name, ok, why in checks:
             if not ok:

@@ -52,7 +52,7 @@ T_APPROACH, T_SAFETY, T_MOTION, T_THREATS, T_OUTCOME = (TERM_NAMES.index(name) f
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
  P_WEIGHTS, _, _, _, _, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
  P_ENGAGE, P_ARENA_X, P_ARENA_Y, P_SINCOS, P_O_TIME, P_O_RAYS, P_O_BORDER, P_O_VEL, P_O_CLOSE, P_O_TARGET,
- P_O_DIST, P_ALIGNED, P_SIZE) = range(34)
+ P_O_DIST, P_ALIGNED, P_TIMEOUT_FORFEITS, P_SIZE) = range(35)
 # P_O_*: where each part of the observation starts (WorldConfig.observation_layout; -1: absent).
 
 
@@ -210,6 +210,7 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
                         (P_O_DIST, "target_distance")):
         p[index] = layout[part].start if part in layout else -1.0
     p[P_ALIGNED] = 1.0 if cfg.reward.mode == "aligned" else 0.0
+    p[P_TIMEOUT_FORFEITS] = 1.0 if cfg.reward.timeout_forfeits else 0.0
     return p
 
 
@@ -667,6 +668,8 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
             left_behind = _polygon_avoidance(i, x1, y1, state, engage, ev == EV_ARRIVAL)
             if left_behind > 0:
                 r_p += P[P_AVOID] * left_behind
+        if ev == EV_TIMEOUT and P[P_TIMEOUT_FORFEITS] > 0.5:  # this step's bonuses included
+            r_p -= P[P_AVOID] * _bonuses_paid(i, threat_radius, engaged, avoided)
     if ev == EV_ARRIVAL:
         r_s = P[P_ARRBONUS]
     elif ev != EV_NONE:
