@@ -297,7 +297,7 @@ def test_timeout_forfeits_takes_the_bonuses_back_when_time_runs_out():
             event = info["event"]
             break
     assert event == "arrival" and total == 100.0
-    with pytest.raises(UserError, match="reward.timeout_forfeits: expected true or false"):
+    with pytest.raises(UserError, match=r"reward\.timeout_forfeits: expected true or false"):
         ManeuverEnv(m, reward={"timeout_forfeits": "yes"})
 
 
