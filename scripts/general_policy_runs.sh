@@ -4,6 +4,8 @@
 # presets' budgets together), and the flights that judge it, each an `evaluate --json` record:
 #   bash scripts/general_policy_runs.sh train SEED          # into $RUNS/sac-rays16-mixed-sSEED
 #   bash scripts/general_policy_runs.sh eval SEED [MAPS]     # into results/general-policy/sac-rays16-mixed-sSEED/eval
+#   ALGO=ppo|hppo bash scripts/general_policy_runs.sh train|eval ...   # flat PPO or H-PPO (tuned defaults), the
+#                                                            # same inputs and steps: $RUNS/ALGO-rays16-mixed-sSEED
 #   SAC5=RUN SAC15=RUN bash scripts/general_policy_runs.sh others [MAPS]
 #       the planner, the shipped H-PPO policies of paper-5 and paper-15, and the per-preset SAC runs with
 #       16 rays of docs/sensing.md (seed 0 of paper-5 and of paper-15: SAC5, SAC15) on the fixed maps
@@ -15,6 +17,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 WHAT=$1
 RUNS=${RUNS:-runs/general}
+ALGO=${ALGO:-sac}
 OUT=results/general-policy
 H="python -m hppo_uav"
 maps() {
@@ -32,15 +35,15 @@ fly_maps() {  # fly_maps POLICY_OR_ALGO_ARGS DEST
 case $WHAT in
   train)
     SEED=$2
-    run="$RUNS/sac-rays16-mixed-s$SEED"
-    $H train --algo sac --scenario mixed --steps 1500000 --seed "$SEED" --out "$run" \
+    run="$RUNS/$ALGO-rays16-mixed-s$SEED"
+    $H train --algo "$ALGO" --scenario mixed --steps 1500000 --seed "$SEED" --out "$run" \
       --set world.n_rays=16 --set torch_threads=1 --quiet
     ;;
   eval)
     SEED=$2
     MAPS=${3:-/tmp/maps}
-    run="$RUNS/sac-rays16-mixed-s$SEED"
-    dest="$OUT/sac-rays16-mixed-s$SEED"
+    run="$RUNS/$ALGO-rays16-mixed-s$SEED"
+    dest="$OUT/$ALGO-rays16-mixed-s$SEED"
     mkdir -p "$dest/eval"
     cp "$run/config.json" "$run/metrics.csv" "$run/policy.json" "$run/policy.safetensors" "$dest/"
     git rev-parse --short HEAD > "$dest/eval/COMMIT"
