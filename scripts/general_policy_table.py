@@ -17,6 +17,8 @@ OUT = ROOT / "results" / "general-policy"
 PAPER = ("paper-5", "paper-10", "paper-15")
 FAMILIES = ("walls", "corridor", "clutter-small", "crossing-traffic")
 GENERAL = "sac-rays16-mixed-s*"
+LEARNERS = {"sac": "SAC", "ppo": "flat PPO", "hppo": "H-PPO"}
+"""The learners trained on the mixture with 16 rays for 1.5M steps (ALGO-rays16-mixed-sSEED)."""
 
 
 def _load(path: Path) -> dict | None:
@@ -42,8 +44,8 @@ def _seeds(paths: list[Path]) -> str:
     return head + "; " + " / ".join(f"{1000 * v / n:.0f}" for v in ev.values())
 
 
-def _general(name: str, folder: str = "eval") -> list[Path]:
-    return sorted(OUT.glob(f"{GENERAL}/{folder}/{name}.json"))
+def _general(name: str, folder: str = "eval", algo: str = "sac") -> list[Path]:
+    return sorted(OUT.glob(f"{algo}-rays16-mixed-s*/{folder}/{name}.json"))
 
 
 def _specialist(preset: str, shield: bool) -> list[Path]:
@@ -57,12 +59,14 @@ def _specialist(preset: str, shield: bool) -> list[Path]:
 
 def main() -> None:
     runs = sorted(p.name for p in OUT.glob(GENERAL) if (p / "policy.json").is_file())
-    steps = {r: json.loads((OUT / r / "policy.json").read_text())["global_step"] for r in runs}
-    commits = {r: (OUT / r / "eval" / "COMMIT").read_text().strip() for r in runs
+    others = sorted(p.name for algo in LEARNERS if algo != "sac"
+                    for p in OUT.glob(f"{algo}-rays16-mixed-s*") if (p / "policy.json").is_file())
+    steps = {r: json.loads((OUT / r / "policy.json").read_text())["global_step"] for r in [*runs, *others]}
+    commits = {r: (OUT / r / "eval" / "COMMIT").read_text().strip() for r in [*runs, *others]
                if (OUT / r / "eval" / "COMMIT").is_file()}
     print("Runs: " + ", ".join(f"{r} ({steps[r]:,} steps, trained at "
                                f"{json.loads((OUT / r / 'policy.json').read_text())['commit']}, flown at "
-                               f"{commits.get(r, '?')})" for r in runs) + "\n")
+                               f"{commits.get(r, '?')})" for r in [*runs, *others]) + "\n")
     print("### Paper presets, 1,000 test scenarios: success % (mean and 95% CI over seeds); "
           "collision / out of bounds / timeout per 1000\n")
     print("| policy | shield | " + " | ".join(PAPER) + " |")
@@ -73,18 +77,27 @@ def main() -> None:
               + " | ".join(_seeds(_general(f"{p}-test{tail}")) for p in PAPER) + " |")
         print("| SAC, 16 rays, one run per preset (300k / 480k / 720k steps) | " + ("yes" if shield else "no")
               + " | " + " | ".join(_seeds(_specialist(p, shield)) for p in PAPER) + " |")
+        for algo in ("ppo", "hppo"):
+            if _general("paper-5-test", algo=algo):
+                print(f"| {LEARNERS[algo]}, 16 rays, one policy on mixed (1.5M steps) | " + ("yes" if shield else "no")
+                      + " | " + " | ".join(_seeds(_general(f"{p}-test{tail}", algo=algo)) for p in PAPER) + " |")
     print("\n### Structured families, 500 validation scenarios each: success %; "
           "collision / out of bounds / timeout per 1000\n")
     print("| policy | " + " | ".join(FAMILIES) + " |")
     print("|---|" + "---|" * len(FAMILIES))
     print("| SAC, 16 rays, one policy on mixed | "
           + " | ".join(_seeds(_general(f"{f}-validation")) for f in FAMILIES) + " |")
-    for run, label in (("ppo-mixed-s0", "flat PPO on mixed (results/curriculum)"),
-                       ("ppo-curriculum-s0", "flat PPO, curriculum (results/curriculum)")):
+    for algo in ("ppo", "hppo"):
+        if _general("walls-validation", algo=algo):
+            print(f"| {LEARNERS[algo]}, 16 rays, one policy on mixed | "
+                  + " | ".join(_seeds(_general(f"{f}-validation", algo=algo)) for f in FAMILIES) + " |")
+    for run, label in (("ppo-mixed-s0", "flat PPO on mixed, 6 rays (results/curriculum)"),
+                       ("ppo-curriculum-s0", "flat PPO, curriculum, 6 rays (results/curriculum)")):
         paths = [ROOT / "results" / "curriculum" / run / "eval" / f"{f}-validation.json" for f in FAMILIES]
         print(f"| {label} | " + " | ".join(_seeds([p]) for p in paths) + " |")
     print("\n### Fixed maps, one flight each (the policies and the maps are deterministic)\n")
     flyers = [*((f"{r}/eval", f"{r}") for r in runs), *((f"{r}/eval-shield", f"{r}, shield") for r in runs),
+              *((f"{r}/eval", f"{r}") for r in others),
               ("sac-rays16-paper-5-s0/eval", "SAC 16 rays paper-5 s0"),
               ("sac-rays16-paper-15-s0/eval", "SAC 16 rays paper-15 s0"),
               ("shipped-hppo-paper-5/eval", "shipped H-PPO paper-5"),
