@@ -100,6 +100,8 @@ def test_demo_flies_the_general_policy_on_any_map_and_hppo_on_its_preset(tmp_pat
     assert "no shipped H-PPO policy for" in capsys.readouterr().err
     assert main(["demo", "--policy", "general", "--controller", "greedy", "--out", str(tmp_path)]) == 2
     assert "only the shipped controller flies a policy" in capsys.readouterr().err
+    assert main(["demo", "--policy", "nowhere-7", "--out", str(tmp_path / "new")]) == 2
+    assert "nowhere-7: no such run folder" in capsys.readouterr().err and not (tmp_path / "new").exists()
 
 
 def test_render_png_and_gif_next_to_it(tmp_path, capsys):

@@ -276,9 +276,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     if args.controller == "shipped":
         from hppo_uav.learners.policy import TrainedPolicy
 
-        ctl = TrainedPolicy.load(demo_policy(args.policy, args.scenario))
+        source = demo_policy(args.policy, args.scenario)
+        ctl = TrainedPolicy.load(source)
         env = _policy_env(ctl, args.scenario)
-        who = f"Shipped {ctl.describe()}"
+        shipped = Path(source).resolve().parent == SHIPPED.resolve()
+        who = f"{'Shipped' if shipped else 'Trained'} {ctl.describe()}"
         made = {"policy": ctl.describe(), "policy_commit": ctl.meta.get("commit")}
     else:
         env = ManeuverEnv(args.scenario)
