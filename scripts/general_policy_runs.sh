@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The general policy of docs/curriculum.md ("One SAC policy with 16 rays for every scenario"): SB3 SAC
+# The general policy of docs/curriculum.md ("The shipped general policy"): SB3 SAC
 # (its tuned defaults) with 16 threat rays, trained on the mixed generator for 1.5M steps (the three
 # presets' budgets together), and the flights that judge it, each an `evaluate --json` record:
 #   bash scripts/general_policy_runs.sh train SEED          # into $RUNS/sac-rays16-mixed-sSEED
@@ -21,8 +21,12 @@ ALGO=${ALGO:-sac}
 OUT=results/general-policy
 H="python -m hppo_uav"
 maps() {
-  for f in scenarios/*.yaml; do grep -q "^kind: map" "$f" && echo "$f repo-$(basename "$f" .yaml)"; done
-  for f in "$MAPS"/*.yaml; do grep -q "^kind: map" "$f" && echo "$f outside-$(basename "$f" .yaml)"; done
+  [ -d "$MAPS" ] || { echo "$0: MAPS $MAPS: no such folder of maps" >&2; exit 2; }
+  for f in scenarios/*.yaml "$MAPS"/*.yaml; do
+    if grep -q "^kind: map" "$f"; then
+      case $f in scenarios/*) echo "$f repo-$(basename "$f" .yaml)" ;; *) echo "$f outside-$(basename "$f" .yaml)" ;; esac
+    fi
+  done
 }
 fly_maps() {  # fly_maps POLICY_OR_ALGO_ARGS DEST
   local dest=$2

@@ -2,7 +2,7 @@
 # Make the shipped policies (src/hppo_uav/policies/NAME.{safetensors,json}):
 # - general: the policy the main job flies by default, one for every scenario: SB3 SAC with 16 threat
 #   rays, trained on the mixed generator for 1.5M steps, seed 0 (scripts/general_policy_runs.sh,
-#   docs/curriculum.md); about 40 minutes on one core;
+#   docs/curriculum.md); about 30-35 minutes on one core;
 # - paper-5, paper-10, paper-15: H-PPO with the rich observation (16 rays and threat velocities),
 #   seed 0, one torch thread, 10M steps each (the same configuration as runs/long of
 #   scripts/hppo_ppo_results.sh); about 26 minutes per preset on a 2-core machine.

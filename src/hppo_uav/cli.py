@@ -110,7 +110,7 @@ def _build_parser() -> argparse.ArgumentParser:
                        "time, events, decision time, optimality gap")
     e.add_argument("policy", nargs="?", default=None,
                    help="run folder, a policy / checkpoint file (.safetensors or .json), or a shipped "
-                        "policy's name (paper-5, paper-10, paper-15); or give --algo")
+                        "policy's name (general, paper-5, paper-10, paper-15); or give --algo")
     e.add_argument("--algo", choices=EVAL_ALGOS, default=None,
                    help="instead of a policy: planner (full knowledge, A*) or reactive (potential field, "
                         "the agent's sensors)")
@@ -153,8 +153,8 @@ def _build_parser() -> argparse.ArgumentParser:
     rl = sub.add_parser("replay", help="an interactive replay page (one self-contained HTML file) of flights on "
                         "one test scenario: rays, sub-goals, reward terms, other controllers overlaid")
     rl.add_argument("policy", metavar="RUN_OR_POLICY",
-                    help="run folder or policy file; planner or reactive; shipped (the shipped policy of "
-                         "--scenario) or a shipped policy's name (paper-5, paper-10, paper-15)")
+                    help="run folder or policy file; planner or reactive; shipped (the shipped H-PPO policy of "
+                         "--scenario) or a shipped policy's name (general, paper-5, paper-10, paper-15)")
     rl.add_argument("--scenario", default=None,
                     help="preset or YAML (default: the policy's training scenario, else paper-5)")
     rl.add_argument("--seed", type=int, default=0, help="test seed, counted from the test-seed base as in "
@@ -252,7 +252,10 @@ def shipped_policy(scenario: str) -> Path:
 
 def demo_policy(policy: str | None, scenario: str) -> str | Path:
     """What ``demo --policy`` names: the general policy (None or its name), the scenario's H-PPO
-    policy (``hppo``), a shipped policy's name, or a run folder or policy file."""
+    policy (``hppo``), a shipped policy's name, or a run folder or policy file (a path that exists
+    wins over a word)."""
+    if policy is not None and Path(policy).exists():
+        return policy
     if policy is None or policy == GENERAL_POLICY:
         return SHIPPED / GENERAL_POLICY
     if policy == "hppo":

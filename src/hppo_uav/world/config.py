@@ -77,10 +77,10 @@ class RewardConfig:
     time_penalty_per_s: float = 0.001
     """R_s at other times is -time_penalty_per_s * t, t the elapsed time in seconds."""
     timeout_forfeits: bool = False
-    """A timeout takes back every avoidance bonus of the episode (R_p), as the aligned reward's
-    collisions and exits do, so that a flight circling until time runs out is paid less than one
-    that arrives. Off in both modes (docs/sensing.md: SAC with border rays, where timeouts were paid
-    almost what arrivals were)."""
+    """A timeout takes back the avoidance bonuses of the episode's circle threats (R_p), as the
+    aligned reward's collisions and exits do (a polygon zone's bonus is kept), so that a flight
+    circling until time runs out is paid less than one that arrives. Off in both modes
+    (docs/sensing.md: SAC with border rays, where timeouts were paid almost what arrivals were)."""
     avoid_engage_range_m: float = 50.0
     """The warning band of R_p: a threat is engaged once the UAV comes closer than this to its edge,
     and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
