@@ -228,8 +228,8 @@ def test_disturbed_sincos_stays_on_the_unit_circle_and_dropout_clears_the_ray_ex
 # The threat (495, 350) R 20 is engaged at x = 450 (edge 47.3 m) and left at x = 550 (step 50).
 
 
-def _rp(m, n, mode):
-    env = ManeuverEnv(m, reward={"mode": mode, "avoid_engage_range_m": 50.0})
+def _rp(m, n, mode, max_steps=600, **reward):
+    env = ManeuverEnv(m, max_steps=max_steps, reward={"mode": mode, "avoid_engage_range_m": 50.0, **reward})
     env.reset(seed=0)
     rp, safe, events = [], [], []
     for _ in range(n):
@@ -273,30 +273,14 @@ def test_timeout_forfeits_takes_the_bonuses_back_when_time_runs_out():
     # it, or when the flight ends otherwise, nothing changes.
     m = fmap((50.0, 300.0), (950.0, 300.0), static=[(495.0, 350.0, 20.0)])
     for forfeits, last in ((False, 0.0), (True, -100.0)):
-        env = ManeuverEnv(m, max_steps=70, reward={"avoid_engage_range_m": 50.0, "timeout_forfeits": forfeits})
-        env.reset(seed=0)
-        rp, events = [], []
-        for _ in range(80):
-            _, _, term, trunc, info = env.step(np.zeros(2))
-            rp.append(info["reward_terms"]["threats"])
-            events.append(info["event"])
-            if term or trunc:
-                break
+        rp, _, events = _rp(m, 80, "paper", max_steps=70, timeout_forfeits=forfeits)
         assert events[-1] == "timeout" and len(rp) == 70
         assert rp == [0.0] * 49 + [100.0] + [0.0] * 19 + [last]
         assert sum(rp) == (0.0 if forfeits else 100.0)
     # A flight that arrives keeps its bonus: the target 700 m ahead, reached within 70 steps.
     near = fmap((50.0, 300.0), (750.0, 300.0), static=[(495.0, 350.0, 20.0)])
-    env = ManeuverEnv(near, max_steps=120, reward={"avoid_engage_range_m": 50.0, "timeout_forfeits": True})
-    env.reset(seed=0)
-    total, event = 0.0, None
-    for _ in range(120):
-        _, _, term, trunc, info = env.step(np.zeros(2))
-        total += info["reward_terms"]["threats"]
-        if term or trunc:
-            event = info["event"]
-            break
-    assert event == "arrival" and total == 100.0
+    rp, _, events = _rp(near, 120, "paper", max_steps=120, timeout_forfeits=True)
+    assert events[-1] == "arrival" and sum(rp) == 100.0
     with pytest.raises(UserError, match=r"reward\.timeout_forfeits: expected true or false"):
         ManeuverEnv(m, reward={"timeout_forfeits": "yes"})
 

@@ -28,7 +28,7 @@ from typing import NoReturn
 
 from hppo_uav.controllers import BASELINES as EVAL_ALGOS
 from hppo_uav.errors import UserError
-from hppo_uav.learners import ALGOS, GENERAL_POLICY, SB3_ALGOS, SHIPPED_POLICIES
+from hppo_uav.learners import ALGOS, GENERAL_POLICY, SB3_ALGOS, SHIPPED_POLICIES, shipped_names
 from hppo_uav.world.config import REWARD_MODES
 
 CONTROLLERS = ("greedy", "straight")
@@ -242,12 +242,11 @@ SHIPPED = SHIPPED_POLICIES
 
 def shipped_policy(scenario: str) -> Path:
     """The shipped H-PPO policy of a preset (src/hppo_uav/policies/PRESET)."""
-    base = SHIPPED / Path(scenario).stem
-    if not base.with_suffix(".json").is_file() or base.stem == GENERAL_POLICY:
-        names = sorted(p.stem for p in SHIPPED.glob("*.json") if p.stem != GENERAL_POLICY)
+    names = shipped_names(presets_only=True)
+    if Path(scenario).stem not in names:
         raise UserError(f"no shipped H-PPO policy for {scenario!r} (shipped: {', '.join(names) or 'none'}); "
                         f"use --policy {GENERAL_POLICY}, --controller greedy, or hppo-uav evaluate with your own run")
-    return base
+    return SHIPPED / Path(scenario).stem
 
 
 def demo_policy(policy: str | None, scenario: str) -> str | Path:

@@ -22,7 +22,7 @@ from hppo_uav.controllers import BASELINES
 from hppo_uav.envs.single import ManeuverEnv
 from hppo_uav.errors import UserError
 from hppo_uav.evaluation import TEST_SEED_BASE, policy_env
-from hppo_uav.learners import ALGO_NAMES, GENERAL_POLICY, SHIPPED_POLICIES
+from hppo_uav.learners import ALGO_NAMES, SHIPPED_POLICIES, shipped_names
 from hppo_uav.rollout import Controller, fly
 from hppo_uav.viz.replay import ReplayFlight, save_replay
 
@@ -53,10 +53,6 @@ class Flyer:
         return env, baseline_controller(self.name, env)
 
 
-def shipped_names() -> list[str]:
-    return sorted(p.stem for p in SHIPPED_POLICIES.glob("*.json"))
-
-
 def resolve(word: str, scenario: str | None) -> Flyer:
     """The flyer a word names (see the module docstring); a UserError naming the word otherwise."""
     from hppo_uav.learners.policy import TrainedPolicy
@@ -69,10 +65,9 @@ def resolve(word: str, scenario: str | None) -> Flyer:
         return Flyer(word, f"{ALGO_NAMES.get(policy.algo, policy.algo)} ({word})", policy)
     if word in BASELINES:
         return Flyer(word, {"planner": "planner (full knowledge)", "reactive": "reactive (potential field)"}[word])
-    shipped = shipped_names()
+    # "shipped" names the scenario's H-PPO policy; a shipped policy's own name, any of them
+    shipped = shipped_names(presets_only=word == "shipped")
     name = (Path(scenario).stem if scenario else "paper-5") if word == "shipped" else word
-    if word == "shipped" and name == GENERAL_POLICY:  # "shipped" names a preset's H-PPO policy
-        shipped = [n for n in shipped if n != GENERAL_POLICY]
     if name in shipped and (word == "shipped" or not Path(word).suffix):
         policy = TrainedPolicy.load(SHIPPED_POLICIES / name)
         return Flyer(word, f"{ALGO_NAMES.get(policy.algo, policy.algo)} (shipped {name})", policy)

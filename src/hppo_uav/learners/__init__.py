@@ -14,3 +14,9 @@ SHIPPED_POLICIES = Path(__file__).resolve().parent.parent / "policies"
 for each preset (paper-5, paper-10, paper-15) and the general policy (GENERAL_POLICY)."""
 GENERAL_POLICY = "general"
 """The shipped policy that ``hppo-uav demo`` flies by default: one policy for every scenario."""
+
+
+def shipped_names(presets_only: bool = False) -> list[str]:
+    """The shipped policies' names; ``presets_only``: the per-preset H-PPO ones (all but GENERAL_POLICY),
+    those that ``demo --policy hppo`` and ``replay shipped`` pick by the scenario's name."""
+    return sorted(p.stem for p in SHIPPED_POLICIES.glob("*.json") if not (presets_only and p.stem == GENERAL_POLICY))
