@@ -27,22 +27,22 @@ def main() -> None:
     parser.add_argument("--json", default=None)
     args = parser.parse_args()
 
-    from hppo_uav.cli import _policy_env, _policy_source
     from hppo_uav.controllers.shield import Shield, ShieldConfig
-    from hppo_uav.evaluation import SEED_BASES
+    from hppo_uav.evaluation import SEED_BASES, policy_env
+    from hppo_uav.learners import policy_path
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.rollout import fly
     from hppo_uav.threads import limit_threads
 
     limit_threads(1)
-    source = _policy_source(args.policy)
+    source = policy_path(args.policy)
     ways = {}
     settings = {"hold 8": ShieldConfig(horizon_steps=8, recover=False),
                 "hold 8, whole grid": ShieldConfig(horizon_steps=8, recover=False),
                 "recover 16 (default)": ShieldConfig()}
     for name in ("alone", *settings):
         policy = TrainedPolicy.load(source)
-        env = _policy_env(policy, None)
+        env = policy_env(policy, None)
         ctl = policy if name == "alone" else Shield(policy, env, settings[name])
         if name == "hold 8, whole grid":
             ctl.grid_always = True

@@ -32,9 +32,9 @@ from hppo_uav.world.config import TERM_NAMES
 
 def approach_stats(policy_ref: str, scenario: str, episodes: int, split: str):
     """Per-flight figures of one policy, and the first timed-out flight (or the first flight)."""
-    from hppo_uav.cli import _policy_source  # a shipped name (paper-5) as its file, as evaluate takes it
+    from hppo_uav.learners import policy_path  # a shipped name (paper-5) as its file, as evaluate takes it
 
-    policy = TrainedPolicy.load(_policy_source(policy_ref))
+    policy = TrainedPolicy.load(policy_path(policy_ref))
     env = ManeuverEnv(scenario, config=policy.world)
     rows, shown = [], None
     for ep in range(episodes):

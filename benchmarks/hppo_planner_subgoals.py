@@ -112,15 +112,15 @@ def run(args: argparse.Namespace) -> None:
     if args.json and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
         raise UserError(f"--json: {args.json}: its folder does not exist")
 
-    from hppo_uav.cli import _policy_env, _policy_source
-    from hppo_uav.evaluation import SEED_BASES
+    from hppo_uav.evaluation import SEED_BASES, policy_env
+    from hppo_uav.learners import policy_path
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.learners.train import git_commit
     from hppo_uav.rollout import fly
     from hppo_uav.threads import limit_threads
 
     limit_threads(1)
-    source = _policy_source(args.policy)
+    source = policy_path(args.policy)
     if not TrainedPolicy.load(source).hier:
         raise UserError(f"{args.policy}: not an H-PPO policy (it has no high level)")
     out = {"policy": str(args.policy), "episodes": args.episodes, "split": "validation", "commit": git_commit()}
@@ -128,7 +128,7 @@ def run(args: argparse.Namespace) -> None:
     ways = [("own high level", None)] + [(f"planner's sub-goals, margin {m:g} m", m) for m in args.margin]
     for way, margin in ways:
         policy = TrainedPolicy.load(source)
-        env = _policy_env(policy, args.scenario)
+        env = policy_env(policy, args.scenario)
         stand_in = None
         if margin is not None:
             stand_in = policy.high = PlannerHighLevel(env, policy, policy.high, margin)

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 import yaml
 
-from hppo_uav.cli import _build_parser, _train_config, main
+from hppo_uav.cli import main
+from hppo_uav.cli.parser import build_parser
+from hppo_uav.cli.train import config_from_args
 from hppo_uav.errors import UserError
 
 TINY = ["--set", "num_envs=8", "--set", "num_steps=32", "--set", "low.hidden=[32,32]", "--set",
@@ -49,8 +51,8 @@ def _ns(*sets: str) -> argparse.Namespace:
 
 
 def test_world_settings_in_e_notation_are_numbers(tmp_path, capsys):
-    assert _train_config(_ns("world.max_speed_mps=1e3")).world == {"max_speed_mps": 1000.0}
-    assert _train_config(_ns("world.reward.weights=[1,2,3,4,5e-1]")).world["reward"]["weights"]["outcome"] == 0.5
+    assert config_from_args(_ns("world.max_speed_mps=1e3")).world == {"max_speed_mps": 1000.0}
+    assert config_from_args(_ns("world.reward.weights=[1,2,3,4,5e-1]")).world["reward"]["weights"]["outcome"] == 0.5
     out = tmp_path / "run"
     # 300 steps: rounded up to whole batches of 8 x 32, and the command says so.
     assert main(["train", "--algo", "ppo", "--steps", "300", "--set", "world.max_speed_mps=2e1", "--out", str(out),
@@ -65,7 +67,7 @@ def test_world_settings_in_e_notation_are_numbers(tmp_path, capsys):
 
 
 def test_train_help_explains_seed_and_rounding():
-    train = next(a for a in _build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "train")[1]
+    train = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "train")[1]
     helps = {a.dest: a.help or "" for a in train._actions}
     assert "seeds the networks" in helps["seed"]
     assert "round it up to whole batches" in helps["steps"]

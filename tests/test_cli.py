@@ -41,24 +41,26 @@ def test_demo_behind_the_shield_names_it_and_counts_its_vetoes(tmp_path, capsys)
 
 @pytest.mark.parametrize("preset", ["paper-5", "paper-10", "paper-15"])
 def test_shipped_policies_load_and_fly(preset):
-    from hppo_uav.cli import _policy_env, shipped_policy
+    from hppo_uav.cli.demo import shipped_policy
+    from hppo_uav.evaluation import policy_env
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.rollout import fly
 
     policy = TrainedPolicy.load(shipped_policy(preset))
     assert policy.algo == "hppo" and policy.scenario == preset
-    flight = fly(_policy_env(policy, None), policy, seed=2**32)
+    flight = fly(policy_env(policy, None), policy, seed=2**32)
     assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
 
 
 def test_the_general_policy_is_sac_with_16_rays_trained_on_the_mixture():
-    from hppo_uav.cli import _policy_env, demo_policy
+    from hppo_uav.cli.demo import demo_policy
+    from hppo_uav.evaluation import policy_env
     from hppo_uav.learners.policy import TrainedPolicy
     from hppo_uav.rollout import fly
 
     policy = TrainedPolicy.load(demo_policy(None, "paper-15"))
     assert policy.algo == "sac" and policy.scenario == "mixed" and policy.world.n_rays == 16
-    env = _policy_env(policy, "paper-15")
+    env = policy_env(policy, "paper-15")
     assert env.scenario.name == "paper-15" and env.observation_space.shape == (8 + 16,)
     flight = fly(env, policy, seed=2**32)
     assert flight.event in ("arrival", "collision", "out_of_bounds", "timeout")
@@ -67,7 +69,7 @@ def test_the_general_policy_is_sac_with_16_rays_trained_on_the_mixture():
 def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
     """`evaluate paper-5` flies the shipped paper-5 policy (as replay and export accept the name),
     and gives the same episodes as naming its file."""
-    from hppo_uav.cli import shipped_policy
+    from hppo_uav.cli.demo import shipped_policy
 
     monkeypatch.chdir(tmp_path)  # no folder called paper-5 here
     assert main(["evaluate", "paper-5", "--episodes", "3", "--json"]) == 0

@@ -237,12 +237,12 @@ def test_tensorboard_of_a_resumed_run_keeps_every_iteration(tmp_path):
 
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from hppo_uav.cli import _train_config
+    from hppo_uav.cli.train import config_from_args
     from hppo_uav.learners.train import Interrupted, Trainer
 
     ns = argparse.Namespace(config=None, algo="ppo", scenario="paper-5", seed=0, steps=256 * 5,
                             set=[s for s in TINY if "=" in s])
-    cfg = _train_config(ns)
+    cfg = config_from_args(ns)
     out = tmp_path / "run"
     trainer = Trainer(cfg, out)
 

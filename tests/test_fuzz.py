@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 import hppo_uav.learners.baselines
 import hppo_uav.learners.train  # noqa: F401
-from hppo_uav.cli import _train_config
+from hppo_uav.cli.train import config_from_args
 from hppo_uav.errors import UserError
 from hppo_uav.world.scenario import (
     MAX_THREATS,
@@ -138,7 +138,7 @@ def test_set_parser_on_random_keys_and_values(items, algo):
     ns = argparse.Namespace(config=None, algo=algo, scenario="paper-5", seed=0, steps=1000,
                             set=[f"{k}={v}" for k, v in items])
     try:
-        cfg = _bounded(lambda: _train_config(ns))
+        cfg = _bounded(lambda: config_from_args(ns))
     except UserError as exc:
         _one_line(exc)
         return

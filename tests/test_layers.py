@@ -32,25 +32,47 @@ def _imported_modules(text: str, path: Path) -> set[str]:
     return found
 
 
+def _imports_the_cli(modules: set[str]) -> bool:
+    return any(m == "hppo_uav.cli" or m.startswith("hppo_uav.cli.") for m in modules)
+
+
 def test_the_import_scan_sees_every_spelling_of_an_import_of_the_cli():
     where = PACKAGE / "experiments" / "probe.py"  # only a location, for the relative imports
     for text in ("import hppo_uav.cli", "from hppo_uav.cli import main", "from hppo_uav import cli",
-                 "from .. import cli", "from ..cli import main", "importlib.import_module('hppo_uav.cli')"):
-        assert "hppo_uav.cli" in _imported_modules(text, where), text
-    assert "hppo_uav.cli" not in _imported_modules("from hppo_uav.learners import run_config\nfrom . import targets",
-                                                   where)
+                 "from .. import cli", "from ..cli import main", "importlib.import_module('hppo_uav.cli')",
+                 "from hppo_uav.cli.common import positive", "from ..cli.train import run",
+                 "import hppo_uav.cli.demo"):
+        assert _imports_the_cli(_imported_modules(text, where)), text
+    assert not _imports_the_cli(_imported_modules("from hppo_uav.learners import run_config\nfrom . import targets\n"
+                                                  "import hppo_uav.client_probe", where))
 
 
 def test_no_module_below_the_command_line_imports_it():
+    cli = PACKAGE / "cli"
+    assert (cli / "__init__.py").is_file() and len(list(cli.glob("*.py"))) > 3  # the scan below is not vacuous
     offenders = sorted(str(path.relative_to(PACKAGE.parent)) for path in PACKAGE.rglob("*.py")
-                       if path != PACKAGE / "__main__.py"
-                       if "hppo_uav.cli" in _imported_modules(path.read_text(), path))
+                       if path != PACKAGE / "__main__.py" and cli not in path.parents
+                       if _imports_the_cli(_imported_modules(path.read_text(), path)))
     assert offenders == [], f"modules importing hppo_uav.cli (only hppo_uav/__main__.py may): {offenders}"
     assert "hppo_uav.cli" in _imported_modules((PACKAGE / "__main__.py").read_text(), PACKAGE / "__main__.py")
 
 
+def test_the_commands_import_only_the_cli_modules_below_them():
+    """Inside the command line: the command modules use parser and common, never each other; only
+    the package's __init__ (main) imports the commands."""
+    cli = PACKAGE / "cli"
+    shared = {"hppo_uav.cli.parser", "hppo_uav.cli.common"}
+    for path in sorted(cli.glob("*.py")):
+        if path.name in ("__init__.py", "__main__.py"):
+            continue
+        used = {m for m in _imported_modules(path.read_text(), path)
+                if m.startswith("hppo_uav.cli.") and m.count(".") == 2}
+        allowed = set() if path.stem in ("parser", "common") else shared
+        assert used <= allowed, f"{path.name} imports {sorted(used - allowed)}"
+
+
 def test_the_cli_and_the_grids_build_the_same_run_settings():
-    from hppo_uav.cli import _train_config
+    from hppo_uav.cli.train import config_from_args
     from hppo_uav.experiments import grid, targets
     from hppo_uav.learners.run_config import PAPER_BUDGETS, train_config
 
@@ -61,7 +83,7 @@ def test_the_cli_and_the_grids_build_the_same_run_settings():
         for scenario, steps in (("paper-10", None), ("paper-5", 4096)):
             ns = argparse.Namespace(config=None, algo=algo, scenario=scenario, seed=3, steps=steps,
                                     set=sets if algo == "hppo" else sets[:2])
-            from_cli = _train_config(ns)
+            from_cli = config_from_args(ns)
             direct = train_config(algo, scenario, 3, steps, ns.set)
             assert from_cli == direct
             assert direct.total_steps == (steps or PAPER_BUDGETS[scenario])

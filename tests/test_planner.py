@@ -13,7 +13,7 @@ import pytest
 import shapely
 from shapely.geometry import Point, box
 
-from hppo_uav.cli import shipped_policy
+from hppo_uav.cli.demo import shipped_policy
 from hppo_uav.controllers.greedy import GreedyAvoidController
 from hppo_uav.controllers.planner import Planner, PlannerConfig, PlannerController, _blocked_cells, _no_polygons
 from hppo_uav.envs.single import ManeuverEnv

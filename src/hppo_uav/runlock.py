@@ -51,7 +51,7 @@ def _read(fd: int) -> str:
 
 def _command() -> str:
     argv = [Path(sys.argv[0]).name if sys.argv and sys.argv[0] else "python", *sys.argv[1:]]
-    if argv[0] in ("__main__.py", "cli.py"):
+    if argv[0] == "__main__.py":
         argv[0] = "hppo-uav"
     text = " ".join(argv)
     return text if len(text) <= 300 else text[:297] + "..."

@@ -20,3 +20,11 @@ def shipped_names(presets_only: bool = False) -> list[str]:
     """The shipped policies' names; ``presets_only``: the per-preset H-PPO ones (all but GENERAL_POLICY),
     those that ``demo --policy hppo`` and ``replay shipped`` pick by the scenario's name."""
     return sorted(p.stem for p in SHIPPED_POLICIES.glob("*.json") if not (presets_only and p.stem == GENERAL_POLICY))
+
+
+def policy_path(policy: str) -> str:
+    """What a command's RUN_OR_POLICY names: a run folder or policy file as given, or a shipped
+    policy's name (general, paper-5) as its file (a path that exists wins over a name)."""
+    if not Path(policy).exists() and (SHIPPED_POLICIES / f"{policy}.json").is_file():
+        return str(SHIPPED_POLICIES / policy)
+    return policy
