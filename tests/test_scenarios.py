@@ -357,8 +357,9 @@ def test_layouts_that_outgrow_their_block_of_numbers(monkeypatch):
     """A draw that needs more uniforms than one block takes more from the same stream: the layout is
     still valid and still a function of the seed alone."""
     from hppo_uav.world import scenario as sc
+    from hppo_uav.world.scenario import draw
 
-    monkeypatch.setattr(sc, "LAYOUT_BLOCK", 16)  # far fewer than one paper-15 draw needs
+    monkeypatch.setattr(draw, "LAYOUT_BLOCK", 16)  # far fewer than one paper-15 draw needs
     spec = sc.PRESETS["paper-15"]
     first = [sc.sample_map(spec, seed) for seed in range(5)]
     assert first == [sc.sample_map(spec, seed) for seed in range(5)]
