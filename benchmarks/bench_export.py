@@ -39,10 +39,10 @@ def main() -> None:
 
     from hppo_uav.envs.single import ManeuverEnv
     from hppo_uav.export import export_policy
-    from hppo_uav.learners import SHIPPED_POLICIES
+    from hppo_uav.learners import policy_path
     from hppo_uav.learners.policy import TrainedPolicy
 
-    source = SHIPPED_POLICIES / args.policy if (SHIPPED_POLICIES / f"{args.policy}.json").is_file() else args.policy
+    source = policy_path(args.policy)
     policy = TrainedPolicy.load(source)
     folder = Path(tempfile.mkdtemp(prefix="bench-export-"))
     export_policy(source, folder)

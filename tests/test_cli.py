@@ -86,6 +86,25 @@ def test_evaluate_takes_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
     assert by_name["trained_commit"] == shipped_meta["commit"] != ""
 
 
+def test_a_shipped_name_is_its_file_unless_a_path_of_that_name_exists(tmp_path, monkeypatch):
+    from hppo_uav.learners import SHIPPED_POLICIES, policy_path
+
+    monkeypatch.chdir(tmp_path)
+    assert policy_path("paper-5") == str(SHIPPED_POLICIES / "paper-5")
+    assert policy_path("no-such-policy") == "no-such-policy"  # left for the loader's own error
+    (tmp_path / "paper-5").mkdir()
+    assert policy_path("paper-5") == "paper-5"
+
+
+def test_the_sweep_flies_a_shipped_policy_by_name(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    argv = ["evaluate", "paper-5", "--episodes", "2", "--sweep", "wind_mps=0,3", "--sweep-png", "w.png", "--json"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["algo"] == "hppo" and [r["level"] for r in out["levels"]] == [0.0, 3.0]
+    assert (tmp_path / "w.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_demo_flies_the_general_policy_on_any_map_and_hppo_on_its_preset(tmp_path, capsys):
     """The general policy flies a fixed map of no preset; --policy hppo flies the preset's H-PPO
     policy, which a map without a preset does not have (a clear error, exit 2)."""

@@ -66,7 +66,7 @@ def test_the_commands_import_only_the_cli_modules_below_them():
         if path.name in ("__init__.py", "__main__.py"):
             continue
         used = {m for m in _imported_modules(path.read_text(), path)
-                if m.startswith("hppo_uav.cli.") and m.count(".") == 2}
+                if m == "hppo_uav.cli" or (m.startswith("hppo_uav.cli.") and m.count(".") == 2)}
         allowed = set() if path.stem in ("parser", "common") else shared
         assert used <= allowed, f"{path.name} imports {sorted(used - allowed)}"
 

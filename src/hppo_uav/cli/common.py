@@ -1,5 +1,5 @@
-"""What several commands share: argument checks, the shield's flags, the result table and the
-progress bar of test episodes."""
+"""What several commands share: argument checks, the shield's settings from its flags, the scripted
+controllers, the result table and the progress bar of test episodes."""
 
 from __future__ import annotations
 

@@ -11,8 +11,6 @@ from hppo_uav.learners import ALGOS, GENERAL_POLICY, SB3_ALGOS
 from hppo_uav.world.config import REWARD_MODES
 
 CONTROLLERS = ("greedy", "straight")
-
-
 TRAIN_ALGOS = (*ALGOS, *SB3_ALGOS)
 
 

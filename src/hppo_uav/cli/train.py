@@ -1,5 +1,5 @@
 """``hppo-uav train``: H-PPO, flat PPO (alone or taught by the planner) or an SB3 baseline, with a
-progress bar; interrupted runs resume from their checkpoint."""
+progress bar; interrupted H-PPO and flat PPO runs resume from their checkpoint (SB3 runs do not)."""
 
 from __future__ import annotations
 

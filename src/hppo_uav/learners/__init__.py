@@ -1,4 +1,5 @@
-"""The learners. Their names live here, importable without torch (the command line's choices)."""
+"""The learners' names and the shipped policies (SHIPPED_POLICIES, shipped_names, policy_path),
+importable without torch (the command line's choices)."""
 
 from pathlib import Path
 
@@ -23,8 +24,9 @@ def shipped_names(presets_only: bool = False) -> list[str]:
 
 
 def policy_path(policy: str) -> str:
-    """What a command's RUN_OR_POLICY names: a run folder or policy file as given, or a shipped
-    policy's name (general, paper-5) as its file (a path that exists wins over a name)."""
+    """What the policy argument of evaluate and export (and ``demo --policy NAME``) names: a run
+    folder or policy file as given, or a shipped policy's name (general, paper-5) as its file (a path
+    that exists wins over a name). ``replay`` names its flyers by ``replays.resolve``."""
     if not Path(policy).exists() and (SHIPPED_POLICIES / f"{policy}.json").is_file():
         return str(SHIPPED_POLICIES / policy)
     return policy
