@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The per-preset ablation of docs/sensing.md ("Each option on every preset"): flat PPO at today's
+# defaults, each preset's paper budget, seeds 0-2, one observation or reward option at a time, every
+# run tested on the 1,000 test scenarios of its preset:
+#   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
+#   python -m hppo_uav.experiments.targets --summarize runs/ablation   # the table
+# The base (the paper's observation and reward) and 16 rays with border rays are the runs of
+# results/sensing/rays6-shield and results/sensing/rays16-border-shield (same defaults, same seeds).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${OUT:-runs/ablation}
+declare -A SETS=(
+  [rays16]="world.n_rays=16"
+  [border]="world.border_rays=true"
+  [aligned]="world.reward.mode=aligned"
+  [sincos]="world.angles=sincos"
+  [stack4]="world.frame_stack=4"
+  [closing]="world.ray_closing_speed=true"
+)
+ORDER=(rays16 border aligned sincos stack4 closing)
+[ $# -gt 0 ] && ORDER=("$@")
+for opt in "${ORDER[@]}"; do
+  [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }
+  python -m hppo_uav.experiments.targets --budget paper --algos ppo \
+    --scenarios paper-5 paper-10 paper-15 --seeds 0 1 2 --workers 2 --out "$OUT" \
+    --tag "$opt" --set "${SETS[$opt]}"
+done

@@ -1,0 +1,121 @@
+"""The per-preset ablation table of docs/sensing.md ("Each option on every preset"): flat PPO at the
+paper's budgets, seeds 0-2, the 1,000 test scenarios of each preset, one option at a time against the
+paper's observation and reward, from the records of scripts/sensing_ablation_runs.sh
+(results/sensing/ablation), results/sensing/rays6-shield (the base, and the base behind the shield)
+and results/sensing/rays16-border-shield.
+
+    python scripts/sensing_ablation_table.py [--png results/sensing/ablation/ablation.png]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hppo_uav.stats import mean_ci95
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "results"
+PRESETS = ("paper-5", "paper-10", "paper-15")
+SEEDS = (0, 1, 2)
+BASE = "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval.json"
+ROWS = (  # (label, the record of one preset and seed under results/)
+    ("paper's observation and reward (base)", BASE),
+    ("16 rays (`rays16`)", "sensing/ablation/ppo-rays16-{preset}-paper-s{seed}/eval.json"),
+    ("border rays (`border`)", "sensing/ablation/ppo-border-{preset}-paper-s{seed}/eval.json"),
+    ("aligned reward (`aligned`)", "sensing/ablation/ppo-aligned-{preset}-paper-s{seed}/eval.json"),
+    ("sin/cos angles (`sincos`)", "sensing/ablation/ppo-sincos-{preset}-paper-s{seed}/eval.json"),
+    ("4 stacked frames (`stack4`)", "sensing/ablation/ppo-stack4-{preset}-paper-s{seed}/eval.json"),
+    ("closing speed per ray (`closing`)", "sensing/ablation/ppo-closing-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays", "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
+    ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
+    ("16 rays + border rays behind the shield",
+     "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval-shield-recover.json"),
+)
+
+
+def _record(pattern: str, preset: str, seed: int) -> dict | None:
+    try:
+        return json.loads((RESULTS / pattern.format(preset=preset, seed=seed)).read_text())
+    except (OSError, ValueError):  # not run (yet)
+        return None
+
+
+def _cell(records: list[dict | None], base: list[dict | None]) -> str:
+    got = [(r, b) for r, b in zip(records, base, strict=True) if r is not None]
+    if not got:
+        return "not run"
+    values = [100 * r["success_rate"] for r, _ in got]
+    mean, lo, hi = mean_ci95(values)
+    text = f"{mean:.1f} ({lo:.1f}-{hi:.1f})" if len(values) > 1 else f"{mean:.1f} (1 seed)"
+    diffs = [100 * (r["success_rate"] - b["success_rate"]) for r, b in got if b is not None]
+    if diffs and records is not base:
+        text += f" {sum(diffs) / len(diffs):+.1f}"
+    n = sum(r["episodes"] for r, _ in got)
+    crash = sum(r["events"].get("collision", 0) for r, _ in got)
+    out = sum(r["events"].get("out_of_bounds", 0) for r, _ in got)
+    return text + f"; {1000 * crash / n:.0f} / {1000 * out / n:.0f}" + ("" if len(got) == len(SEEDS) else
+                                                                          f"; {len(got)} seeds")
+
+
+def _success(pattern: str, preset: str) -> list[float]:
+    return [100 * r["success_rate"] for s in SEEDS if (r := _record(pattern, preset, s)) is not None]
+
+
+def draw(png: Path) -> None:
+    """Success per option and preset: the mean over seeds, its 95% interval and each seed's run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 5.5), constrained_layout=True)
+    width = 0.8 / len(PRESETS)
+    for k, preset in enumerate(PRESETS):
+        for i, (_, pattern) in enumerate(ROWS):
+            values = _success(pattern, preset)
+            if not values:
+                continue
+            mean, lo, hi = mean_ci95(values)
+            x = i + (k - (len(PRESETS) - 1) / 2) * width
+            ax.bar(x, mean, width * 0.9, color=f"C{k}", alpha=0.75, label=preset if i == 0 else None)
+            if hi == hi:
+                ax.errorbar(x, mean, yerr=[[mean - lo], [min(hi, 100.0) - mean]], color="black", capsize=2, lw=1)
+            ax.plot([x] * len(values), values, "k.", ms=3)
+    ax.set_xticks(range(len(ROWS)), [label.split(" (`")[0] for label, _ in ROWS], rotation=30, ha="right")
+    ax.set_ylabel("success on the 1,000 test scenarios, %")
+    ax.set_ylim(0, 112)
+    ax.set_yticks(range(0, 101, 20))
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(ncol=len(PRESETS), loc="upper center", frameon=False)
+    ax.set_title("Flat PPO at the paper's budgets: one option at a time (mean over seeds 0-2, 95% CI, dots: seeds)")
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=120)
+    print(f"wrote {png}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--png", type=Path, default=None, help="also draw the table as a bar chart")
+    args = parser.parse_args()
+    head = "| option | " + " | ".join(PRESETS) + " |"
+    print(head)
+    print("|---" * (len(PRESETS) + 1) + "|")
+    base = {p: [_record(BASE, p, s) for s in SEEDS] for p in PRESETS}
+    for label, pattern in ROWS:
+        cells = [_cell(base[p] if pattern == BASE else [_record(pattern, p, s) for s in SEEDS], base[p])
+                 for p in PRESETS]
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    commits = sorted({r["commit"][:7] for label, pattern in ROWS[1:7] for p in PRESETS for s in SEEDS
+                      if (r := _record(pattern, p, s)) is not None})
+    print(f"\nEach cell: success % over seeds 0-2, mean (95% CI, Student t), then the mean difference from the "
+          f"base on the same seeds in points, then collisions / exits per 1,000 flights. "
+          f"Ablation runs trained at {', '.join(commits) or 'n/a'}.")
+    if args.png is not None:
+        draw(args.png)
+
+
+if __name__ == "__main__":
+    main()
