@@ -90,7 +90,7 @@ def draw(png: Path) -> None:
     ax.set_yticks(range(0, 101, 20))
     ax.grid(axis="y", alpha=0.3)
     ax.legend(ncol=len(PRESETS), loc="upper center", frameon=False)
-    ax.set_title("Flat PPO at the paper's budgets: one option at a time (mean over seeds 0-2, 95% CI, dots: seeds)")
+    ax.set_title("Flat PPO at the paper's budgets: one option at a time (mean over seeds, 95% CI; dots: one run each)")
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=120)
     print(f"wrote {png}")
