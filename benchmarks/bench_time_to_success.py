@@ -140,7 +140,7 @@ def plot_curves(results: dict, scenario: str, out: Path, target: float) -> None:
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("validation success % (200 scenarios)")
-    axes[0].legend(loc="lower right")
+    axes[0].legend(loc="best")  # where it covers the fewest points
     fig.suptitle(f"{scenario}: learning curves")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
