@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The per-preset ablation of docs/sensing.md ("Each option on every preset"): flat PPO at today's
-# defaults, each preset's paper budget, seeds 0-2, one observation or reward option at a time, every
-# run tested on the 1,000 test scenarios of its preset:
+# defaults, each preset's paper budget, seeds 0-2, one observation or reward option at a time (and
+# last the three that helped on paper-5's validation scenarios together), every run tested on the
+# 1,000 test scenarios of its preset:
 #   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
 #   python -m hppo_uav.experiments.targets --summarize runs/ablation   # the table
 # The base (the paper's observation and reward) and 16 rays with border rays are the runs of
@@ -16,12 +17,16 @@ declare -A SETS=(
   [sincos]="world.angles=sincos"
   [stack4]="world.frame_stack=4"
   [closing]="world.ray_closing_speed=true"
+  # the options that helped on paper-5's validation scenarios (docs/sensing.md, first section), together
+  [rays16-border-sincos]="world.n_rays=16 world.border_rays=true world.angles=sincos"
 )
-ORDER=(rays16 border aligned sincos stack4 closing)
+ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos)
 [ $# -gt 0 ] && ORDER=("$@")
 for opt in "${ORDER[@]}"; do
   [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }
+  sets=()
+  for kv in ${SETS[$opt]}; do sets+=(--set "$kv"); done
   python -m hppo_uav.experiments.targets --budget paper --algos ppo \
     --scenarios paper-5 paper-10 paper-15 --seeds 0 1 2 --workers 2 --out "$OUT" \
-    --tag "$opt" --set "${SETS[$opt]}"
+    --tag "$opt" "${sets[@]}"
 done
