@@ -13,6 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hppo_uav.experiments.targets import cell_stats, fmt_ci
 from hppo_uav.stats import mean_ci95
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,21 +45,19 @@ def _record(pattern: str, preset: str, seed: int) -> dict | None:
         return None
 
 
-def _cell(records: list[dict | None], base: list[dict | None]) -> str:
+def _cell(records: list[dict | None], base: list[dict | None], compare: bool) -> str:
+    """Success (mean and 95% CI over the seeds run, as ``targets --summarize`` has it), the mean
+    difference from the base over the same seeds (``compare``), collisions / exits per 1,000."""
     got = [(r, b) for r, b in zip(records, base, strict=True) if r is not None]
     if not got:
         return "not run"
-    values = [100 * r["success_rate"] for r, _ in got]
-    mean, lo, hi = mean_ci95(values)
-    text = f"{mean:.1f} ({lo:.1f}-{hi:.1f})" if len(values) > 1 else f"{mean:.1f} (1 seed)"
+    c = cell_stats([r for r, _ in got])
+    text = fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
     diffs = [100 * (r["success_rate"] - b["success_rate"]) for r, b in got if b is not None]
-    if diffs and records is not base:
+    if compare and diffs:
         text += f" {sum(diffs) / len(diffs):+.1f}"
-    n = sum(r["episodes"] for r, _ in got)
-    crash = sum(r["events"].get("collision", 0) for r, _ in got)
-    out = sum(r["events"].get("out_of_bounds", 0) for r, _ in got)
-    return text + f"; {1000 * crash / n:.0f} / {1000 * out / n:.0f}" + ("" if len(got) == len(SEEDS) else
-                                                                          f"; {len(got)} seeds")
+    return (text + f"; {c['collision_per_1000']:.0f} / {c['out_of_bounds_per_1000']:.0f}"
+            + ("" if len(got) == len(SEEDS) else f"; {len(got)} seeds"))
 
 
 def _success(pattern: str, preset: str) -> list[float]:
@@ -106,8 +105,7 @@ def main() -> None:
     print("|---" * (len(PRESETS) + 1) + "|")
     base = {p: [_record(BASE, p, s) for s in SEEDS] for p in PRESETS}
     for label, pattern in ROWS:
-        cells = [_cell(base[p] if pattern == BASE else [_record(pattern, p, s) for s in SEEDS], base[p])
-                 for p in PRESETS]
+        cells = [_cell([_record(pattern, p, s) for s in SEEDS], base[p], compare=pattern != BASE) for p in PRESETS]
         print(f"| {label} | " + " | ".join(cells) + " |")
     commits = sorted({r["commit"][:7] for label, pattern in ROWS[1:7] for p in PRESETS for s in SEEDS
                       if (r := _record(pattern, p, s)) is not None})

@@ -162,7 +162,8 @@ def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = N
     mean and 95% CI over seeds (a single run: the Wilson interval over its test episodes), range,
     flight time, decision times, events per 1000 episodes, training time, and the optimality gap
     against the planner's record of the same test episodes: per run, then the mean and CI over runs
-    (a single run: the CI over its episodes)."""
+    (a single run: the CI over its episodes). Records of ``evaluate --json`` (no steps, no training
+    time) give steps None and training time 0."""
     from hppo_uav.evaluation import near_optimal_plans, optimality_gap
     from hppo_uav.stats import wilson_interval
 
@@ -174,7 +175,7 @@ def cell_stats(results: list[dict[str, Any]], planner: dict[str, Any] | None = N
         ci_over = "episodes"
     episodes = sum(r["episodes"] for r in results)
     c: dict[str, Any] = {
-        "seeds": len(results), "steps": results[0]["steps"], "test_episodes": results[0]["episodes"],
+        "seeds": len(results), "steps": results[0].get("steps"), "test_episodes": results[0]["episodes"],
         "success_pct": m, "success_lo": lo, "success_hi": hi, "ci_over": ci_over,
         "range_m": mean_ci95([r["mean_range_m"] for r in results])[0],
         "flight_time_s": mean_ci95([r["mean_flight_time_s"] for r in results])[0],
