@@ -4,6 +4,8 @@
 # last the three that helped on paper-5's validation scenarios together), every run tested on the
 # 1,000 test scenarios of its preset:
 #   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
+#   SHIELD=recover bash scripts/sensing_ablation_runs.sh OPTION   # also (or, on finished runs, only) the
+#                                                                # same test scenarios behind the safety shield
 #   python -m hppo_uav.experiments.targets --summarize runs/ablation   # the table
 # The base (the paper's observation and reward) and 16 rays with border rays are the runs of
 # results/sensing/rays6-shield and results/sensing/rays16-border-shield (same defaults, same seeds).
@@ -28,5 +30,5 @@ for opt in "${ORDER[@]}"; do
   for kv in ${SETS[$opt]}; do sets+=(--set "$kv"); done
   python -m hppo_uav.experiments.targets --budget paper --algos ppo \
     --scenarios paper-5 paper-10 paper-15 --seeds 0 1 2 --workers 2 --out "$OUT" \
-    --tag "$opt" "${sets[@]}"
+    --tag "$opt" "${sets[@]}" ${SHIELD:+--shield "$SHIELD"}
 done

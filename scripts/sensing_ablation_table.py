@@ -35,6 +35,8 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
      "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval-shield-recover.json"),
+    ("16 rays + border rays + sin/cos behind the shield",
+     "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval-shield-recover.json"),
 )
 
 
@@ -90,7 +92,8 @@ def draw(png: Path) -> None:
     ax.set_yticks(range(0, 101, 20))
     ax.grid(axis="y", alpha=0.3)
     ax.legend(ncol=len(PRESETS), loc="upper center", frameon=False)
-    ax.set_title("Flat PPO at the paper's budgets: one option at a time (mean over seeds, 95% CI; dots: one run each)")
+    ax.set_title("Flat PPO at the paper's budgets: one option at a time (mean over seeds, 95% CI; dots: one run each)",
+                 fontsize=10)
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png, dpi=120)
     print(f"wrote {png}")

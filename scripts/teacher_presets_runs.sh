@@ -3,19 +3,32 @@
 # the paper's budget of PRESET, the teacher's defaults but one flight worker (two runs share a 2-core
 # machine), then the preset's 1,000 test scenarios:
 #   bash scripts/teacher_presets_runs.sh PRESET SEED     # into $RUNS/ppo-rays16-border-PRESET-sSEED
-# The record goes to results/teacher/ppo-rays16-border-PRESET-sSEED/ (config, metrics, teacher
-# progress, eval-test.json); the same runs without the teacher are results/sensing/rays16-border-shield.
+#   ALGO=hppo OBS=rays16-border-sincos bash scripts/teacher_presets_runs.sh PRESET SEED
+#       H-PPO (both levels cloned, the high level on the planner's sub-goals) and/or 16 rays, border rays
+#       and sin/cos angles: into $RUNS/ALGO-OBS-PRESET-sSEED, also flown on 500 validation scenarios
+# The record goes to results/teacher/ALGO-OBS-PRESET-sSEED/ (config, metrics, teacher progress,
+# eval-test.json); the same runs without the teacher are results/sensing/rays16-border-shield
+# (flat PPO, rays16-border), results/sensing/ablation (flat PPO, rays16-border-sincos) and
+# results/sensing/hppo-rays16-border-sincos (H-PPO).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRESET=$1
 SEED=$2
 RUNS=${RUNS:-runs/teacher}
-run="$RUNS/ppo-rays16-border-$PRESET-s$SEED"
-rec="results/teacher/ppo-rays16-border-$PRESET-s$SEED"
+ALGO=${ALGO:-ppo}
+OBS=${OBS:-rays16-border}
+case $ALGO in ppo|hppo) ;; *) echo "$0: ALGO=$ALGO: one of ppo, hppo" >&2; exit 2 ;; esac
+case $OBS in
+  rays16-border) SETS=(--set world.n_rays=16 --set world.border_rays=true) ;;
+  rays16-border-sincos) SETS=(--set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos) ;;
+  *) echo "$0: OBS=$OBS: one of rays16-border, rays16-border-sincos" >&2; exit 2 ;;
+esac
+run="$RUNS/$ALGO-$OBS-$PRESET-s$SEED"
+rec="results/teacher/$ALGO-$OBS-$PRESET-s$SEED"
 H="python -m hppo_uav"
 if [ ! -s "$run/policy.safetensors" ]; then
-  $H train --algo ppo --scenario "$PRESET" --teacher planner --seed "$SEED" --out "$run" --quiet \
-    --set world.n_rays=16 --set world.border_rays=true --set torch_threads=1 --set teacher.workers=1 \
+  $H train --algo "$ALGO" --scenario "$PRESET" --teacher planner --seed "$SEED" --out "$run" --quiet \
+    "${SETS[@]}" --set torch_threads=1 --set teacher.workers=1 \
     $( [ -f "$run/checkpoint.json" ] || [ -f "$run/teacher/teacher.json" ] && echo --resume )
 fi
 mkdir -p "$rec/teacher"
@@ -24,4 +37,8 @@ cp "$run/teacher/"*.json "$rec/teacher/" 2>/dev/null || true
 if [ ! -s "$rec/eval-test.json" ]; then
   $H evaluate "$run" --split test --episodes 1000 --json > "$rec/eval-test.json.part"
   mv "$rec/eval-test.json.part" "$rec/eval-test.json"
+fi
+if [ "$ALGO" = hppo ] && [ ! -s "$rec/eval-validation.json" ]; then
+  $H evaluate "$run" --split validation --episodes 500 --json > "$rec/eval-validation.json.part"
+  mv "$rec/eval-validation.json.part" "$rec/eval-validation.json"
 fi
