@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# Flat PPO with 16 rays and border rays taught by the planner (docs/teacher.md, "On every preset"):
+# Flat PPO (or H-PPO) with 16 rays and border rays taught by the planner (docs/teacher.md):
 # the paper's budget of PRESET, the teacher's defaults but one flight worker (two runs share a 2-core
 # machine), then the preset's 1,000 test scenarios:
 #   bash scripts/teacher_presets_runs.sh PRESET SEED     # into $RUNS/ppo-rays16-border-PRESET-sSEED
 #   ALGO=hppo OBS=rays16-border-sincos bash scripts/teacher_presets_runs.sh PRESET SEED
 #       H-PPO (both levels cloned, the high level on the planner's sub-goals) and/or 16 rays, border rays
-#       and sin/cos angles: into $RUNS/ALGO-OBS-PRESET-sSEED, also flown on 500 validation scenarios
+#       and sin/cos angles: into $RUNS/ALGO-OBS-PRESET-sSEED; an H-PPO run is also flown on 500
+#       validation scenarios (eval-validation.json)
 # The record goes to results/teacher/ALGO-OBS-PRESET-sSEED/ (config, metrics, teacher progress,
 # eval-test.json); the same runs without the teacher are results/sensing/rays16-border-shield
 # (flat PPO, rays16-border), results/sensing/ablation (flat PPO, rays16-border-sincos) and
