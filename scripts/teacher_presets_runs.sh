@@ -35,11 +35,11 @@ fi
 mkdir -p "$rec/teacher"
 cp "$run/config.json" "$run/metrics.csv" "$run/policy.json" "$rec/"
 cp "$run/teacher/"*.json "$rec/teacher/" 2>/dev/null || true
-if [ ! -s "$rec/eval-test.json" ]; then
-  $H evaluate "$run" --split test --episodes 1000 --json > "$rec/eval-test.json.part"
-  mv "$rec/eval-test.json.part" "$rec/eval-test.json"
-fi
-if [ "$ALGO" = hppo ] && [ ! -s "$rec/eval-validation.json" ]; then
-  $H evaluate "$run" --split validation --episodes 500 --json > "$rec/eval-validation.json.part"
-  mv "$rec/eval-validation.json.part" "$rec/eval-validation.json"
-fi
+fly() {  # fly SPLIT EPISODES: the run on that split, into $rec/eval-SPLIT.json (kept when done)
+  local out="$rec/eval-$1.json"
+  [ -s "$out" ] && return
+  $H evaluate "$run" --split "$1" --episodes "$2" --json > "$out.part"
+  mv "$out.part" "$out"
+}
+fly test 1000
+if [ "$ALGO" = hppo ]; then fly validation 500; fi
