@@ -7,6 +7,8 @@
 #       H-PPO (both levels cloned, the high level on the planner's sub-goals) and/or 16 rays, border rays
 #       and sin/cos angles: into $RUNS/ALGO-OBS-PRESET-sSEED; an H-PPO run is also flown on 500
 #       validation scenarios (eval-validation.json)
+#   ALGO=hppo LEVELS=high ... : H-PPO with only its high level cloned (teacher.hppo_levels=high), the low
+#       level trained from scratch: into $RUNS/hppo-OBS-high-PRESET-sSEED
 # The record goes to results/teacher/ALGO-OBS-PRESET-sSEED/ (config, metrics, teacher progress,
 # eval-test.json); the same runs without the teacher are results/sensing/rays16-border-shield
 # (flat PPO, rays16-border), results/sensing/ablation (flat PPO, rays16-border-sincos) and
@@ -18,18 +20,24 @@ SEED=$2
 RUNS=${RUNS:-runs/teacher}
 ALGO=${ALGO:-ppo}
 OBS=${OBS:-rays16-border}
+LEVELS=${LEVELS:-both}
 case $ALGO in ppo|hppo) ;; *) echo "$0: ALGO=$ALGO: one of ppo, hppo" >&2; exit 2 ;; esac
+case $ALGO-$LEVELS in
+  *-both) NAME="$ALGO-$OBS" ;;
+  hppo-high) NAME="$ALGO-$OBS-high"; SETS_LEVELS=(--set teacher.hppo_levels=high) ;;
+  *) echo "$0: LEVELS=$LEVELS: both, or high with ALGO=hppo" >&2; exit 2 ;;
+esac
 case $OBS in
   rays16-border) SETS=(--set world.n_rays=16 --set world.border_rays=true) ;;
   rays16-border-sincos) SETS=(--set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos) ;;
   *) echo "$0: OBS=$OBS: one of rays16-border, rays16-border-sincos" >&2; exit 2 ;;
 esac
-run="$RUNS/$ALGO-$OBS-$PRESET-s$SEED"
-rec="results/teacher/$ALGO-$OBS-$PRESET-s$SEED"
+run="$RUNS/$NAME-$PRESET-s$SEED"
+rec="results/teacher/$NAME-$PRESET-s$SEED"
 H="python -m hppo_uav"
 if [ ! -s "$run/policy.safetensors" ]; then
   $H train --algo "$ALGO" --scenario "$PRESET" --teacher planner --seed "$SEED" --out "$run" --quiet \
-    "${SETS[@]}" --set torch_threads=1 --set teacher.workers=1 \
+    "${SETS[@]}" ${SETS_LEVELS[@]+"${SETS_LEVELS[@]}"} --set torch_threads=1 --set teacher.workers=1 \
     $( [ -f "$run/checkpoint.json" ] || [ -f "$run/teacher/teacher.json" ] && echo --resume )
 fi
 mkdir -p "$rec/teacher"

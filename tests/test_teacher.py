@@ -151,3 +151,37 @@ def test_hppo_is_cloned_from_the_planners_flights(tmp_path):
     assert list(progress["stages"]) == ["labels-0", "clone-0"]  # no DAgger round, no warm-up for H-PPO
     policy = TrainedPolicy.load(out)
     assert policy.hier and policy.meta["global_step"] == 120 + 320
+
+
+@pytest.mark.parametrize("levels", ["both", "high"])
+def test_hppo_levels_chooses_which_levels_are_cloned(tmp_path, levels):
+    from hppo_uav.learners.checkpoint import load_pair
+    from hppo_uav.learners.train import Trainer
+
+    out = tmp_path / "run"
+    args = ["train", "--algo", "hppo", "--teacher", "planner", "--steps", "400", "--out", str(out), *TINY,
+            "--set", "high.hidden=[8,8]", "--set", "num_steps=20", "--set", f"teacher.hppo_levels={levels}"]
+    assert main(args) == 0
+    student, _ = load_pair(out / "teacher" / "student-0")
+    # Oracle: the untrained networks of the same run (same seed), built by the trainer itself.
+    fresh = Trainer(_config(out), tmp_path / "fresh")
+    for name, learner in (("low", fresh.low), ("high", fresh.high)):
+        start = learner.model.state_dict()
+        same = all(torch.equal(student[f"{name}.model.{k}"], v) for k, v in start.items())
+        cloned = name == "high" or levels == "both"
+        assert same != cloned, f"{name} level {'was not' if cloned else 'was'} cloned with hppo_levels={levels}"
+
+
+def _config(out):
+    from hppo_uav.learners.train import TrainConfig
+
+    return TrainConfig.from_dict(json.loads((out / "teacher" / "teacher.json").read_text())["train"])
+
+
+def test_hppo_levels_is_refused_for_flat_ppo_and_for_a_bad_value(tmp_path, capsys):
+    base = ["train", "--teacher", "planner", "--steps", "500", *TINY]
+    assert main([*base, "--algo", "ppo", "--out", str(tmp_path / "a"), "--set", "teacher.hppo_levels=high"]) == 2
+    assert "is for --algo hppo" in capsys.readouterr().err
+    assert main([*base, "--algo", "hppo", "--out", str(tmp_path / "b"), "--set", "teacher.hppo_levels=low"]) == 2
+    assert "hppo_levels must be one of both, high" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

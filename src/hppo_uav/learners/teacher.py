@@ -53,6 +53,8 @@ from hppo_uav.threads import torch_threads
 
 TEACHERS = ("planner",)
 """The teachers ``hppo-uav train --teacher`` takes."""
+HPPO_LEVELS = ("both", "high")
+"""What ``teacher.hppo_levels`` takes: the H-PPO levels that are cloned."""
 
 
 @dataclass
@@ -91,6 +93,10 @@ class TeacherConfig:
     margin_m: float = 0.0
     """The planner plans as if every threat were this much larger (a teacher that keeps clear of what the
     student's rays may miss); where that finds no plan, with the true threats (0: the true threats only)."""
+    hppo_levels: str = "both"
+    """H-PPO only: which levels are cloned from the planner's flights. both: the high level to the
+    planner's position ``interval`` steps ahead and the low level to its actions; high: the high level
+    only, the low level starting untrained as in H-PPO without a teacher."""
 
     def check(self) -> None:
         def fail(why: str):
@@ -111,6 +117,8 @@ class TeacherConfig:
             fail(f"margin_m must be a finite number >= 0, got {self.margin_m}")
         if not self.bc_learning_rate > 0:
             fail(f"bc_learning_rate must be > 0, got {self.bc_learning_rate}")
+        if self.hppo_levels not in HPPO_LEVELS:
+            fail(f"hppo_levels must be one of {', '.join(HPPO_LEVELS)}, got {self.hppo_levels!r}")
 
     def flown_steps(self, batch_steps: int) -> int:
         """Env steps the pipeline flies before the fine-tuning (the warm-up in whole rollouts)."""
@@ -409,6 +417,8 @@ class TeacherRun:
             raise UserError("--teacher warms a critic that sees the observation only; drop --set low.critic_threats")
         teacher.check()
         self.hier = cfg.algo == "hppo"
+        if not self.hier and teacher.hppo_levels != "both":
+            raise UserError(f"teacher.hppo_levels={teacher.hppo_levels} is for --algo hppo; flat PPO has one level")
         if self.hier and (teacher.dagger_rounds or teacher.warmup_steps):
             # H-PPO is cloned from the planner's flights alone (docs/teacher.md says why)
             teacher = dataclasses.replace(teacher, dagger_rounds=0, warmup_steps=0)
@@ -528,8 +538,11 @@ class TeacherRun:
                 x, y = lo, la  # H-PPO: the planner's flights only (no DAgger round)
             else:
                 x, y = np.concatenate(obs_parts), np.concatenate(act_parts)
-            with torch_threads(cfg.rollout_threads):
-                loss = clone(trainer.low.model, x, y, teacher, cfg.seed + r, set_normaliser=r == 0)
+            if self.hier and teacher.hppo_levels == "high":
+                loss = high_loss  # the low level stays as H-PPO starts it
+            else:
+                with torch_threads(cfg.rollout_threads):
+                    loss = clone(trainer.low.model, x, y, teacher, cfg.seed + r, set_normaliser=r == 0)
             save_pair(student, _student_tensors(trainer), {"kind": "teacher-student", "round": r})
             # The student as a flat PPO policy file, which the next DAgger round's workers fly.
             trainer.save_policy(d / f"student-{r}-policy")
