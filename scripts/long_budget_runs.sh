@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Flat PPO with 16 rays, border rays and sin/cos angles (flat PPO's best inputs at the paper's budgets,
+# docs/sensing.md) at 10M steps on PRESET, with the KL-target schedule of the earlier long runs
+# (a constant rate, target_kl 0.02), every 500k steps flown on 200 validation scenarios
+# (docs/performance.md, "The best flat-PPO inputs at 10M steps"):
+#   bash scripts/long_budget_runs.sh PRESET SEED      # the run into $RUNS/rays16-border-sincos-kl-PRESET-sSEED
+# Resumable: run it again after a kill. The record goes to results/long-budget/PRESET/: the curve
+# (ppo-rays16-border-sincos-kl-10M-sSEED.json and .txt) and the last policy and the best one on
+# validation, each on the 1,000 test scenarios with every episode (...-last-test.json, ...-best-test.json).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PRESET=$1
+SEED=$2
+RUNS=${RUNS:-runs/long}
+run="$RUNS/rays16-border-sincos-kl-$PRESET-s$SEED"
+rec="results/long-budget/$PRESET"
+name="ppo-rays16-border-sincos-kl-10M-s$SEED"
+mkdir -p "$rec" "$run"
+if [ ! -s "$run/ppo/results.json" ]; then  # the curve; a resumed run appends to its log
+  python benchmarks/bench_time_to_success.py --full --algos ppo --scenario "$PRESET" --max-steps 10000000 \
+    --seed "$SEED" --every 500000 --episodes 200 \
+    --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
+    --set-ppo low.anneal_lr=false --set-ppo low.target_kl=0.02 \
+    --out "$run" --json "$rec/$name.json" | tee -a "$run/bench.txt"
+fi
+cp "$run/bench.txt" "$rec/$name.txt"
+for which in last best; do
+  out="$rec/$name-$which-test.json"
+  [ -s "$out" ] && continue
+  step=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['ppo']; \
+print(r['evals'][-1]['step'] if sys.argv[2] == 'last' else r['best']['step'])" "$rec/$name.json" "$which")
+  python -m hppo_uav evaluate "$run/ppo/snapshots/$(printf %09d "$step").json" --scenario "$PRESET" \
+    --episodes 1000 --json > "$out.part"
+  mv "$out.part" "$out"
+done
