@@ -4,26 +4,37 @@
 # (a constant rate, target_kl 0.02), every 500k steps flown on 200 validation scenarios
 # (docs/performance.md, "The best flat-PPO inputs at 10M steps"):
 #   bash scripts/long_budget_runs.sh PRESET SEED      # the run into $RUNS/rays16-border-sincos-kl-PRESET-sSEED
+#   REWARD=aligned bash scripts/long_budget_runs.sh PRESET SEED   # the aligned reward (world.reward.mode=aligned)
+#       instead of the paper's: into $RUNS/rays16-border-sincos-aligned-kl-PRESET-sSEED
 # Resumable: run it again after a kill. The record goes to results/long-budget/PRESET/: the curve
 # (ppo-rays16-border-sincos-kl-10M-sSEED.json and .txt) and the last policy and the best one on
-# validation, each on the 1,000 test scenarios with every episode (...-last-test.json, ...-best-test.json).
+# validation, each on the 1,000 test scenarios with every episode (...-last-test.json, ...-best-test.json),
+# and the run's metrics.csv (...-metrics.csv).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRESET=$1
 SEED=$2
 RUNS=${RUNS:-runs/long}
-run="$RUNS/rays16-border-sincos-kl-$PRESET-s$SEED"
+REWARD=${REWARD:-paper}
+case $REWARD in
+  paper) OBS=rays16-border-sincos ;;
+  aligned) OBS=rays16-border-sincos-aligned ;;
+  *) echo "$0: REWARD=$REWARD: one of paper, aligned" >&2; exit 2 ;;
+esac
+run="$RUNS/$OBS-kl-$PRESET-s$SEED"
 rec="results/long-budget/$PRESET"
-name="ppo-rays16-border-sincos-kl-10M-s$SEED"
+name="ppo-$OBS-kl-10M-s$SEED"
 mkdir -p "$rec" "$run"
 if [ ! -s "$run/ppo/results.json" ]; then  # the curve; a resumed run appends to its log
   python benchmarks/bench_time_to_success.py --full --algos ppo --scenario "$PRESET" --max-steps 10000000 \
     --seed "$SEED" --every 500000 --episodes 200 \
     --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
+    --set world.reward.mode="$REWARD" \
     --set-ppo low.anneal_lr=false --set-ppo low.target_kl=0.02 \
     --out "$run" --json "$rec/$name.json" | tee -a "$run/bench.txt"
 fi
 cp "$run/bench.txt" "$rec/$name.txt"
+cp "$run/ppo/metrics.csv" "$rec/$name-metrics.csv"   # python scripts/return_vs_success.py FILE reads it
 for which in last best; do
   out="$rec/$name-$which-test.json"
   [ -s "$out" ] && continue
