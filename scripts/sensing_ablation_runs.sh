@@ -21,8 +21,11 @@ declare -A SETS=(
   [closing]="world.ray_closing_speed=true"
   # the options that helped on paper-5's validation scenarios (docs/sensing.md, first section), together
   [rays16-border-sincos]="world.n_rays=16 world.border_rays=true world.angles=sincos"
+  # and with the aligned reward, which kept a 10M-step run on paper-10 from collecting the paper's
+  # reward instead of arriving (docs/performance.md)
+  [rays16-border-sincos-aligned]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned"
 )
-ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos)
+ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos rays16-border-sincos-aligned)
 [ $# -gt 0 ] && ORDER=("$@")
 for opt in "${ORDER[@]}"; do
   [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }
