@@ -31,6 +31,8 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("closing speed per ray (`closing`)", "sensing/ablation/ppo-closing-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays", "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos", "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
