@@ -91,7 +91,6 @@ def _run_ours(cfg, folder: Path, args) -> dict:
             return
         state["train_s"] += time.perf_counter() - state["t0"]
         state["next"] += args.every
-        _snapshot(folder, step).parent.mkdir(exist_ok=True)
         trainer.save_policy(_snapshot(folder, step))
         rate = _score(_snapshot(folder, step), cfg.scenario, args.episodes, VALIDATION_SEED_BASE)
         evals.append({"step": step, "train_s": round(state["train_s"], 2), "success": rate})
@@ -135,7 +134,6 @@ def _run_sb3(cfg, folder: Path, args) -> dict:
         model.learn(total_timesteps=args.every, reset_num_timesteps=False)
         train_s += time.perf_counter() - t0
         snap = _snapshot(folder, int(model.num_timesteps))
-        snap.parent.mkdir(exist_ok=True)
         export_policy(snap, cfg, model, env, venv, model.num_timesteps)
         rate = _score(snap, cfg.scenario, args.episodes, VALIDATION_SEED_BASE)
         evals.append({"step": int(model.num_timesteps), "train_s": round(train_s, 2), "success": rate})
@@ -220,7 +218,7 @@ def main() -> None:
             steps = args.max_steps or PAPER_BUDGETS.get(args.scenario, 300_000)
             cfg = train_config(algo, args.scenario, args.seed, steps, sets)
             folder = Path(args.out or tmp) / algo
-            folder.mkdir(parents=True, exist_ok=True)
+            _snapshot(folder, 0).parent.mkdir(parents=True, exist_ok=True)  # folder/snapshots
             done = folder / "results.json"
             if done.exists():  # complete: flown on the test set already
                 results[algo] = json.loads(done.read_text())

@@ -538,7 +538,7 @@ class TeacherRun:
                 x, y = lo, la  # H-PPO: the planner's flights only (no DAgger round)
             else:
                 x, y = np.concatenate(obs_parts), np.concatenate(act_parts)
-            if self.hier and teacher.hppo_levels == "high":
+            if teacher.hppo_levels == "high":  # H-PPO only (checked above)
                 loss = high_loss  # the low level stays as H-PPO starts it
             else:
                 with torch_threads(cfg.rollout_threads):
