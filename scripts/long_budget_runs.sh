@@ -6,20 +6,32 @@
 #   bash scripts/long_budget_runs.sh PRESET SEED      # the run into $RUNS/rays16-border-sincos-kl-PRESET-sSEED
 #   REWARD=aligned bash scripts/long_budget_runs.sh PRESET SEED   # the aligned reward (world.reward.mode=aligned)
 #       instead of the paper's: into $RUNS/rays16-border-sincos-aligned-kl-PRESET-sSEED
+#   REWARD=aligned-gain ...   # the aligned reward with R_mot from the distance closed (world.reward.motion_from_gain,
+#       docs/environment.md): into $RUNS/rays16-border-sincos-aligned-gain-kl-PRESET-sSEED
 # Resumable: run it again after a kill. The record goes to results/long-budget/PRESET/: the curve
 # (ppo-rays16-border-sincos-kl-10M-sSEED.json and .txt) and the last policy and the best one on
 # validation, each on the 1,000 test scenarios with every episode (...-last-test.json, ...-best-test.json),
 # and the run's metrics.csv (...-metrics.csv).
+#   SHIELD=recover bash scripts/long_budget_runs.sh PRESET SEED   # also fly both policies behind the default
+#       safety shield (the recovery check) on the same 1,000 test scenarios: ...-last-test-shield.json and
+#       ...-best-test-shield.json; on a finished run it only adds these tests
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRESET=$1
 SEED=$2
 RUNS=${RUNS:-runs/long}
 REWARD=${REWARD:-paper}
+SHIELD=${SHIELD:-}
+case $SHIELD in
+  ''|recover) ;;
+  *) echo "$0: SHIELD=$SHIELD: empty or recover" >&2; exit 2 ;;
+esac
+GAIN=()
 case $REWARD in
   paper) OBS=rays16-border-sincos ;;
   aligned) OBS=rays16-border-sincos-aligned ;;
-  *) echo "$0: REWARD=$REWARD: one of paper, aligned" >&2; exit 2 ;;
+  aligned-gain) OBS=rays16-border-sincos-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
+  *) echo "$0: REWARD=$REWARD: one of paper, aligned, aligned-gain" >&2; exit 2 ;;
 esac
 run="$RUNS/$OBS-kl-$PRESET-s$SEED"
 rec="results/long-budget/$PRESET"
@@ -29,18 +41,20 @@ if [ ! -s "$run/ppo/results.json" ]; then  # the curve; a resumed run appends to
   python benchmarks/bench_time_to_success.py --full --algos ppo --scenario "$PRESET" --max-steps 10000000 \
     --seed "$SEED" --every 500000 --episodes 200 \
     --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
-    --set world.reward.mode="$REWARD" \
+    --set world.reward.mode="$REWARD" "${GAIN[@]}" \
     --set-ppo low.anneal_lr=false --set-ppo low.target_kl=0.02 \
     --out "$run" --json "$rec/$name.json" | tee -a "$run/bench.txt"
 fi
 cp "$run/bench.txt" "$rec/$name.txt"
 cp "$run/ppo/metrics.csv" "$rec/$name-metrics.csv"   # python scripts/return_vs_success.py FILE reads it
 for which in last best; do
-  out="$rec/$name-$which-test.json"
-  [ -s "$out" ] && continue
   step=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['ppo']; \
 print(r['evals'][-1]['step'] if sys.argv[2] == 'last' else r['best']['step'])" "$rec/$name.json" "$which")
-  python -m hppo_uav evaluate "$run/ppo/snapshots/$(printf %09d "$step").json" --scenario "$PRESET" \
-    --episodes 1000 --json > "$out.part"
-  mv "$out.part" "$out"
+  for flag in '' ${SHIELD:+--shield}; do
+    out="$rec/$name-$which-test${flag:+-shield}.json"
+    [ -s "$out" ] && continue
+    python -m hppo_uav evaluate "$run/ppo/snapshots/$(printf %09d "$step").json" --scenario "$PRESET" \
+      --episodes 1000 $flag --json > "$out.part"
+    mv "$out.part" "$out"
+  done
 done

@@ -592,3 +592,33 @@ def test_the_reward_is_the_named_sum_and_a_weight_moves_only_its_term():
         for a in actions:
             _, reward, _, _, info = env.step(a)
             np.testing.assert_array_equal(reward, info["reward_terms"][name], err_msg=name)
+
+
+def test_motion_from_gain_pays_nothing_for_circling_the_target():
+    # Accelerate for 20 steps, then hold the hardest left turn: at 15 m/s the UAV circles a point at
+    # about 38 m (outside the 20 m arrival radius). With the target at that point, the paper's
+    # R_mot = v cos(phi), read with the heading after each step's turn, pays about 2.9 per step of
+    # the orbit while the distance to the target does not change; motion_from_gain pays the metres
+    # closed per second, d(t-1) - d(t) (measured here with shapely), so the orbit earns nothing.
+    actions = [(1.0, 0.0)] * 20 + [(0.0, 1.0)] * 100
+
+    def orbit(target, **reward):
+        env = ManeuverEnv(fmap((100.0, 300.0), target), max_steps=600, reward=reward)
+        env.reset(seed=0)
+        infos = [fly(env, 1, a)[0] for a in actions]
+        assert [i["event"] for i in infos] == ["none"] * len(actions)
+        return np.array(env._history["pos"]), [i["reward_terms"]["motion"] for i in infos]
+
+    pos, _ = orbit((900.0, 500.0))
+    ring = pos[40:]
+    centre = tuple((ring.min(axis=0) + ring.max(axis=0)) / 2)
+    distance = [Point(*p).distance(Point(*centre)) for p in orbit(centre)[0]]
+    assert 30.0 < min(distance[41:]) and max(distance[41:]) - min(distance[41:]) < 1.0  # a circle round it
+    paper = orbit(centre)[1]
+    gain = orbit(centre, motion_from_gain=True)[1]
+    assert sum(paper[40:]) > 2.0 * len(paper[40:])
+    closed = [distance[k] - distance[k + 1] for k in range(len(actions))]  # dt = 1 s
+    assert gain == pytest.approx(closed, **F32)
+    assert abs(sum(gain[40:])) < 1.0
+    with pytest.raises(UserError, match=r"reward\.motion_from_gain: expected true or false"):
+        ManeuverEnv(fmap((100.0, 300.0), centre), reward={"motion_from_gain": "yes"})

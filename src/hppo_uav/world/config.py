@@ -81,6 +81,12 @@ class RewardConfig:
     aligned reward's collisions and exits do (a polygon zone's bonus is kept), so that a flight
     circling until time runs out is paid less than one that arrives. Off in both modes
     (docs/sensing.md: SAC with border rays, where timeouts were paid almost what arrivals were)."""
+    motion_from_gain: bool = False
+    """R_mot as the speed gained toward the target over the step, (d(t-1) - d(t)) / dt, instead of
+    the paper's v cos(phi) at the step's end. The paper's term reads the heading after the step's
+    turn, so a UAV that circles the target and turns toward it in every step is paid up to v per
+    step while it gains nothing; the gain sums to the distance closed over a flight, so circling
+    pays nothing. Off in both modes (docs/performance.md: the late fall of an aligned 10M run)."""
     avoid_engage_range_m: float = 50.0
     """The warning band of R_p: a threat is engaged once the UAV comes closer than this to its edge,
     and counts as avoided when the UAV leaves it beyond this distance, or arrives. Not given by the
@@ -259,6 +265,7 @@ class WorldConfig:
             ("reward.mode", self.reward.mode in REWARD_MODES, f"must be one of {', '.join(REWARD_MODES)}"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
             ("reward.timeout_forfeits", isinstance(self.reward.timeout_forfeits, bool), "must be true or false"),
+            ("reward.motion_from_gain", isinstance(self.reward.motion_from_gain, bool), "must be true or false"),
         ]
         for name, ok, why in checks:
             if not ok:

@@ -52,7 +52,7 @@ T_APPROACH, T_SAFETY, T_MOTION, T_THREATS, T_OUTCOME = (TERM_NAMES.index(name) f
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
  P_WEIGHTS, _, _, _, _, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
  P_ENGAGE, P_ARENA_X, P_ARENA_Y, P_SINCOS, P_O_TIME, P_O_RAYS, P_O_BORDER, P_O_VEL, P_O_CLOSE, P_O_TARGET,
- P_O_DIST, P_ALIGNED, P_TIMEOUT_FORFEITS, P_SIZE) = range(35)
+ P_O_DIST, P_ALIGNED, P_TIMEOUT_FORFEITS, P_MOTION_GAIN, P_SIZE) = range(36)
 # P_O_*: where each part of the observation starts (WorldConfig.observation_layout; -1: absent).
 
 
@@ -211,6 +211,7 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
         p[index] = layout[part].start if part in layout else -1.0
     p[P_ALIGNED] = 1.0 if cfg.reward.mode == "aligned" else 0.0
     p[P_TIMEOUT_FORFEITS] = 1.0 if cfg.reward.timeout_forfeits else 0.0
+    p[P_MOTION_GAIN] = 1.0 if cfg.reward.motion_from_gain else 0.0
     return p
 
 
@@ -641,7 +642,10 @@ def _step_flown(i, actions, wind_x, wind_y, P, rays, state, out):
     d0 = math.hypot(x0 - tx, y0 - ty)
     d1 = math.hypot(x1 - tx, y1 - ty)
     r_app = d0 - d1
-    r_mot = v1 * math.cos(wrap_angle(math.atan2(ty - y1, tx - x1) - b1))
+    if P[P_MOTION_GAIN] > 0.5:  # the speed gained toward the target over the step: circling pays nothing
+        r_mot = r_app / P[P_DT]
+    else:  # the paper's v cos(phi), the heading after the step's turn
+        r_mot = v1 * math.cos(wrap_angle(math.atan2(ty - y1, tx - x1) - b1))
     r_p = 0.0
     aligned = P[P_ALIGNED] > 0.5
     if ev == EV_COLLISION or ev == EV_OUT_OF_BOUNDS:

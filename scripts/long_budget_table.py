@@ -1,0 +1,130 @@
+"""Flat PPO at 10M steps with 16 rays, border rays and sin/cos angles, over the seeds run: the table
+of docs/performance.md ("The best flat-PPO inputs at 10M steps, over seeds"), from the records of
+scripts/long_budget_runs.sh (results/long-budget/PRESET/), beside the planner's ceiling
+(results/planner/ceiling_PRESET.json) and the 10M targets of the docs.
+
+For each preset, reward and way of flying (plain, or behind the default safety shield: SHIELD=recover
+of the runs script): the last policy and the policy chosen on the 200 validation scenarios, each flown
+on the 1,000 test scenarios; success % as the mean and 95 % CI over seeds (Student t), then each
+seed's figure; collisions / exits / timeouts per 1,000 for the last policies.
+
+    python scripts/long_budget_table.py [--png results/long-budget/curves-over-seeds.png]
+
+--png also draws every run's validation curve (success on the 200 validation scenarios every 500k
+steps), one panel per preset, each seed a line, beside the preset's target and the planner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from hppo_uav.stats import mean_ci95
+
+ROOT = Path(__file__).resolve().parent.parent
+RECORDS = ROOT / "results" / "long-budget"
+PLANNER = ROOT / "results" / "planner"
+PRESETS = ("paper-5", "paper-10", "paper-15")
+TARGETS = {"paper-5": 95.0, "paper-10": 90.0, "paper-15": 85.0}
+REWARDS = (("the paper's", "ppo-rays16-border-sincos-kl-10M"), ("aligned", "ppo-rays16-border-sincos-aligned-kl-10M"))
+SEEDS = range(10)
+
+
+def _load(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # not run (yet)
+        return None
+
+
+def _ci(values: list[float]) -> str:
+    mean, lo, hi = mean_ci95(values)
+    if len(values) < 2:
+        return f"{mean:.1f}"
+    return f"{mean:.1f} ({lo:.1f}-{hi:.1f})"
+
+
+def rows(preset: str) -> list[str]:
+    ceiling = _load(PLANNER / f"ceiling_{preset}.json")
+    planner = 100 * ceiling["arrival_flights"] / ceiling["episodes"] if ceiling else float("nan")
+    lines = []
+    for (reward, stem), (flown, suffix) in [(r, f) for r in REWARDS for f in (("plain", ""), ("shield", "-shield"))]:
+        last, best, events, commits, seeds = [], [], [], set(), []
+        for seed in SEEDS:
+            lt = _load(RECORDS / preset / f"{stem}-s{seed}-last-test{suffix}.json")
+            bt = _load(RECORDS / preset / f"{stem}-s{seed}-best-test{suffix}.json")
+            if lt is None or bt is None:
+                continue
+            seeds.append(seed)
+            last.append(100 * lt["success_rate"])
+            best.append(100 * bt["success_rate"])
+            events.append(lt["events"])
+            commits.add(lt.get("trained_commit", "?")[:7])
+        if not seeds:
+            continue
+        per_1000 = {k: sum(e.get(k, 0) for e in events) / len(events) for k in ("collision", "out_of_bounds", "timeout")}
+        mean_last = sum(last) / len(last)
+        lines.append(
+            f"| {preset} | {reward} | {flown} | {', '.join(map(str, seeds))} | **{_ci(last)}** ({', '.join(f'{v:.1f}' for v in last)})"
+            f" | {_ci(best)} ({', '.join(f'{v:.1f}' for v in best)})"
+            f" | {per_1000['collision']:.0f} / {per_1000['out_of_bounds']:.0f} / {per_1000['timeout']:.0f}"
+            f" | {planner:.1f} | {100 * mean_last / planner:.1f} | {TARGETS[preset]:.0f}: {mean_last - TARGETS[preset]:+.1f}"
+            f" | {', '.join(sorted(commits))} |")
+    return lines
+
+
+def draw(png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PRESETS), figsize=(14, 4.2), sharey=True, constrained_layout=True)
+    for ax, preset in zip(axes, PRESETS, strict=True):
+        for k, (reward, stem) in enumerate(REWARDS):
+            for seed in SEEDS:
+                curve = _load(RECORDS / preset / f"{stem}-s{seed}.json")
+                if curve is None:
+                    continue
+                evals = curve["ppo"]["evals"]
+                ax.plot([e["step"] / 1e6 for e in evals], [100 * e["success"] for e in evals],
+                        color=f"C{seed}", ls="-" if k else "--", marker="os"[k], ms=2.5, lw=1, alpha=0.85,
+                        label=f"{reward} reward, seed {seed}")
+        ceiling = _load(PLANNER / f"ceiling_{preset}.json")
+        if ceiling:
+            ax.axhline(100 * ceiling["arrival_flights"] / ceiling["episodes"], color="black", lw=0.8,
+                       label="planner (test set)")
+        ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls=":", label="target")
+        ax.set_title(preset)
+        ax.set_xlabel("env steps (millions)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    axes[0].set_ylabel("validation success % (200 scenarios)")
+    fig.suptitle("Flat PPO, 16 rays + border rays + sin/cos angles, 10M steps: every seed's validation curve",
+                 fontsize=10)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    print(f"wrote {png}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--png", type=Path, default=None, help="also draw every run's validation curve")
+    args = parser.parse_args()
+    print("| preset | reward | flown | seeds | last policy: test % (per seed) | chosen on validation: test % (per seed)"
+          " | last: collisions / exits / timeouts per 1,000 | planner % | last as % of the planner"
+          " | target: last minus it | trained at |")
+    print("|---" * 11 + "|")
+    for preset in PRESETS:
+        for line in rows(preset):
+            print(line)
+    print("\nSuccess % on the 1,000 test scenarios of each preset, mean and 95 % CI over the seeds (Student t);"
+          " one seed: its figure alone. 'Chosen on validation': the snapshot with the best success on the"
+          " 200 validation scenarios evaluated every 500k steps.")
+    if args.png is not None:
+        draw(args.png)
+
+
+if __name__ == "__main__":
+    main()
