@@ -63,13 +63,16 @@ def rows(preset: str) -> list[str]:
             commits.add(lt.get("trained_commit", "?")[:7])
         if not seeds:
             continue
-        per_1000 = {k: sum(e.get(k, 0) for e in events) / len(events) for k in ("collision", "out_of_bounds", "timeout")}
+        per_1000 = {k: sum(e.get(k, 0) for e in events) / len(events)
+                    for k in ("collision", "out_of_bounds", "timeout")}
         mean_last = sum(last) / len(last)
+        target = TARGETS[preset]
         lines.append(
-            f"| {preset} | {reward} | {flown} | {', '.join(map(str, seeds))} | **{_ci(last)}** ({', '.join(f'{v:.1f}' for v in last)})"
+            f"| {preset} | {reward} | {flown} | {', '.join(map(str, seeds))}"
+            f" | **{_ci(last)}** ({', '.join(f'{v:.1f}' for v in last)})"
             f" | {_ci(best)} ({', '.join(f'{v:.1f}' for v in best)})"
             f" | {per_1000['collision']:.0f} / {per_1000['out_of_bounds']:.0f} / {per_1000['timeout']:.0f}"
-            f" | {planner:.1f} | {100 * mean_last / planner:.1f} | {TARGETS[preset]:.0f}: {mean_last - TARGETS[preset]:+.1f}"
+            f" | {planner:.1f} | {100 * mean_last / planner:.1f} | {target:.0f}: {mean_last - target:+.1f}"
             f" | {', '.join(sorted(commits))} |")
     return lines
 
