@@ -27,7 +27,9 @@ RECORDS = ROOT / "results" / "long-budget"
 PLANNER = ROOT / "results" / "planner"
 PRESETS = ("paper-5", "paper-10", "paper-15")
 TARGETS = {"paper-5": 95.0, "paper-10": 90.0, "paper-15": 85.0}
-REWARDS = (("the paper's", "ppo-rays16-border-sincos-kl-10M"), ("aligned", "ppo-rays16-border-sincos-aligned-kl-10M"))
+REWARDS = (("the paper's reward", "ppo-rays16-border-sincos-kl-10M"),
+           ("aligned reward", "ppo-rays16-border-sincos-aligned-kl-10M"),
+           ("aligned reward, R_mot from the distance closed", "ppo-rays16-border-sincos-aligned-gain-kl-10M"))
 SEEDS = range(10)
 
 
@@ -92,13 +94,13 @@ def draw(png: Path) -> None:
                     continue
                 evals = curve["ppo"]["evals"]
                 ax.plot([e["step"] / 1e6 for e in evals], [100 * e["success"] for e in evals],
-                        color=f"C{seed}", ls="-" if k else "--", marker="os"[k], ms=2.5, lw=1, alpha=0.85,
-                        label=f"{reward} reward, seed {seed}")
+                        color=f"C{seed}", ls=("--", "-", ":")[k], marker="os^"[k], ms=2.5, lw=1, alpha=0.85,
+                        label=f"{reward}, seed {seed}")
         ceiling = _load(PLANNER / f"ceiling_{preset}.json")
         if ceiling:
             ax.axhline(100 * ceiling["arrival_flights"] / ceiling["episodes"], color="black", lw=0.8,
                        label="planner (test set)")
-        ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls=":", label="target")
+        ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls="-.", label="target")
         ax.set_title(preset)
         ax.set_xlabel("env steps (millions)")
         ax.grid(alpha=0.3)
