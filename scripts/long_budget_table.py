@@ -85,7 +85,7 @@ def draw(png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PRESETS), figsize=(14, 4.2), sharey=True, constrained_layout=True)
+    fig, axes = plt.subplots(1, len(PRESETS), figsize=(14, 5.4), sharey=True, constrained_layout=True)
     for ax, preset in zip(axes, PRESETS, strict=True):
         for k, (reward, stem) in enumerate(REWARDS):
             for seed in SEEDS:
@@ -104,7 +104,7 @@ def draw(png: Path) -> None:
         ax.set_title(preset)
         ax.set_xlabel("env steps (millions)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
     axes[0].set_ylabel("validation success % (200 scenarios)")
     fig.suptitle("Flat PPO, 16 rays + border rays + sin/cos angles, 10M steps: every seed's validation curve",
                  fontsize=10)
