@@ -616,7 +616,7 @@ def test_motion_from_gain_pays_nothing_for_circling_the_target():
     assert 30.0 < min(distance[41:]) and max(distance[41:]) - min(distance[41:]) < 1.0  # a circle round it
     paper = orbit(centre)[1]
     gain = orbit(centre, motion_from_gain=True)[1]
-    assert sum(paper[40:]) > 2.0 * len(paper[40:])
+    assert sum(paper[40:]) / len(paper[40:]) == pytest.approx(2.9, abs=0.1)
     closed = [distance[k] - distance[k + 1] for k in range(len(actions))]  # dt = 1 s
     assert gain == pytest.approx(closed, **F32)
     assert abs(sum(gain[40:])) < 1.0
