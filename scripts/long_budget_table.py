@@ -20,6 +20,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hppo_uav.experiments.targets import fmt_ci
 from hppo_uav.stats import mean_ci95
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,15 +42,18 @@ def _load(path: Path) -> dict | None:
 
 
 def _ci(values: list[float]) -> str:
-    mean, lo, hi = mean_ci95(values)
-    if len(values) < 2:
-        return f"{mean:.1f}"
-    return f"{mean:.1f} ({lo:.1f}-{hi:.1f})"
+    """The grid's own cell: "mean (lo-hi)" over seeds, the mean alone for one seed."""
+    return fmt_ci(*mean_ci95(values))
+
+
+def _planner(preset: str) -> float:
+    """The planner's success % on the preset's test scenarios (nan when its record is missing)."""
+    ceiling = _load(PLANNER / f"ceiling_{preset}.json")
+    return 100 * ceiling["arrival_flights"] / ceiling["episodes"] if ceiling else float("nan")
 
 
 def rows(preset: str) -> list[str]:
-    ceiling = _load(PLANNER / f"ceiling_{preset}.json")
-    planner = 100 * ceiling["arrival_flights"] / ceiling["episodes"] if ceiling else float("nan")
+    planner = _planner(preset)
     lines = []
     for (reward, stem), (flown, suffix) in [(r, f) for r in REWARDS for f in (("plain", ""), ("shield", "-shield"))]:
         last, best, events, commits, seeds = [], [], [], set(), []
@@ -96,10 +100,9 @@ def draw(png: Path) -> None:
                 ax.plot([e["step"] / 1e6 for e in evals], [100 * e["success"] for e in evals],
                         color=f"C{seed}", ls=("--", "-", ":")[k], marker="os^"[k], ms=2.5, lw=1, alpha=0.85,
                         label=f"{reward}, seed {seed}")
-        ceiling = _load(PLANNER / f"ceiling_{preset}.json")
-        if ceiling:
-            ax.axhline(100 * ceiling["arrival_flights"] / ceiling["episodes"], color="black", lw=0.8,
-                       label="planner (test set)")
+        planner = _planner(preset)
+        if planner == planner:
+            ax.axhline(planner, color="black", lw=0.8, label="planner (test set)")
         ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls="-.", label="target")
         ax.set_title(preset)
         ax.set_xlabel("env steps (millions)")

@@ -612,9 +612,9 @@ def test_motion_from_gain_pays_nothing_for_circling_the_target():
     pos, _ = orbit((900.0, 500.0))
     ring = pos[40:]
     centre = tuple((ring.min(axis=0) + ring.max(axis=0)) / 2)
-    distance = [Point(*p).distance(Point(*centre)) for p in orbit(centre)[0]]
+    pos, paper = orbit(centre)
+    distance = [Point(*p).distance(Point(*centre)) for p in pos]
     assert 30.0 < min(distance[41:]) and max(distance[41:]) - min(distance[41:]) < 1.0  # a circle round it
-    paper = orbit(centre)[1]
     gain = orbit(centre, motion_from_gain=True)[1]
     assert sum(paper[40:]) / len(paper[40:]) == pytest.approx(2.9, abs=0.1)
     closed = [distance[k] - distance[k + 1] for k in range(len(actions))]  # dt = 1 s
