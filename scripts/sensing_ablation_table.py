@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 from pathlib import Path
 
 from hppo_uav.experiments.targets import cell_stats, fmt_ci
@@ -33,6 +34,8 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("16 rays + border rays + sin/cos", "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed",
+     "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
@@ -75,7 +78,7 @@ def draw(png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 5.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(10, 6.5), constrained_layout=True)
     width = 0.8 / len(PRESETS)
     for k, preset in enumerate(PRESETS):
         for i, (_, pattern) in enumerate(ROWS):
@@ -88,7 +91,8 @@ def draw(png: Path) -> None:
             if hi == hi:
                 ax.errorbar(x, mean, yerr=[[mean - lo], [min(hi, 100.0) - mean]], color="black", capsize=2, lw=1)
             ax.plot([x] * len(values), values, "k.", ms=3)
-    ax.set_xticks(range(len(ROWS)), [label.split(" (`")[0] for label, _ in ROWS], rotation=30, ha="right")
+    labels = [textwrap.fill(label.split(" (`")[0], 30) for label, _ in ROWS]
+    ax.set_xticks(range(len(ROWS)), labels, rotation=55, ha="right", rotation_mode="anchor", fontsize=8)
     ax.set_ylabel("success on the 1,000 test scenarios, %")
     ax.set_ylim(0, 112)
     ax.set_yticks(range(0, 101, 20))
