@@ -89,26 +89,35 @@ def draw(png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PRESETS), figsize=(14, 5.4), sharey=True, constrained_layout=True)
-    for ax, preset in zip(axes, PRESETS, strict=True):
-        for k, (reward, stem) in enumerate(REWARDS):
+    # one row of panels per reward, one column per preset; a colour per seed
+    fig, axes = plt.subplots(len(REWARDS), len(PRESETS), figsize=(13, 3.2 * len(REWARDS) + 0.8), sharex=True,
+                             sharey=True, squeeze=False, constrained_layout=True)
+    for row, (reward, stem) in zip(axes, REWARDS, strict=True):
+        for ax, preset in zip(row, PRESETS, strict=True):
+            runs = 0
             for seed in SEEDS:
                 curve = _load(RECORDS / preset / f"{stem}-s{seed}.json")
                 if curve is None:
                     continue
+                runs += 1
                 evals = curve["ppo"]["evals"]
                 ax.plot([e["step"] / 1e6 for e in evals], [100 * e["success"] for e in evals],
-                        color=f"C{seed}", ls=("--", "-", ":")[k], marker="os^"[k], ms=2.5, lw=1, alpha=0.85,
-                        label=f"{reward}, seed {seed}")
-        planner = _planner(preset)
-        if planner == planner:
-            ax.axhline(planner, color="black", lw=0.8, label="planner (test set)")
-        ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls="-.", label="target")
-        ax.set_title(preset)
+                        color=f"C{seed}", marker="o", ms=2.5, lw=1, alpha=0.85, label=f"seed {seed}")
+            planner = _planner(preset)
+            if planner == planner:
+                ax.axhline(planner, color="black", lw=0.8, label="planner (test set)")
+            ax.axhline(TARGETS[preset], color="grey", lw=0.8, ls="-.", label="target")
+            ax.set_title(f"{preset}: {reward}" + ("" if runs else " (not run)"), fontsize=9)
+            ax.grid(alpha=0.3)
+        row[0].set_ylabel("validation success %\n(200 scenarios)")
+    for ax in axes[-1]:
         ax.set_xlabel("env steps (millions)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
-    axes[0].set_ylabel("validation success % (200 scenarios)")
+    handles = {}
+    for ax in axes.flat:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    fig.legend(list(handles.values()), list(handles.keys()), loc="outside lower center", ncol=len(handles),
+               fontsize=8, frameon=False)
     fig.suptitle("Flat PPO, 16 rays + border rays + sin/cos angles, 10M steps: every seed's validation curve",
                  fontsize=10)
     png.parent.mkdir(parents=True, exist_ok=True)
