@@ -1,0 +1,104 @@
+"""The tables of docs/sensing.md's section on the shipped H-PPO policies, from the records of
+results/shipped-policies (scripts/shipped_policies_flights.sh) and, beside them, the H-PPO policies
+shipped before (results/sensing/shield) and flat PPO with the same inputs, reward and schedule at
+10M steps (results/long-budget, three seeds).
+
+    python scripts/shipped_policies_table.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from hppo_uav.stats import mean_ci95
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "shipped-policies"
+PAPER = ("paper-5", "paper-10", "paper-15")
+EVENTS = ("collision", "out_of_bounds", "timeout")
+FLYERS = (("general", "general (SAC)"), ("paper-5", "H-PPO paper-5"), ("paper-10", "H-PPO paper-10"),
+          ("paper-15", "H-PPO paper-15"), ("earlier-paper-5", "earlier H-PPO paper-5"),
+          ("earlier-paper-10", "earlier H-PPO paper-10"), ("earlier-paper-15", "earlier H-PPO paper-15"))
+"""The map flyers: the folder under results/shipped-policies/maps and the column's label."""
+
+
+def _load(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):  # not run, or still being written
+        return None
+
+
+def _events(ds: list[dict]) -> str:
+    n = sum(d["episodes"] for d in ds)
+    return " / ".join(f"{1000 * sum(d['events'].get(k, 0) for d in ds) / n:.0f}" for k in EVENTS)
+
+
+def _one(path: Path) -> str:
+    """One policy's record: success % with its Wilson interval over the episodes, then events per 1000."""
+    d = _load(path)
+    if d is None:
+        return "not run"
+    lo, hi = d["success_ci95"]
+    return f"{100 * d['success_rate']:.1f} ({100 * lo:.1f}-{100 * hi:.1f}); {_events([d])}"
+
+
+def _seeds(paths: list[Path]) -> str:
+    """Mean success % and its 95 % CI over seeds (one record per seed), then the seeds' events per 1000."""
+    ds = [d for p in paths if (d := _load(p)) is not None]
+    if not ds:
+        return "not run"
+    mean, lo, hi = mean_ci95([100 * d["success_rate"] for d in ds])
+    return f"{mean:.1f} ({lo:.1f}-{hi:.1f}), {len(ds)} seeds; {_events(ds)}"
+
+
+def test_table() -> None:
+    print("### The 1,000 test scenarios of each preset: success % (95 % CI); collision / out of bounds / "
+          "timeout per 1000\n")
+    print("| policy | shield | " + " | ".join(PAPER) + " |")
+    print("|---|---|---|---|---|")
+    flat = "ppo-rays16-border-sincos-aligned-gain-kl-10M-s*-last-test"
+    for shield, suffix in (("no", ""), ("yes", "-shield")):
+        print(f"| **H-PPO, shipped** (one seed, 10M steps) | {shield} | "
+              + " | ".join(f"**{_one(OUT / 'test' / f'hppo-{p}{suffix}.json')}**" for p in PAPER) + " |")
+        earlier = "test-recover-16" if shield == "yes" else "test-none"
+        print(f"| H-PPO shipped before (one seed, 10M steps, rich observation, first defaults) | {shield} | "
+              + " | ".join(_one(ROOT / "results" / "sensing" / "shield" / f"{earlier}-{p}.json") for p in PAPER)
+              + " |")
+        print(f"| flat PPO, the same inputs, reward and schedule (10M steps, mean over seeds) | {shield} | "
+              + " | ".join(_seeds(sorted((ROOT / "results" / "long-budget" / p).glob(f"{flat}{suffix}.json")))
+                           for p in PAPER) + " |")
+
+
+def maps_table() -> None:
+    print("\n### Fixed maps, one flight each (the policies and the maps are deterministic)\n")
+    flyers = [("planner", "planner")] + [(f"{f}{s}", f"{label}{', shield' if s else ''}")
+                                         for f, label in FLYERS for s in ("", "-shield")]
+    flyers = [(f, label) for f, label in flyers if (OUT / "maps" / f).is_dir()]
+    names = sorted({p.stem for f, _ in flyers for p in (OUT / "maps" / f).glob("*.json")})
+    print("| map | " + " | ".join(label for _, label in flyers) + " |")
+    print("|---|" + "---|" * len(flyers))
+    for name in names:
+        row = []
+        for f, _ in flyers:
+            d = _load(OUT / "maps" / f / f"{name}.json")
+            if d is None:
+                row.append("not run")
+                continue
+            event = max(d["events"], key=d["events"].get)
+            row.append(f"{event} ({d['mean_flight_time_s']:.0f} s)" if event == "arrival" else event)
+        print(f"| {name} | " + " | ".join(row) + " |")
+    print("\n| flyer | repo maps arrived | outside maps arrived |")
+    print("|---|---|---|")
+    for f, label in flyers:
+        cells = []
+        for where in ("repo", "outside"):
+            ds = [d for n in names if n.startswith(where) and (d := _load(OUT / "maps" / f / f"{n}.json"))]
+            cells.append(f"{sum(d['events'].get('arrival', 0) for d in ds)} of {len(ds)}")
+        print(f"| {label} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    test_table()
+    maps_table()
