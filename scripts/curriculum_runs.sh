@@ -6,8 +6,7 @@
 #   bash scripts/curriculum_runs.sh train RUN       # RUN: ppo-mixed-s0 or ppo-curriculum-s0 (1M steps)
 #   bash scripts/curriculum_runs.sh eval RUN [MAPS] # its evaluations into results/curriculum/RUN/eval
 #   bash scripts/curriculum_runs.sh planner [MAPS]  # the planner on the same fixed maps, 100 of each family
-#   bash scripts/curriculum_runs.sh shipped [MAPS]  # the H-PPO policies of paper-5 and paper-15 shipped when
-#                                                   # these records were made (results/earlier-shipped-policies)
+#   bash scripts/curriculum_runs.sh shipped [MAPS]  # the shipped paper-5 and paper-15 policies on those maps
 #   python scripts/curriculum_table.py              # the tables of docs/curriculum.md
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -49,13 +48,12 @@ case $WHAT in
         > "$OUT/planner/eval/$s-validation.json"
     done
     ;;
-  shipped)  # the per-preset H-PPO policies shipped then (10M steps, rich observation) on the same fixed maps
+  shipped)  # the shipped per-preset H-PPO policies (10M steps, rich observation) on the same fixed maps
     MAPS=${2:-/tmp/maps}
     for pol in paper-5 paper-15; do
-      file=results/earlier-shipped-policies/hppo-rich-first-defaults/$pol.json
       mkdir -p "$OUT/shipped-$pol/eval"
       maps | while read -r f name; do
-        nice -n 10 $H evaluate "$file" --scenario "$f" --episodes 1 --json > "$OUT/shipped-$pol/eval/$name.json"
+        nice -n 10 $H evaluate $pol --scenario "$f" --episodes 1 --json > "$OUT/shipped-$pol/eval/$name.json"
       done
     done
     ;;

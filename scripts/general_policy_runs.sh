@@ -7,7 +7,7 @@
 #   ALGO=ppo|hppo bash scripts/general_policy_runs.sh train|eval ...   # flat PPO or H-PPO (tuned defaults), the
 #                                                            # same inputs and steps: $RUNS/ALGO-rays16-mixed-sSEED
 #   SAC5=RUN SAC15=RUN bash scripts/general_policy_runs.sh others [MAPS]
-#       the planner, the H-PPO policies of paper-5 and paper-15 shipped then (results/earlier-shipped-policies), and the per-preset SAC runs with
+#       the planner, the shipped H-PPO policies of paper-5 and paper-15, and the per-preset SAC runs with
 #       16 rays of docs/sensing.md (seed 0 of paper-5 and of paper-15: SAC5, SAC15) on the fixed maps
 #   python scripts/general_policy_table.py                   # the tables of docs/curriculum.md
 # eval: the 1,000 test scenarios of paper-5/10/15 with and without the safety shield, 500 validation
@@ -64,9 +64,7 @@ case $WHAT in
     mkdir -p "$OUT/planner"
     git rev-parse --short HEAD > "$OUT/planner/COMMIT"
     fly_maps "--algo planner" "$OUT/planner/eval"
-    for p in paper-5 paper-15; do  # the H-PPO policies shipped when these records were made
-      fly_maps "results/earlier-shipped-policies/hppo-rich-first-defaults/$p.json" "$OUT/shipped-hppo-$p/eval"
-    done
+    for p in paper-5 paper-15; do fly_maps "$p" "$OUT/shipped-hppo-$p/eval"; done
     fly_maps "$SAC5" "$OUT/sac-rays16-paper-5-s0/eval"
     fly_maps "$SAC15" "$OUT/sac-rays16-paper-15-s0/eval"
     ;;

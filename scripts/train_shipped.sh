@@ -3,12 +3,13 @@
 # - general: the policy the main job flies by default, one for every scenario: SB3 SAC with 16 threat
 #   rays, trained on the mixed generator for 1.5M steps, seed 0 (scripts/general_policy_runs.sh,
 #   docs/curriculum.md); about 30-35 minutes on one core;
-# - paper-5, paper-10, paper-15: H-PPO at the tuned defaults (docs/tuning.md) with flat PPO's best
-#   inputs and reward at 10M steps (docs/performance.md): 16 threat rays, border rays, sin/cos angles,
-#   the aligned reward with R_mot from the distance closed, and the low level's KL-target schedule
-#   of the 10M-step runs (a constant rate, target_kl 0.02; annealing to zero breaks down over 10M
-#   steps); seed 0, one torch thread, 10M steps each; about 30-40 minutes per preset on a 2-core
-#   machine with two presets side by side.
+# - paper-5, paper-10, paper-15: H-PPO with the rich observation (16 rays and threat velocities),
+#   seed 0, one torch thread, 10M steps each, at the first defaults of the PPO core (4 epochs, value
+#   clipping, initial log-std 0, the rate annealed to zero), given explicitly here since the tuned
+#   defaults replaced them. The shipped files were trained so at commit d4d7010 (their policy.json);
+#   about 26 minutes per preset on a 2-core machine. A retrain at the tuned defaults with flat PPO's
+#   best 10M inputs and reward was tried and not shipped: scripts/hppo_tuned_10M_runs.sh and
+#   docs/sensing.md, "H-PPO at 10M steps with the tuned defaults".
 #   bash scripts/train_shipped.sh                # all four
 #   ONLY=general bash scripts/train_shipped.sh   # the general policy only (ONLY=hppo: the three H-PPO ones)
 #   ONLY=hppo PRESETS=paper-10 bash scripts/train_shipped.sh   # one H-PPO policy
@@ -27,14 +28,13 @@ fi
 for preset in ${PRESETS:-paper-5 paper-10 paper-15}; do
   steps="${STEPS:-10000000}"
   [ "$steps" = paper ] && steps="${BUDGET[$preset]}"
-  run="runs/shipped/hppo-rays16-border-sincos-aligned-gain-kl-$preset-$steps"
+  run="runs/shipped/$preset-$steps"
   if [ ! -f "$run/policy.json" ]; then
     resume=()
     [ -f "$run/checkpoint.json" ] && resume=(--resume)
     hppo-uav train --algo hppo --scenario "$preset" --steps "$steps" --seed 0 --out "$run" "${resume[@]}" \
-      --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
-      --set world.reward.mode=aligned --set world.reward.motion_from_gain=true \
-      --set low.anneal_lr=false --set low.target_kl=0.02 --set torch_threads=1 --quiet
+      --set world.observation=rich --set world.n_rays=16 --set torch_threads=1 --quiet \
+      --set low.update_epochs=4 --set low.clip_vloss=true --set low.init_log_std=0.0
   fi
   cp "$run/policy.safetensors" "src/hppo_uav/policies/$preset.safetensors"
   cp "$run/policy.json" "src/hppo_uav/policies/$preset.json"

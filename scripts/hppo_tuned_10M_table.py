@@ -1,9 +1,9 @@
-"""The tables of docs/sensing.md's section on the shipped H-PPO policies, from the records of
-results/shipped-policies (scripts/shipped_policies_flights.sh) and, beside them, the H-PPO policies
-shipped before (results/sensing/shield) and flat PPO with the same inputs, reward and schedule at
+"""The tables of docs/sensing.md's section "H-PPO at 10M steps with the tuned defaults", from the
+records of results/hppo-tuned-10M (scripts/hppo_tuned_10M_runs.sh) and, beside them, the shipped
+H-PPO policies (results/sensing/shield) and flat PPO with the same inputs, reward and schedule at
 10M steps (results/long-budget, three seeds).
 
-    python scripts/shipped_policies_table.py
+    python scripts/hppo_tuned_10M_table.py
 """
 
 from __future__ import annotations
@@ -14,12 +14,13 @@ from pathlib import Path
 from hppo_uav.stats import mean_ci95
 
 ROOT = Path(__file__).resolve().parent.parent
-OUT = ROOT / "results" / "shipped-policies"
+OUT = ROOT / "results" / "hppo-tuned-10M"
 PAPER = ("paper-5", "paper-10", "paper-15")
 EVENTS = ("collision", "out_of_bounds", "timeout")
-FLYERS = (("general", "general (SAC)"), ("paper-5", "H-PPO paper-5"), ("paper-10", "H-PPO paper-10"),
-          ("paper-15", "H-PPO paper-15"), ("earlier-paper-5", "earlier H-PPO paper-5"),
-          ("earlier-paper-10", "earlier H-PPO paper-10"), ("earlier-paper-15", "earlier H-PPO paper-15"))
+FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
+          ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
+          ("tuned-paper-5", "tuned H-PPO paper-5"), ("tuned-paper-10", "tuned H-PPO paper-10"),
+          ("tuned-paper-15", "tuned H-PPO paper-15"))
 """The map flyers: the folder under results/shipped-policies/maps and the column's label."""
 
 
@@ -60,11 +61,11 @@ def test_table() -> None:
     print("|---|---|---|---|---|")
     flat = "ppo-rays16-border-sincos-aligned-gain-kl-10M-s*-last-test"
     for shield, suffix in (("no", ""), ("yes", "-shield")):
-        print(f"| **H-PPO, shipped** (one seed, 10M steps) | {shield} | "
-              + " | ".join(f"**{_one(OUT / 'test' / f'hppo-{p}{suffix}.json')}**" for p in PAPER) + " |")
-        earlier = "test-recover-16" if shield == "yes" else "test-none"
-        print(f"| H-PPO shipped before (one seed, 10M steps, rich observation, first defaults) | {shield} | "
-              + " | ".join(_one(ROOT / "results" / "sensing" / "shield" / f"{earlier}-{p}.json") for p in PAPER)
+        print(f"| **H-PPO, tuned defaults, flat PPO's best inputs and reward** (one seed, 10M steps) | {shield} | "
+              + " | ".join(f"**{_one(OUT / 'test' / f'tuned-{p}{suffix}.json')}**" for p in PAPER) + " |")
+        shipped = "test-recover-16" if shield == "yes" else "test-none"
+        print(f"| H-PPO, shipped (one seed, 10M steps, rich observation, first defaults) | {shield} | "
+              + " | ".join(_one(ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json") for p in PAPER)
               + " |")
         print(f"| flat PPO, the same inputs, reward and schedule (10M steps, mean over seeds) | {shield} | "
               + " | ".join(_seeds(sorted((ROOT / "results" / "long-budget" / p).glob(f"{flat}{suffix}.json")))

@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# H-PPO at 10M steps with the tuned defaults and flat PPO's best 10M inputs and reward, tried as the
+# shipped H-PPO policies and not shipped (docs/sensing.md, "H-PPO at 10M steps with the tuned defaults"):
+# 16 threat rays, border rays, sin/cos angles, the aligned reward with R_mot from the distance closed,
+# and the low level's KL-target schedule of the 10M-step runs (a constant rate, target_kl 0.02); seed 0,
+# one torch thread, 10M steps per preset (about 35 minutes each with two side by side on 2 cores).
+# Records under results/hppo-tuned-10M/:
+#   bash scripts/hppo_tuned_10M_runs.sh train PRESET      # into runs/hppo-tuned-10M/PRESET; its policy
+#                                                         # into results/hppo-tuned-10M/policies/PRESET.*
+#   bash scripts/hppo_tuned_10M_runs.sh test [PRESET ...] # the 1,000 test scenarios of the preset, without
+#                                                         # and behind the default shield (test/tuned-PRESET*.json)
+#   bash scripts/hppo_tuned_10M_runs.sh maps MAPS         # one flight per fixed map of scenarios/ (repo-NAME)
+#       and of MAPS, a folder of maps the repository does not contain (outside-NAME), without and behind the
+#       shield, by these policies, the shipped ones (general, paper-5/10/15) and the planner (maps/FLYER/)
+#   python scripts/hppo_tuned_10M_table.py                # the tables of the docs
+# Resumable: a finished record is not flown again. Each folder's COMMIT names the commit that flew it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+WHAT=${1:-}
+OUT=results/hppo-tuned-10M
+H="python -m hppo_uav"
+record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exists
+  local dest=$1
+  shift
+  [ -s "$dest" ] && return 0
+  mkdir -p "$(dirname "$dest")"
+  [ -s "$(dirname "$dest")/COMMIT" ] || git rev-parse --short HEAD > "$(dirname "$dest")/COMMIT"
+  $H evaluate "$@" --json > "$dest.part"
+  mv "$dest.part" "$dest"
+}
+case $WHAT in
+  train)
+    p=${2:?train PRESET}
+    run=runs/hppo-tuned-10M/$p
+    if [ ! -f "$run/policy.json" ]; then
+      resume=()
+      [ -f "$run/checkpoint.json" ] && resume=(--resume)
+      $H train --algo hppo --scenario "$p" --steps 10000000 --seed 0 --out "$run" "${resume[@]}" \
+        --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
+        --set world.reward.mode=aligned --set world.reward.motion_from_gain=true \
+        --set low.anneal_lr=false --set low.target_kl=0.02 --set torch_threads=1 --quiet
+    fi
+    mkdir -p "$OUT/policies"
+    cp "$run/policy.json" "$OUT/policies/$p.json"
+    cp "$run/policy.safetensors" "$OUT/policies/$p.safetensors"
+    cp "$run/metrics.csv" "$OUT/policies/$p-metrics.csv"
+    ;;
+  test)
+    shift
+    [ $# -gt 0 ] || set -- paper-5 paper-10 paper-15
+    for p in "$@"; do
+      record "$OUT/test/tuned-$p.json" "$OUT/policies/$p.json" --episodes 1000
+      record "$OUT/test/tuned-$p-shield.json" "$OUT/policies/$p.json" --episodes 1000 --shield
+    done
+    ;;
+  maps)
+    MAPS=${2:-}
+    [ -d "$MAPS" ] || { echo "$0: MAPS '$MAPS': no such folder of maps" >&2; exit 2; }
+    for f in scenarios/*.yaml "$MAPS"/*.yaml; do
+      grep -q "^kind: map" "$f" || continue
+      case $f in scenarios/*) name="repo-$(basename "$f" .yaml)" ;; *) name="outside-$(basename "$f" .yaml)" ;; esac
+      record "$OUT/maps/planner/$name.json" --algo planner --scenario "$f" --episodes 1
+      for flyer in general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15; do
+        case $flyer in tuned-*) policy="$OUT/policies/${flyer#tuned-}.json" ;; *) policy=${flyer#shipped-} ;; esac
+        record "$OUT/maps/$flyer/$name.json" "$policy" --scenario "$f" --episodes 1
+        record "$OUT/maps/$flyer-shield/$name.json" "$policy" --scenario "$f" --episodes 1 --shield
+      done
+    done
+    ;;
+  *)
+    echo "usage: $0 train PRESET | test [PRESET ...] | maps MAPS" >&2
+    exit 2
+    ;;
+esac
