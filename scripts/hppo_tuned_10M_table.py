@@ -21,7 +21,7 @@ FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-P
           ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
           ("tuned-paper-5", "tuned H-PPO paper-5"), ("tuned-paper-10", "tuned H-PPO paper-10"),
           ("tuned-paper-15", "tuned H-PPO paper-15"))
-"""The map flyers: the folder under results/shipped-policies/maps and the column's label."""
+"""The map flyers: the folder under results/hppo-tuned-10M/maps and the column's label."""
 
 
 def _load(path: Path) -> dict | None:
