@@ -13,11 +13,19 @@
 #       and of MAPS, a folder of maps the repository does not contain (outside-NAME), without and behind the
 #       shield, by these policies, the shipped ones (general, paper-5/10/15) and the planner (maps/FLYER/)
 #   python scripts/hppo_tuned_10M_table.py                # the tables of the docs
+#   BORDER=false bash scripts/hppo_tuned_10M_runs.sh train|test PRESET   # the same without border rays:
+#       runs/hppo-tuned-10M/PRESET-no-border, policies/PRESET-no-border.*, test/tuned-PRESET-no-border*.json
 # Resumable: a finished record is not flown again. Each folder's COMMIT names the commit that flew it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WHAT=${1:-}
 OUT=results/hppo-tuned-10M
+BORDER=${BORDER:-true}
+case $BORDER in
+  true) SUFFIX= ;;
+  false) SUFFIX=-no-border ;;
+  *) echo "$0: BORDER=$BORDER: true or false" >&2; exit 2 ;;
+esac
 H="python -m hppo_uav"
 record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exists
   local dest=$1
@@ -31,26 +39,26 @@ record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exist
 case $WHAT in
   train)
     p=${2:?train PRESET}
-    run=runs/hppo-tuned-10M/$p
+    run=runs/hppo-tuned-10M/$p$SUFFIX
     if [ ! -f "$run/policy.json" ]; then
       resume=()
       [ -f "$run/checkpoint.json" ] && resume=(--resume)
       $H train --algo hppo --scenario "$p" --steps 10000000 --seed 0 --out "$run" "${resume[@]}" \
-        --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
+        --set world.n_rays=16 --set world.border_rays="$BORDER" --set world.angles=sincos \
         --set world.reward.mode=aligned --set world.reward.motion_from_gain=true \
         --set low.anneal_lr=false --set low.target_kl=0.02 --set torch_threads=1 --quiet
     fi
     mkdir -p "$OUT/policies"
-    cp "$run/policy.json" "$OUT/policies/$p.json"
-    cp "$run/policy.safetensors" "$OUT/policies/$p.safetensors"
-    cp "$run/metrics.csv" "$OUT/policies/$p-metrics.csv"
+    cp "$run/policy.json" "$OUT/policies/$p$SUFFIX.json"
+    cp "$run/policy.safetensors" "$OUT/policies/$p$SUFFIX.safetensors"
+    cp "$run/metrics.csv" "$OUT/policies/$p$SUFFIX-metrics.csv"
     ;;
   test)
     shift
     [ $# -gt 0 ] || set -- paper-5 paper-10 paper-15
     for p in "$@"; do
-      record "$OUT/test/tuned-$p.json" "$OUT/policies/$p.json" --episodes 1000
-      record "$OUT/test/tuned-$p-shield.json" "$OUT/policies/$p.json" --episodes 1000 --shield
+      record "$OUT/test/tuned-$p$SUFFIX.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000
+      record "$OUT/test/tuned-$p$SUFFIX-shield.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000 --shield
     done
     ;;
   maps)
