@@ -57,7 +57,13 @@ class NumpyActor:
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         x = np.asarray(obs, np.float32)
-        return np.clip((x - self.mean) / self.std, -10.0, 10.0) if self.norm_obs else x
+        if not self.norm_obs:
+            return x
+        # The clip to [-10, 10] as two in-place ufuncs: the same values as np.clip, without its
+        # wrapper's overhead, which for one UAV is a tenth of a decision.
+        x = (x - self.mean) / self.std
+        np.maximum(x, -10.0, out=x)
+        return np.minimum(x, 10.0, out=x)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if self.memory_size:
@@ -80,9 +86,13 @@ class NumpyActor:
     def _mlp(self, x: np.ndarray) -> np.ndarray:
         last = len(self.layers) - 1
         for j, (w, b) in enumerate(self.layers):
-            x = x @ w + b
+            x = x @ w
+            x += b  # in place: the values of x @ w + b, one array fewer per layer
             if j < last:
-                x = np.maximum(x, 0.0) if self.relu else np.tanh(x)
+                if self.relu:
+                    np.maximum(x, 0.0, out=x)
+                else:
+                    np.tanh(x, out=x)
         return x[:, :self.act_dim]
 
 
@@ -203,10 +213,16 @@ class TrainedPolicy:
         return self.world.observation_size()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.atleast_2d(np.asarray(obs, np.float64))
+        obs = np.asarray(obs, np.float64)
+        if obs.ndim < 2:
+            obs = np.atleast_2d(obs)
         if not self.hier:
             action = self._low(obs)
-            return np.clip(np.tanh(action) if self.tanh else action, -1.0, 1.0)
+            if self.tanh:  # a fresh array: clipped in place, to np.clip's values
+                action = np.tanh(action)
+                np.maximum(action, -1.0, out=action)
+                return np.minimum(action, 1.0, out=action)
+            return np.minimum(np.maximum(action, -1.0), 1.0)
         geo, sg = self.geometry, self.subgoals
         n = len(obs)
         if n == 1 and self.goal is not None and self.goal.shape[0] == 1:
