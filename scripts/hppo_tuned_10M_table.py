@@ -63,6 +63,8 @@ def test_table() -> None:
     for shield, suffix in (("no", ""), ("yes", "-shield")):
         print(f"| **H-PPO, tuned defaults, flat PPO's best inputs and reward** (one seed, 10M steps) | {shield} | "
               + " | ".join(f"**{_one(OUT / 'test' / f'tuned-{p}{suffix}.json')}**" for p in PAPER) + " |")
+        print(f"| H-PPO, the same without border rays (one seed, 10M steps) | {shield} | "
+              + " | ".join(_one(OUT / "test" / f"tuned-{p}-no-border{suffix}.json") for p in PAPER) + " |")
         shipped = "test-recover-16" if shield == "yes" else "test-none"
         print(f"| H-PPO, shipped (one seed, 10M steps, rich observation, first defaults) | {shield} | "
               + " | ".join(_one(ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json") for p in PAPER)
