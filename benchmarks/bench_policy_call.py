@@ -71,8 +71,8 @@ def main() -> None:
         if term or trunc:
             obs, _ = env.reset(seed=len(observations))
             new.reset()
-    same = True
     times: dict[str, list[float]] = {"today": [], args.against: []}
+    actions: dict[str, np.ndarray] = {}
     for rnd in range(args.rounds + 1):  # round 0 warms up
         for name, ctl in (("today", new), (args.against, old)) if rnd % 2 else ((args.against, old), ("today", new)):
             ctl.reset()
@@ -84,12 +84,8 @@ def main() -> None:
                 out.append(a)
                 if rnd:
                     times[name].append(t1 - t0)
-            if rnd == 1:
-                if name == "today":
-                    today_actions = np.concatenate(out)
-                else:
-                    rev_actions = np.concatenate(out)
-    same = bool(np.array_equal(today_actions, rev_actions))
+            actions[name] = np.concatenate(out)
+    same = bool(np.array_equal(actions["today"], actions[args.against]))
     medians = {k: 1e6 * statistics.median(v) for k, v in times.items()}
     ratio = medians[args.against] / medians["today"]
     print(f"{new.describe()}; {args.rounds} rounds x {len(observations)} decisions each, batch 1")

@@ -11,12 +11,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from hppo_uav.stats import mean_ci95
+from hppo_uav.experiments.targets import cell_stats, fmt_ci
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "hppo-tuned-10M"
 PAPER = ("paper-5", "paper-10", "paper-15")
-EVENTS = ("collision", "out_of_bounds", "timeout")
 FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
           ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
           ("tuned-paper-5", "tuned H-PPO paper-5"), ("tuned-paper-10", "tuned H-PPO paper-10"),
@@ -31,27 +30,16 @@ def _load(path: Path) -> dict | None:
         return None
 
 
-def _events(ds: list[dict]) -> str:
-    n = sum(d["episodes"] for d in ds)
-    return " / ".join(f"{1000 * sum(d['events'].get(k, 0) for d in ds) / n:.0f}" for k in EVENTS)
-
-
-def _one(path: Path) -> str:
-    """One policy's record: success % with its Wilson interval over the episodes, then events per 1000."""
-    d = _load(path)
-    if d is None:
-        return "not run"
-    lo, hi = d["success_ci95"]
-    return f"{100 * d['success_rate']:.1f} ({100 * lo:.1f}-{100 * hi:.1f}); {_events([d])}"
-
-
-def _seeds(paths: list[Path]) -> str:
-    """Mean success % and its 95 % CI over seeds (one record per seed), then the seeds' events per 1000."""
+def _cell(paths: list[Path]) -> str:
+    """Success % with its 95 % CI (over seeds; one record: Wilson's over its episodes, as the grid's
+    tables give it), then collisions / exits / timeouts per 1000."""
     ds = [d for p in paths if (d := _load(p)) is not None]
     if not ds:
         return "not run"
-    mean, lo, hi = mean_ci95([100 * d["success_rate"] for d in ds])
-    return f"{mean:.1f} ({lo:.1f}-{hi:.1f}), {len(ds)} seeds; {_events(ds)}"
+    c = cell_stats(ds)
+    seeds = f", {len(ds)} seeds" if len(ds) > 1 else ""
+    return (fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"]) + seeds + "; "
+            + " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout")))
 
 
 def test_table() -> None:
@@ -62,15 +50,15 @@ def test_table() -> None:
     flat = "ppo-rays16-border-sincos-aligned-gain-kl-10M-s*-last-test"
     for shield, suffix in (("no", ""), ("yes", "-shield")):
         print(f"| **H-PPO, tuned defaults, flat PPO's best inputs and reward** (one seed, 10M steps) | {shield} | "
-              + " | ".join(f"**{_one(OUT / 'test' / f'tuned-{p}{suffix}.json')}**" for p in PAPER) + " |")
+              + " | ".join(f"**{_cell([OUT / 'test' / f'tuned-{p}{suffix}.json'])}**" for p in PAPER) + " |")
         print(f"| H-PPO, the same without border rays (one seed, 10M steps) | {shield} | "
-              + " | ".join(_one(OUT / "test" / f"tuned-{p}-no-border{suffix}.json") for p in PAPER) + " |")
+              + " | ".join(_cell([OUT / "test" / f"tuned-{p}-no-border{suffix}.json"]) for p in PAPER) + " |")
         shipped = "test-recover-16" if shield == "yes" else "test-none"
         print(f"| H-PPO, shipped (one seed, 10M steps, rich observation, first defaults) | {shield} | "
-              + " | ".join(_one(ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json") for p in PAPER)
+              + " | ".join(_cell([ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json"]) for p in PAPER)
               + " |")
         print(f"| flat PPO, the same inputs, reward and schedule (10M steps, mean over seeds) | {shield} | "
-              + " | ".join(_seeds(sorted((ROOT / "results" / "long-budget" / p).glob(f"{flat}{suffix}.json")))
+              + " | ".join(_cell(sorted((ROOT / "results" / "long-budget" / p).glob(f"{flat}{suffix}.json")))
                            for p in PAPER) + " |")
 
 
