@@ -11,7 +11,8 @@
 #                                                         # and behind the default shield (test/tuned-PRESET*.json)
 #   bash scripts/hppo_tuned_10M_runs.sh maps MAPS         # one flight per fixed map of scenarios/ (repo-NAME)
 #       and of MAPS, a folder of maps the repository does not contain (outside-NAME), without and behind the
-#       shield, by these policies, the shipped ones (general, paper-5/10/15) and the planner (maps/FLYER/)
+#       shield, by these policies, the ones without border rays where trained, the shipped ones (general,
+#       paper-5/10/15) and the planner (maps/FLYER/)
 #   python scripts/hppo_tuned_10M_table.py                # the tables of the docs
 #   BORDER=false bash scripts/hppo_tuned_10M_runs.sh train|test PRESET   # the same without border rays:
 #       runs/hppo-tuned-10M/PRESET-no-border, policies/PRESET-no-border.*, test/tuned-PRESET-no-border*.json
@@ -68,7 +69,9 @@ case $WHAT in
       grep -q "^kind: map" "$f" || continue
       case $f in scenarios/*) name="repo-$(basename "$f" .yaml)" ;; *) name="outside-$(basename "$f" .yaml)" ;; esac
       record "$OUT/maps/planner/$name.json" --algo planner --scenario "$f" --episodes 1
-      for flyer in general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15; do
+      for flyer in general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15 \
+          tuned-paper-5-no-border tuned-paper-10-no-border tuned-paper-15-no-border; do
+        case $flyer in *-no-border) [ -f "$OUT/policies/${flyer#tuned-}.json" ] || continue ;; esac
         case $flyer in tuned-*) policy="$OUT/policies/${flyer#tuned-}.json" ;; *) policy=${flyer#shipped-} ;; esac
         record "$OUT/maps/$flyer/$name.json" "$policy" --scenario "$f" --episodes 1
         record "$OUT/maps/$flyer-shield/$name.json" "$policy" --scenario "$f" --episodes 1 --shield

@@ -19,7 +19,10 @@ PAPER = ("paper-5", "paper-10", "paper-15")
 FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
           ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
           ("tuned-paper-5", "tuned H-PPO paper-5"), ("tuned-paper-10", "tuned H-PPO paper-10"),
-          ("tuned-paper-15", "tuned H-PPO paper-15"))
+          ("tuned-paper-15", "tuned H-PPO paper-15"),
+          ("tuned-paper-5-no-border", "tuned H-PPO paper-5, no border rays"),
+          ("tuned-paper-10-no-border", "tuned H-PPO paper-10, no border rays"),
+          ("tuned-paper-15-no-border", "tuned H-PPO paper-15, no border rays"))
 """The map flyers: the folder under results/hppo-tuned-10M/maps and the column's label."""
 
 

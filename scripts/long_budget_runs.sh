@@ -15,6 +15,10 @@
 #   SHIELD=recover bash scripts/long_budget_runs.sh PRESET SEED   # also fly both policies behind the default
 #       safety shield (the recovery check) on the same 1,000 test scenarios: ...-last-test-shield.json and
 #       ...-best-test-shield.json; on a finished run it only adds these tests
+#   OBS=paper bash scripts/long_budget_runs.sh PRESET SEED   # the paper's observation and reward (6 rays, the
+#       grid's inputs) on the same schedule: into $RUNS/paper-obs-kl-PRESET-sSEED, records ppo-paper-obs-kl-10M-sSEED
+#   ALGO=hppo ...   # H-PPO instead of flat PPO (its low level on this schedule, its high level on its own
+#       settings, annealed over the run): runs and records named hppo-... instead of ppo-...
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PRESET=$1
@@ -22,38 +26,50 @@ SEED=$2
 RUNS=${RUNS:-runs/long}
 REWARD=${REWARD:-paper}
 SHIELD=${SHIELD:-}
+ALGO=${ALGO:-ppo}
+OBS_SET=${OBS:-rays16-border-sincos}
+case $ALGO in
+  ppo|hppo) ;;
+  *) echo "$0: ALGO=$ALGO: ppo or hppo" >&2; exit 2 ;;
+esac
+SENSE=(--set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos)
+case $OBS_SET in
+  rays16-border-sincos) ;;
+  paper) SENSE=(); [ "$REWARD" = paper ] || { echo "$0: OBS=paper goes with the paper's reward only" >&2; exit 2; } ;;
+  *) echo "$0: OBS=$OBS_SET: rays16-border-sincos or paper" >&2; exit 2 ;;
+esac
 case $SHIELD in
   ''|recover) ;;
   *) echo "$0: SHIELD=$SHIELD: empty or recover" >&2; exit 2 ;;
 esac
 GAIN=()
 case $REWARD in
-  paper) OBS=rays16-border-sincos ;;
+  paper) OBS=rays16-border-sincos; [ "$OBS_SET" = paper ] && OBS=paper-obs ;;
   aligned) OBS=rays16-border-sincos-aligned ;;
   aligned-gain) OBS=rays16-border-sincos-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
   *) echo "$0: REWARD=$REWARD: one of paper, aligned, aligned-gain" >&2; exit 2 ;;
 esac
 run="$RUNS/$OBS-kl-$PRESET-s$SEED"
+[ "$ALGO" = ppo ] || run="$RUNS/$ALGO-$OBS-kl-$PRESET-s$SEED"
 rec="results/long-budget/$PRESET"
-name="ppo-$OBS-kl-10M-s$SEED"
+name="$ALGO-$OBS-kl-10M-s$SEED"
 mkdir -p "$rec" "$run"
-if [ ! -s "$run/ppo/results.json" ]; then  # the curve; a resumed run appends to its log
-  python benchmarks/bench_time_to_success.py --full --algos ppo --scenario "$PRESET" --max-steps 10000000 \
+if [ ! -s "$run/$ALGO/results.json" ]; then  # the curve; a resumed run appends to its log
+  python benchmarks/bench_time_to_success.py --full --algos "$ALGO" --scenario "$PRESET" --max-steps 10000000 \
     --seed "$SEED" --every 500000 --episodes 200 \
-    --set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos \
-    --set world.reward.mode="$REWARD" "${GAIN[@]}" \
-    --set-ppo low.anneal_lr=false --set-ppo low.target_kl=0.02 \
+    "${SENSE[@]}" --set world.reward.mode="$REWARD" "${GAIN[@]}" \
+    --set-"$ALGO" low.anneal_lr=false --set-"$ALGO" low.target_kl=0.02 \
     --out "$run" --json "$rec/$name.json" | tee -a "$run/bench.txt"
 fi
 cp "$run/bench.txt" "$rec/$name.txt"
-cp "$run/ppo/metrics.csv" "$rec/$name-metrics.csv"   # python scripts/return_vs_success.py FILE reads it
+cp "$run/$ALGO/metrics.csv" "$rec/$name-metrics.csv"   # python scripts/return_vs_success.py FILE reads it
 for which in last best; do
-  step=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))['ppo']; \
-print(r['evals'][-1]['step'] if sys.argv[2] == 'last' else r['best']['step'])" "$rec/$name.json" "$which")
+  step=$(python -c "import json, sys; r = json.load(open(sys.argv[1]))[sys.argv[3]]; \
+print(r['evals'][-1]['step'] if sys.argv[2] == 'last' else r['best']['step'])" "$rec/$name.json" "$which" "$ALGO")
   for flag in '' ${SHIELD:+--shield}; do
     out="$rec/$name-$which-test${flag:+-shield}.json"
     [ -s "$out" ] && continue
-    python -m hppo_uav evaluate "$run/ppo/snapshots/$(printf %09d "$step").json" --scenario "$PRESET" \
+    python -m hppo_uav evaluate "$run/$ALGO/snapshots/$(printf %09d "$step").json" --scenario "$PRESET" \
       --episodes 1000 $flag --json > "$out.part"
     mv "$out.part" "$out"
   done
