@@ -12,6 +12,13 @@ seed's figure; collisions / exits / timeouts per 1,000 for the last policies.
 
 --png also draws every run's validation curve (success on the 200 validation scenarios every 500k
 steps), one panel per preset, each seed a line, beside the preset's target and the planner.
+
+    python scripts/long_budget_table.py --paper-obs
+
+prints instead the grid's two on-policy learners at 10M steps with the paper's observation and reward
+(OBS=paper of the runs script, and paper-15's first two runs, ppo-kl-10M and hppo-kl-10M): one row
+per run, its validation curve at a few steps, the policy chosen on validation and the last one, each on
+the 1,000 test scenarios (Wilson 95 % CI over the episodes where the run kept them).
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ import json
 from pathlib import Path
 
 from hppo_uav.experiments.targets import fmt_ci
-from hppo_uav.stats import mean_ci95
+from hppo_uav.stats import mean_ci95, wilson_interval
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "results" / "long-budget"
@@ -83,6 +90,57 @@ def rows(preset: str) -> list[str]:
     return lines
 
 
+PAPER_OBS = (("ppo", "flat PPO"), ("hppo", "H-PPO"))
+CURVE_AT = (0.5e6, 1e6, 2e6, 4e6, 6e6, 8e6, 10e6)
+"""The steps (nearest evaluation at or after) whose validation success the --paper-obs table shows."""
+
+
+def _first_runs_commit(preset: str, name: str) -> str:
+    """The commit of paper-15's first 10M runs, from the commit.txt beside them ("NAMES: COMMIT" lines)."""
+    try:
+        lines = (RECORDS / preset / "commit.txt").read_text().splitlines()
+    except OSError:
+        return "?"
+    return next((line.split(":")[-1].strip() for line in lines if f"{name}.json" in line.split(":")[0].split()), "?")
+
+
+def _test_cell(record: dict | None, success: float | None) -> str:
+    if record is None:  # only the success rate was kept
+        return "not run" if success is None else f"{100 * success:.1f}"
+    n = record["episodes"]
+    k = record["events"].get("arrival", 0)
+    return fmt_ci(100 * k / n, *(100 * v for v in wilson_interval(k, n)))
+
+
+def paper_obs_rows() -> list[str]:
+    lines = []
+    for preset in PRESETS:
+        for algo, label in PAPER_OBS:
+            runs = [(seed, f"{algo}-paper-obs-kl-10M-s{seed}") for seed in SEEDS]
+            runs.append((0, f"{algo}-kl-10M"))  # the first runs' name (paper-15, seed 0)
+            for seed, stem in runs:
+                curve = _load(RECORDS / preset / f"{stem}.json")
+                if curve is None:
+                    continue
+                r = curve[algo]
+                evals = r["evals"]
+                at = []
+                for step in CURVE_AT:
+                    e = next((e for e in evals if e["step"] >= step - 1e5), None)
+                    at.append(f"{100 * e['success']:.1f}" if e else "-")
+                best = r.get("best") or max(evals, key=lambda e: e["success"])
+                last_rec = _load(RECORDS / preset / f"{stem}-last-test.json")
+                best_rec = _load(RECORDS / preset / f"{stem}-best-test.json")
+                kinds = ("collision", "out_of_bounds", "timeout")
+                events = " / ".join(str(last_rec["events"].get(k, 0)) for k in kinds) if last_rec else "not kept"
+                commit = (last_rec or {}).get("trained_commit") or r.get("commit") or _first_runs_commit(preset, stem)
+                lines.append(
+                    f"| {preset} | {label} | {seed} | {' / '.join(at)} | {100 * best['success']:.1f} "
+                    f"({best['step'] / 1e6:.1f}M) | **{_test_cell(last_rec, r.get('final_test_success'))}** | "
+                    f"{_test_cell(best_rec, r.get('best_test_success'))} | {events} | {commit[:7]} |")
+    return lines
+
+
 def draw(png: Path) -> None:
     import matplotlib
 
@@ -128,7 +186,17 @@ def draw(png: Path) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--png", type=Path, default=None, help="also draw every run's validation curve")
+    parser.add_argument("--paper-obs", action="store_true",
+                        help="the grid's on-policy learners at 10M steps with the paper's observation and reward")
     args = parser.parse_args()
+    if args.paper_obs:
+        print("| preset | learner | seed | validation % at " + " / ".join(f"{s / 1e6:g}M" for s in CURVE_AT)
+              + " steps | best validation % (at steps) | last policy: test % | chosen on validation: test % "
+              "| last: collisions / exits / timeouts per 1,000 | trained at |")
+        print("|---" * 9 + "|")
+        for line in paper_obs_rows():
+            print(line)
+        return
     print("| preset | reward | flown | seeds | last policy: test % (per seed) | chosen on validation: test % (per seed)"
           " | last: collisions / exits / timeouts per 1,000 | planner % | last as % of the planner"
           " | target: last minus it | trained at |")
