@@ -44,15 +44,15 @@ case $SHIELD in
 esac
 GAIN=()
 case $REWARD in
-  paper) OBS=rays16-border-sincos; [ "$OBS_SET" = paper ] && OBS=paper-obs ;;
-  aligned) OBS=rays16-border-sincos-aligned ;;
-  aligned-gain) OBS=rays16-border-sincos-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
+  paper) STEM=rays16-border-sincos; [ "$OBS_SET" = paper ] && STEM=paper-obs ;;
+  aligned) STEM=rays16-border-sincos-aligned ;;
+  aligned-gain) STEM=rays16-border-sincos-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
   *) echo "$0: REWARD=$REWARD: one of paper, aligned, aligned-gain" >&2; exit 2 ;;
 esac
-run="$RUNS/$OBS-kl-$PRESET-s$SEED"
-[ "$ALGO" = ppo ] || run="$RUNS/$ALGO-$OBS-kl-$PRESET-s$SEED"
+run="$RUNS/$STEM-kl-$PRESET-s$SEED"   # the inputs and reward in the names of the run and its records
+[ "$ALGO" = ppo ] || run="$RUNS/$ALGO-$STEM-kl-$PRESET-s$SEED"
 rec="results/long-budget/$PRESET"
-name="$ALGO-$OBS-kl-10M-s$SEED"
+name="$ALGO-$STEM-kl-10M-s$SEED"
 mkdir -p "$rec" "$run"
 if [ ! -s "$run/$ALGO/results.json" ]; then  # the curve; a resumed run appends to its log
   python benchmarks/bench_time_to_success.py --full --algos "$ALGO" --scenario "$PRESET" --max-steps 10000000 \

@@ -27,8 +27,8 @@ import argparse
 import json
 from pathlib import Path
 
-from hppo_uav.experiments.targets import fmt_ci
-from hppo_uav.stats import mean_ci95, wilson_interval
+from hppo_uav.experiments.targets import cell_stats, fmt_ci
+from hppo_uav.stats import mean_ci95
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "results" / "long-budget"
@@ -107,9 +107,8 @@ def _first_runs_commit(preset: str, name: str) -> str:
 def _test_cell(record: dict | None, success: float | None) -> str:
     if record is None:  # only the success rate was kept
         return "not run" if success is None else f"{100 * success:.1f}"
-    n = record["episodes"]
-    k = record["events"].get("arrival", 0)
-    return fmt_ci(100 * k / n, *(100 * v for v in wilson_interval(k, n)))
+    c = cell_stats([record])  # one record: the Wilson interval over its episodes, as the grid's cells
+    return fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
 
 
 def paper_obs_rows() -> list[str]:
@@ -131,8 +130,11 @@ def paper_obs_rows() -> list[str]:
                 best = r.get("best") or max(evals, key=lambda e: e["success"])
                 last_rec = _load(RECORDS / preset / f"{stem}-last-test.json")
                 best_rec = _load(RECORDS / preset / f"{stem}-best-test.json")
-                kinds = ("collision", "out_of_bounds", "timeout")
-                events = " / ".join(str(last_rec["events"].get(k, 0)) for k in kinds) if last_rec else "not kept"
+                if last_rec:
+                    c = cell_stats([last_rec])
+                    events = " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout"))
+                else:
+                    events = "not kept"
                 commit = (last_rec or {}).get("trained_commit") or r.get("commit") or _first_runs_commit(preset, stem)
                 lines.append(
                     f"| {preset} | {label} | {seed} | {' / '.join(at)} | {100 * best['success']:.1f} "
