@@ -18,7 +18,9 @@ steps), one panel per preset, each seed a line, beside the preset's target and t
 prints instead the grid's two on-policy learners at 10M steps with the paper's observation and reward
 (OBS=paper of the runs script, and paper-15's first two runs, ppo-kl-10M and hppo-kl-10M): one row
 per run, its validation curve at a few steps, the policy chosen on validation and the last one, each on
-the 1,000 test scenarios (Wilson 95 % CI over the episodes where the run kept them).
+the 1,000 test scenarios (Wilson 95 % CI over the episodes where the run kept them); then, per preset and
+learner, the same over the seeds run (Student t), beside the grid's runs at the paper's budget
+(results/paper/records) and the paper's own figure.
 """
 
 from __future__ import annotations
@@ -27,12 +29,14 @@ import argparse
 import json
 from pathlib import Path
 
+from hppo_uav.experiments.paper import PAPER_SUCCESS
 from hppo_uav.experiments.targets import cell_stats, fmt_ci
 from hppo_uav.stats import mean_ci95
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORDS = ROOT / "results" / "long-budget"
 PLANNER = ROOT / "results" / "planner"
+GRID = ROOT / "results" / "paper" / "records"
 PRESETS = ("paper-5", "paper-10", "paper-15")
 TARGETS = {"paper-5": 95.0, "paper-10": 90.0, "paper-15": 85.0}
 REWARDS = (("the paper's reward", "ppo-rays16-border-sincos-kl-10M"),
@@ -185,6 +189,40 @@ def draw(png: Path) -> None:
     print(f"wrote {png}")
 
 
+def _cell(results: list[dict]) -> str:
+    c = cell_stats(results)
+    return fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
+
+
+def paper_obs_seed_rows() -> list[str]:
+    """Per preset and learner, the OBS=paper runs that kept their test flights, over the seeds run: the last
+    policies and those chosen on validation on the 1,000 test scenarios (mean and Student-t 95 % CI over
+    seeds), beside the grid's runs at the paper's budget (the same test scenarios) and the paper's figure."""
+    lines = []
+    for preset in PRESETS:
+        for algo, label in PAPER_OBS:
+            stems = [f"{algo}-paper-obs-kl-10M-s{seed}" for seed in SEEDS]
+            last = [r for r in (_load(RECORDS / preset / f"{s}-last-test.json") for s in stems) if r]
+            best = [r for r in (_load(RECORDS / preset / f"{s}-best-test.json") for s in stems) if r]
+            if not last:
+                continue
+            grid = [r for r in (_load(d / "eval.json") for d in sorted(GRID.glob(f"{algo}-{preset}-paper-s*"))) if r]
+            c = cell_stats(last)
+            events = " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout"))
+            per_seed = ", ".join(f"{100 * r['success_rate']:.1f}" for r in last)
+            if grid:
+                at_paper = f"{_cell(grid)}; {len(grid)} seeds, {grid[0]['steps'] / 1e3:.0f}k steps"
+                gain = f"{c['success_pct'] - cell_stats(grid)['success_pct']:+.1f}"
+            else:
+                at_paper, gain = "not run", ""
+            paper = PAPER_SUCCESS.get(algo, {}).get(preset)
+            lines.append(
+                f"| {preset} | {label} | {len(last)} | **{_cell(last)}** ({per_seed}) | "
+                f"{_cell(best) if best else 'not run'} | {events} | {at_paper} | {gain} | "
+                f"{'' if paper is None else f'{100 * paper:.0f}'} |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--png", type=Path, default=None, help="also draw every run's validation curve")
@@ -198,6 +236,15 @@ def main() -> None:
         print("|---" * 9 + "|")
         for line in paper_obs_rows():
             print(line)
+        print("\nOver the seeds run (runs that kept their test flights):\n")
+        print("| preset | learner | seeds | last policy at 10M: test % (per seed) | chosen on validation: test % "
+              "| last: collisions / exits / timeouts per 1,000 | at the paper's budget: test % | 10M last minus "
+              "the paper's budget | the paper's % for the learner |")
+        print("|---" * 9 + "|")
+        for line in paper_obs_seed_rows():
+            print(line)
+        print("\nSuccess % on the 1,000 test scenarios: mean and 95 % CI over seeds (Student t); one seed: the"
+              " Wilson interval over its episodes.")
         return
     print("| preset | reward | flown | seeds | last policy: test % (per seed) | chosen on validation: test % (per seed)"
           " | last: collisions / exits / timeouts per 1,000 | planner % | last as % of the planner"
