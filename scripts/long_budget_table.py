@@ -108,11 +108,22 @@ def _first_runs_commit(preset: str, name: str) -> str:
     return next((line.split(":")[-1].strip() for line in lines if f"{name}.json" in line.split(":")[0].split()), "?")
 
 
+def _cell(results: list[dict]) -> str:
+    """Success % as the grid's cells: over seeds (Student t); one record: the Wilson interval over its episodes."""
+    c = cell_stats(results)
+    return fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
+
+
+def _events(results: list[dict]) -> str:
+    """Collisions / exits / timeouts per 1,000 flights over the records."""
+    c = cell_stats(results)
+    return " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout"))
+
+
 def _test_cell(record: dict | None, success: float | None) -> str:
     if record is None:  # only the success rate was kept
         return "not run" if success is None else f"{100 * success:.1f}"
-    c = cell_stats([record])  # one record: the Wilson interval over its episodes, as the grid's cells
-    return fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
+    return _cell([record])
 
 
 def paper_obs_rows() -> list[str]:
@@ -134,11 +145,7 @@ def paper_obs_rows() -> list[str]:
                 best = r.get("best") or max(evals, key=lambda e: e["success"])
                 last_rec = _load(RECORDS / preset / f"{stem}-last-test.json")
                 best_rec = _load(RECORDS / preset / f"{stem}-best-test.json")
-                if last_rec:
-                    c = cell_stats([last_rec])
-                    events = " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout"))
-                else:
-                    events = "not kept"
+                events = _events([last_rec]) if last_rec else "not kept"
                 commit = (last_rec or {}).get("trained_commit") or r.get("commit") or _first_runs_commit(preset, stem)
                 lines.append(
                     f"| {preset} | {label} | {seed} | {' / '.join(at)} | {100 * best['success']:.1f} "
@@ -189,11 +196,6 @@ def draw(png: Path) -> None:
     print(f"wrote {png}")
 
 
-def _cell(results: list[dict]) -> str:
-    c = cell_stats(results)
-    return fmt_ci(c["success_pct"], c["success_lo"], c["success_hi"])
-
-
 def paper_obs_seed_rows() -> list[str]:
     """Per preset and learner, the OBS=paper runs that kept their test flights, over the seeds run: the last
     policies and those chosen on validation on the 1,000 test scenarios (mean and Student-t 95 % CI over
@@ -208,7 +210,6 @@ def paper_obs_seed_rows() -> list[str]:
                 continue
             grid = [r for r in (_load(d / "eval.json") for d in sorted(GRID.glob(f"{algo}-{preset}-paper-s*"))) if r]
             c = cell_stats(last)
-            events = " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout"))
             per_seed = ", ".join(f"{100 * r['success_rate']:.1f}" for r in last)
             if grid:
                 at_paper = f"{_cell(grid)}; {len(grid)} seeds, {grid[0]['steps'] / 1e3:.0f}k steps"
@@ -218,7 +219,7 @@ def paper_obs_seed_rows() -> list[str]:
             paper = PAPER_SUCCESS.get(algo, {}).get(preset)
             lines.append(
                 f"| {preset} | {label} | {len(last)} | **{_cell(last)}** ({per_seed}) | "
-                f"{_cell(best) if best else 'not run'} | {events} | {at_paper} | {gain} | "
+                f"{_cell(best) if best else 'not run'} | {_events(last)} | {at_paper} | {gain} | "
                 f"{'' if paper is None else f'{100 * paper:.0f}'} |")
     return lines
 
