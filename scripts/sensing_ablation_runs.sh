@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The per-preset ablation of docs/sensing.md ("Each option on every preset"): flat PPO at today's
-# defaults, each preset's paper budget, seeds 0-2, one observation or reward option at a time (and
-# last the three that helped on paper-5's validation scenarios together), every run tested on the
-# 1,000 test scenarios of its preset:
+# defaults, each preset's paper budget, seeds 0-2, one observation, reward or memory option at a time
+# (and the three that helped on paper-5's validation scenarios together; last, the GRU on top of the
+# best inputs and reward), every run tested on the 1,000 test scenarios of its preset:
 #   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
 #   SHIELD=recover bash scripts/sensing_ablation_runs.sh OPTION   # also (or, on finished runs, only) the
 #                                                                # same test scenarios behind the safety shield
@@ -19,13 +19,18 @@ declare -A SETS=(
   [sincos]="world.angles=sincos"
   [stack4]="world.frame_stack=4"
   [closing]="world.ray_closing_speed=true"
+  # memory: the GRU policy (docs/recurrent.md), with the paper's observation and reward
+  [gru]="low.recurrent=gru"
   # the options that helped on paper-5's validation scenarios (docs/sensing.md, first section), together
   [rays16-border-sincos]="world.n_rays=16 world.border_rays=true world.angles=sincos"
   # and with the aligned reward, which kept a 10M-step run on paper-10 from collecting the paper's
   # reward instead of arriving (docs/performance.md)
   [rays16-border-sincos-aligned]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned"
+  # the GRU on top of the best inputs and reward at the paper's budgets (docs/sensing.md)
+  [rays16-border-sincos-aligned-gain-gru]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true low.recurrent=gru"
 )
-ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos rays16-border-sincos-aligned)
+ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos rays16-border-sincos-aligned gru
+       rays16-border-sincos-aligned-gain-gru)
 [ $# -gt 0 ] && ORDER=("$@")
 for opt in "${ORDER[@]}"; do
   [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }

@@ -30,12 +30,15 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("sin/cos angles (`sincos`)", "sensing/ablation/ppo-sincos-{preset}-paper-s{seed}/eval.json"),
     ("4 stacked frames (`stack4`)", "sensing/ablation/ppo-stack4-{preset}-paper-s{seed}/eval.json"),
     ("closing speed per ray (`closing`)", "sensing/ablation/ppo-closing-{preset}-paper-s{seed}/eval.json"),
+    ("a GRU policy (`gru`)", "sensing/ablation/ppo-gru-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays", "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos", "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed",
      "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"),
+    ("the same with a GRU policy",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-gru-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
@@ -116,8 +119,8 @@ def main() -> None:
     for label, pattern in ROWS:
         cells = [_cell([_record(pattern, p, s) for s in SEEDS], base[p], compare=pattern != BASE) for p in PRESETS]
         print(f"| {label} | " + " | ".join(cells) + " |")
-    commits = sorted({r["commit"][:7] for label, pattern in ROWS[1:7] for p in PRESETS for s in SEEDS
-                      if (r := _record(pattern, p, s)) is not None})
+    commits = sorted({r["commit"][:7] for _, pattern in ROWS if pattern.startswith("sensing/ablation/")
+                      for p in PRESETS for s in SEEDS if (r := _record(pattern, p, s)) is not None})
     print(f"\nEach cell: success % over seeds 0-2, mean (95% CI, Student t), then the mean difference from the "
           f"base on the same seeds in points, then collisions / exits per 1,000 flights. "
           f"Ablation runs trained at {', '.join(commits) or 'n/a'}.")
