@@ -37,7 +37,7 @@ ROWS = (  # (label, the record of one preset and seed under results/)
      "sensing/ablation/ppo-rays16-border-sincos-aligned-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed",
      "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"),
-    ("the same with a GRU policy",
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, a GRU policy",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-gru-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
@@ -81,7 +81,7 @@ def draw(png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 6.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(11, 6.5), constrained_layout=True)
     width = 0.8 / len(PRESETS)
     for k, preset in enumerate(PRESETS):
         for i, (_, pattern) in enumerate(ROWS):
@@ -94,7 +94,14 @@ def draw(png: Path) -> None:
             if hi == hi:
                 ax.errorbar(x, mean, yerr=[[mean - lo], [min(hi, 100.0) - mean]], color="black", capsize=2, lw=1)
             ax.plot([x] * len(values), values, "k.", ms=3)
-    labels = [textwrap.fill(label.split(" (`")[0], 30) for label, _ in ROWS]
+    short = {"R_mot from the distance closed": "R_mot from gain", "aligned reward": "aligned", "border rays": "border"}
+    labels = []
+    for label, _ in ROWS:
+        label = label.split(" (`")[0]
+        if len(label) > 45:  # the long combinations, shortened for the axis
+            for long, abbrev in short.items():
+                label = label.replace(long, abbrev)
+        labels.append(textwrap.fill(label, 38))
     ax.set_xticks(range(len(ROWS)), labels, rotation=55, ha="right", rotation_mode="anchor", fontsize=8)
     ax.set_ylabel("success on the 1,000 test scenarios, %")
     ax.set_ylim(0, 112)
