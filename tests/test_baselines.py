@@ -210,3 +210,22 @@ def test_targets_bad_threads_or_workers_is_one_line_exit_2_and_writes_nothing(tm
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: {' '.join(flag)}") and "\n" not in err
     assert not out.exists()
+
+
+def test_targets_summarize_seeds_keeps_only_those_seeds_runs(capsys):
+    """--summarize with --seeds tabulates only the named seeds' records (the committed tuned grid)."""
+    import statistics
+    from pathlib import Path
+
+    from hppo_uav.experiments import targets
+
+    records = Path(__file__).resolve().parent.parent / "results" / "paper" / "records"
+    assert targets.main(["--summarize", str(records), "--seeds", "0", "1", "2"]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "| paper-5 | hppo |" in line)
+    cells = [c.strip() for c in row.split("|")]
+    mean = statistics.mean(json.loads((records / f"hppo-paper-5-paper-s{s}" / "eval.json").read_text())["success_rate"]
+                           for s in (0, 1, 2))
+    assert cells[4] == "3" and cells[6].startswith(f"{100 * mean:.1f} (")
+    assert targets.main(["--summarize", str(records)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if "| paper-5 | hppo |" in line)
+    assert row.split("|")[4].strip() == "5", "without --seeds every seed's run counts"

@@ -246,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", choices=list(BUDGETS), default="paper")
     p.add_argument("--algos", nargs="+", default=["hppo", "ppo"])
     p.add_argument("--scenarios", nargs="+", default=["paper-5", "paper-10", "paper-15"])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="seeds to train (default 0 1 2); with --summarize: only these seeds' runs (default all)")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--split", choices=list(SPLITS), default="test",
                    help="test on the held-out test scenarios (default) or on validation scenarios drawn "
@@ -272,6 +273,8 @@ def main(argv: list[str] | None = None) -> int:
             rows = [r for d in args.summarize for r in collect(Path(d))]
             if args.tags is not None:
                 rows = [r for r in rows if r.get("tag", "") in args.tags]
+            if args.seeds is not None:
+                rows = [r for r in rows if r.get("seed") in args.seeds]
             print(summarize(rows))
             return 0
         if args.threads < 0:
@@ -291,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                     str(run_dir(out, a, s, args.budget, seed, tag)), tuple(sets), tag, threads, split=args.split,
                     shield=args.shield)
                 for tag, sets in variants for s in args.scenarios for a in args.algos if a not in EVAL_ALGOS
-                for seed in args.seeds]
+                for seed in args.seeds or (0, 1, 2)]
         # Controllers without training: once per scenario, first (the planner is the slowest job).
         jobs[:0] = [Job(a, s, 0, args.budget, 0, args.episodes, str(out / f"{a}-{s}"), threads=threads,
                         split=args.split)
