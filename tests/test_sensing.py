@@ -429,12 +429,70 @@ def test_the_shield_sees_polygon_zones_within_range_and_keeps_out_of_them():
     shield(np.zeros((1, 14), np.float32))
     seen = [sq for sq in squares if Polygon(sq).distance(Point(100.0, 300.0)) < env.config.detection_range_m]
     assert 0 < len(seen) < len(squares)
-    start = shield._start
+    start = shield.judge._start
     packed = [start.poly_edges[0, start.poly_first[0, q]:start.poly_first[0, q + 1], :2]
               for q in range(start.poly_bound.shape[1]) if start.poly_bound[0, q, 2] > 0]
     assert len(packed) == len(seen)
     for edges, sq in zip(packed, seen, strict=True):
         np.testing.assert_allclose(np.sort(edges, axis=0), np.sort(np.array(sq), axis=0))
+
+
+def test_the_batch_shield_decides_each_env_as_the_one_env_shield_does():
+    """The batch judge reads env i of the world: on every step of a paper-15 batch, each env's
+    decision (the action flown, replaced or not) is the one a batch of one holding a copy of that
+    env's state makes for the same action."""
+    from hppo_uav.controllers.shield import BatchShield
+
+    batch = ManeuverVectorEnv(6, "paper-15")
+    one = ManeuverVectorEnv(1, "paper-15")
+    batch.reset(seed=5)
+    one.reset(seed=0)
+    judge, single = BatchShield(batch), BatchShield(one)
+    rng = np.random.default_rng(0)
+    replaced = 0
+    for _ in range(60):
+        actions = rng.uniform(-1.0, 1.0, size=(6, 2))
+        flown = judge(actions)
+        for i in range(6):
+            for name, array in batch.state._asdict().items():
+                getattr(one.state, name)[0] = array[i]
+            np.testing.assert_array_equal(single(actions[i:i + 1])[0], flown[i])
+            assert single.replaced[0] == judge.replaced[i]
+            assert judge.replaced[i] or np.array_equal(flown[i], actions[i])
+        replaced += int(judge.replaced.sum())
+        batch.step(flown)
+    assert replaced > 10 and judge.interventions == replaced and judge.decisions == 360
+    with pytest.raises(UserError, match="one action per env"):
+        judge(np.zeros((2, 2)))
+
+
+def test_training_behind_the_shield_replaces_vetoed_actions_and_pays_the_penalty(tmp_path):
+    """A straight flight toward the border leaves the arena; the same commands through the
+    training engine behind the shield are replaced in time, and each replaced step's reward carries
+    the penalty."""
+    from hppo_uav.learners.train import TrainConfig, Trainer
+    from hppo_uav.world.scenario import save_scenario
+
+    path = tmp_path / "wall.yaml"
+    save_scenario(fmap((850.0, 300.0), (100.0, 100.0), heading_deg=0.0, speed=15.0), path)
+    events = {}
+    for shielded in (False, True):
+        cfg = TrainConfig(algo="ppo", scenario=str(path), num_envs=2, num_steps=8, total_steps=16,
+                          train_shield=shielded, shield_penalty=-1234.0)
+        trainer = Trainer(cfg, tmp_path / f"run-{shielded}")
+        events[shielded] = []
+        for _ in range(40):
+            _, _, reward, _, _, done, info = trainer._step_env(np.zeros((2, 2)))
+            ended = info["final_info"]["event"][done] if done.any() else []
+            events[shielded].extend(int(e) for e in ended)
+            if shielded:
+                np.testing.assert_array_equal(reward < -1000.0, trainer.shield.replaced)
+        if shielded:
+            assert trainer.shield.interventions > 0
+    assert physics.EV_OUT_OF_BOUNDS in events[False]
+    assert physics.EV_OUT_OF_BOUNDS not in events[True]
+    with pytest.raises(UserError, match="train_shield"):
+        TrainConfig(algo="ppo", env_id="Pendulum-v1", train_shield=True).check()
 
 
 def test_shield_settings_are_checked():

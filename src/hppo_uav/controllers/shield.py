@@ -121,26 +121,26 @@ def _first_violation(candidates, lo, hi, horizon, recover, P, rays, start, row, 
 
 
 @nb.njit(cache=True, inline="always")
-def _load_start(state, start, detection_m, margin_m):
-    """Copy env 0 of the world's ``state`` into the one-env ``start`` with only the threats within
+def _load_start(state, i, start, detection_m, margin_m):
+    """Copy env ``i`` of the world's ``state`` into the one-env ``start`` with only the threats within
     ``detection_m`` of the UAV (edge distance), each grown by ``margin_m``; the others emptied."""
-    x = state.pos[0, 0]
-    y = state.pos[0, 1]
+    x = state.pos[i, 0]
+    y = state.pos[i, 1]
     start.pos[0, 0] = x
     start.pos[0, 1] = y
-    start.speed[0] = state.speed[0]
-    start.heading[0] = state.heading[0]
-    start.steps[0] = state.steps[0]
-    start.target[0, 0] = state.target[0, 0]
-    start.target[0, 1] = state.target[0, 1]
+    start.speed[0] = state.speed[i]
+    start.heading[0] = state.heading[i]
+    start.steps[0] = state.steps[i]
+    start.target[0, 0] = state.target[i, 0]
+    start.target[0, 1] = state.target[i, 1]
     for k in range(state.threat_radius.shape[1]):
-        r = state.threat_radius[0, k]
-        px = state.threat_pos[0, k, 0]
-        py = state.threat_pos[0, k, 1]
+        r = state.threat_radius[i, k]
+        px = state.threat_pos[i, k, 0]
+        py = state.threat_pos[i, k, 1]
         start.threat_pos[0, k, 0] = px
         start.threat_pos[0, k, 1] = py
-        start.threat_vel[0, k, 0] = state.threat_vel[0, k, 0]
-        start.threat_vel[0, k, 1] = state.threat_vel[0, k, 1]
+        start.threat_vel[0, k, 0] = state.threat_vel[i, k, 0]
+        start.threat_vel[0, k, 1] = state.threat_vel[i, k, 1]
         seen = r > 0 and math.hypot(px - x, py - y) - r < detection_m
         start.threat_radius[0, k] = r + margin_m if seen else 0.0
         start.avoided[0, k] = True  # no avoidance bookkeeping in a look-ahead
@@ -149,16 +149,16 @@ def _load_start(state, start, detection_m, margin_m):
     e = 0
     q = 0
     for p in range(state.poly_bound.shape[1]):
-        if state.poly_bound[0, p, 2] <= 0.0 or layout_signed_distance(
-                0, p, x, y, state.poly_edges, state.poly_first, state.poly_bound, detection_m) >= detection_m:
+        if state.poly_bound[i, p, 2] <= 0.0 or layout_signed_distance(
+                i, p, x, y, state.poly_edges, state.poly_first, state.poly_bound, detection_m) >= detection_m:
             continue
         start.poly_first[0, q] = e
-        for j in range(state.poly_first[0, p], state.poly_first[0, p + 1]):
+        for j in range(state.poly_first[i, p], state.poly_first[i, p + 1]):
             for c in range(4):
-                start.poly_edges[0, e, c] = state.poly_edges[0, j, c]
+                start.poly_edges[0, e, c] = state.poly_edges[i, j, c]
             e += 1
         for c in range(3):
-            start.poly_bound[0, q, c] = state.poly_bound[0, p, c]
+            start.poly_bound[0, q, c] = state.poly_bound[i, p, c]
         q += 1
     for p in range(q, start.poly_bound.shape[1]):
         start.poly_first[0, p] = e
@@ -167,40 +167,73 @@ def _load_start(state, start, detection_m, margin_m):
 
 
 @nb.njit(cache=True)
-def _check_own_action(state, detection_m, margin_m, candidates, horizon, recover, P, rays, start, row, mid, out,
-                      first):
-    """``_load_start`` then ``_first_violation`` of ``candidates[0]`` (the controller's action) in
-    one compiled call: a safe decision pays one dispatch."""
-    _load_start(state, start, detection_m, margin_m)
-    _first_violation(candidates, 0, 1, horizon, recover, P, rays, start, row, mid, out, first)
+def _decide(state, actions, executed, replaced, grid_always, detection_m, margin_m, candidates, horizon, recover,
+            P, rays, start, row, mid, out, first):
+    """The shield's choice for each env ``i`` of the world's ``state``, in one compiled call (a safe
+    decision pays one dispatch): the controller's action ``actions[i]`` when its look-ahead is safe,
+    else the grid's action (``candidates[1:]``) whose first violation comes latest, the nearest to
+    ``actions[i]`` among those (Euclidean distance in the action box; the first in grid order on a
+    tie). Writes the choice to ``executed[i]`` and whether it was replaced to ``replaced[i]``.
+    ``candidates[0]`` is scratch for the controller's action; ``first`` keeps the last env's
+    look-aheads. ``grid_always``: fly the grid even when the action is safe (the same choices)."""
+    n_cand = candidates.shape[0]
+    for i in range(actions.shape[0]):
+        a0 = actions[i, 0]
+        a1 = actions[i, 1]
+        _load_start(state, i, start, detection_m, margin_m)
+        candidates[0, 0] = a0
+        candidates[0, 1] = a1
+        _first_violation(candidates, 0, 1, horizon, recover, P, rays, start, row, mid, out, first)
+        safe = first[0] > horizon
+        if grid_always or not safe:
+            _first_violation(candidates, 1, n_cand, horizon, recover, P, rays, start, row, mid, out, first)
+        replaced[i] = not safe
+        if safe:
+            executed[i, 0] = a0
+            executed[i, 1] = a1
+            continue
+        best = first[1]
+        for c in range(2, n_cand):
+            best = max(best, first[c])
+        pick = -1
+        pick_d = 0.0
+        for c in range(1, n_cand):
+            if first[c] == best:
+                d = math.hypot(candidates[c, 0] - a0, candidates[c, 1] - a1)
+                if pick < 0 or d < pick_d:
+                    pick = c
+                    pick_d = d
+        executed[i, 0] = candidates[pick, 0]
+        executed[i, 1] = candidates[pick, 1]
 
 
-class Shield:
-    """``controller`` with its unsafe actions replaced (module doc); a controller for ``rollout.fly``.
+class BatchShield:
+    """The shield's decisions for every env of a ``ManeuverVectorEnv`` at once (module doc): under
+    the :class:`Shield` controller (one env: a batch of one) and under training behind the shield
+    (``TrainConfig.train_shield``). ``interventions`` and ``decisions`` count the replaced and the
+    judged actions since construction; ``replaced`` says which of the last call's were replaced."""
 
-    ``env`` is the ``ManeuverEnv`` flown (the shield reads the UAV's state and the threats within
-    range from it). ``interventions`` counts the replaced actions since construction.
-    """
-
-    needs_world = True
-
-    def __init__(self, controller, env, settings: ShieldConfig | None = None) -> None:
-        self.controller = controller
-        self.env = env
+    def __init__(self, batch, settings: ShieldConfig | None = None) -> None:
+        self.batch = batch
         self.settings = s = settings or ShieldConfig()
-        arena = env.scenario.arena
-        self._params = physics.pack_motion_params(env.config, arena.length_m, arena.width_m)
+        arena = batch.scenario.arena
+        self._params = physics.pack_motion_params(batch.config, arena.length_m, arena.width_m)
         self._params[physics.P_MAXSTEPS] = np.inf  # the time limit is no danger
         turns = np.linspace(-1.0, 1.0, s.turns)
-        self._grid = np.array([(a, w) for a in s.accels for w in turns], np.float64)
-        self._candidates = np.zeros((len(self._grid) + 1, 2))
-        self._candidates[1:] = self._grid
-        self._first = np.zeros(len(self._candidates), np.int64)
-        self._detection_m = float(env.config.detection_range_m)
+        self.grid = np.array([(a, w) for a in s.accels for w in turns], np.float64)
+        """The replacement actions (accelerations x turn rates), in the order that breaks ties."""
+        self._candidates = np.zeros((len(self.grid) + 1, 2))
+        self._candidates[1:] = self.grid
+        self.first = np.zeros(len(self._candidates), np.int64)
+        """The last env's look-aheads: the step of each candidate's first violation (horizon + 1:
+        none), the controller's action first, then the grid (flown only on a veto)."""
+        self._detection_m = float(batch.config.detection_range_m)
         self._rays = physics.Rays(np.ones(1), np.zeros(1), np.ones(1, np.bool_))
         self._shape = None
         self._allocate()
         self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
+        self._executed = np.zeros((batch.num_envs, 2))
+        self.replaced = np.zeros(batch.num_envs, np.bool_)
         self.interventions = 0
         self.decisions = 0
         self.grid_always = False
@@ -209,7 +242,7 @@ class Shield:
 
     def _allocate(self) -> None:
         """Scratch states shaped like the env's: its threat slots and its room for polygons."""
-        world = self.env.batch.state
+        world = self.batch.state
         shape = (world.threat_radius.shape[1], world.poly_bound.shape[1], world.poly_edges.shape[1])
         if shape == self._shape:
             return
@@ -222,6 +255,46 @@ class Shield:
         self._row = physics.WorldState.zeros(1, k)._replace(**shared)
         self._mid = physics.WorldState.zeros(1, k)._replace(**shared)
 
+    def __call__(self, actions: np.ndarray) -> np.ndarray:
+        """The actions flown behind the shield for ``actions`` (num_envs, 2), each clipped to the
+        action box first, as a new array."""
+        actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
+        if actions.shape != self._executed.shape:
+            raise UserError(f"the shield judges one action per env, {self._executed.shape[0]} at a time; "
+                            f"got an array of shape {actions.shape}")
+        s = self.settings
+        self._allocate()
+        _decide(self.batch.state, actions, self._executed, self.replaced, self.grid_always, self._detection_m,
+                s.margin_m, self._candidates, s.horizon_steps, s.recover, self._params, self._rays, self._start,
+                self._row, self._mid, self._out, self.first)
+        self.decisions += len(actions)
+        self.interventions += int(np.count_nonzero(self.replaced))
+        return self._executed.copy()
+
+
+class Shield:
+    """``controller`` with its unsafe actions replaced (module doc); a controller for ``rollout.fly``.
+
+    ``env`` is the ``ManeuverEnv`` flown (the shield reads the UAV's state and the threats within
+    range from it). ``interventions`` counts the replaced actions since construction, ``decisions``
+    the judged ones.
+    """
+
+    needs_world = True
+
+    def __init__(self, controller, env, settings: ShieldConfig | None = None) -> None:
+        self.controller = controller
+        self.env = env
+        self.judge = BatchShield(env.batch, settings)
+        """The look-aheads, on the env's batch of one."""
+        self.settings = self.judge.settings
+
+    interventions = property(lambda self: self.judge.interventions,
+                             lambda self, v: setattr(self.judge, "interventions", v))
+    decisions = property(lambda self: self.judge.decisions, lambda self, v: setattr(self.judge, "decisions", v))
+    grid_always = property(lambda self: self.judge.grid_always,
+                           lambda self, v: setattr(self.judge, "grid_always", v))
+
     def reset(self) -> None:
         reset = getattr(self.controller, "reset", None)
         if reset is not None:
@@ -232,27 +305,7 @@ class Shield:
         return None if current is None else current()
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action = np.clip(np.asarray(self.controller(obs), np.float64), -1.0, 1.0)
+        action = np.asarray(self.controller(obs), np.float64)
         if action.shape[0] != 1:
             raise UserError("the shield flies one UAV: give it one observation at a time")
-        s = self.settings
-        self._allocate()
-        cand = self._candidates
-        cand[0] = action[0]
-        args = (s.horizon_steps, s.recover, self._params, self._rays, self._start, self._row, self._mid, self._out,
-                self._first)
-        # The controller's own action first: most decisions are safe, and then the grid is never flown.
-        _check_own_action(self.env.batch.state, self._detection_m, s.margin_m, cand, *args)
-        self.decisions += 1
-        safe = self._first[0] > s.horizon_steps
-        if self.grid_always or not safe:
-            _first_violation(cand, 1, len(cand), *args)
-        if safe:
-            return action
-        self.interventions += 1
-        first = self._first[1:]
-        dist = np.hypot(self._grid[:, 0] - action[0, 0], self._grid[:, 1] - action[0, 1])
-        best = first.max()
-        pick = np.flatnonzero(first == best)
-        j = pick[np.argmin(dist[pick])]
-        return self._grid[j][None, :].copy()
+        return self.judge(action)

@@ -97,6 +97,16 @@ class TrainConfig:
     """Training layouts in stages, ``SCENARIO:SHARE,...,SCENARIO`` (e.g. ``paper-5:0.3,paper-10:0.3,paper-15``):
     each stage's generator for its share of total_steps, the last for the rest (learners/curriculum.py,
     docs/curriculum.md). Empty: every layout from ``scenario``, which names the run either way."""
+    train_shield: bool = False
+    """Train behind the safety shield (controllers/shield.py at its defaults: the recovery check, 16
+    steps): before each step every env's action is judged, a vetoed one is replaced by the shield's
+    choice, and that step's reward gets ``shield_penalty``. The learner keeps its own action in its
+    buffer, so it is paid the penalty for the vetoed action rather than the crash. The policy saved is
+    the learner alone: it is flown without the shield unless one is asked for (evaluate --shield).
+    docs/sensing.md, "Training behind the shield"."""
+    shield_penalty: float = -50.0
+    """With ``train_shield``: the reward added for each replaced action, in the world's units (before
+    ``reward_scale``; a collision pays -50)."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -131,6 +141,10 @@ class TrainConfig:
             if self.env_id is not None:
                 raise UserError("curriculum draws UAV layouts: it cannot go with env_id")
             Curriculum.parse(self.curriculum)
+        if self.train_shield and self.env_id is not None:
+            raise UserError("train_shield: the shield flies the UAV world; it cannot go with env_id")
+        if not math.isfinite(self.shield_penalty):
+            raise UserError(f"shield_penalty must be a finite number, got {self.shield_penalty}")
 
     def suspect_settings(self) -> list[str]:
         """Settings that are legal but probably not meant (Stable-Baselines3 warns of the same kind),
@@ -248,6 +262,12 @@ class Trainer:
         self.pretrain_rng = np.random.default_rng(cfg.seed + 2)
         env_seeds = [int(s) for s in np.random.SeedSequence(cfg.seed).generate_state(cfg.num_envs)]
         self.env, self.world = self._make_env(env_seeds)
+        self.shield = None
+        """With ``train_shield``: the shield's judge over the training envs (controllers/shield.py)."""
+        if cfg.train_shield:
+            from hppo_uav.controllers.shield import BatchShield
+
+            self.shield = BatchShield(self.env)
         self.obs, _ = self.env.reset(seed=env_seeds)
         obs_dim = int(np.prod(self.env.single_observation_space.shape))
         act_space = self.env.single_action_space
@@ -332,6 +352,7 @@ class Trainer:
                 if self.high is not None:
                     self.high.set_lr_fraction(frac)
                 stage = self._curriculum_stage(self.env, self.global_step)
+                judged = (self.shield.interventions, self.shield.decisions) if self.shield is not None else None
                 with torch_threads(cfg.rollout_threads):
                     if self.hier:
                         stats, end = self._collect_hier(self.carried.copy())
@@ -342,6 +363,9 @@ class Trainer:
                 row["charts/SPS"] = cfg.batch_steps / (time.perf_counter() - t0)
                 if self.curriculum is not None:
                     row["charts/curriculum_stage"] = stage
+                if judged is not None:  # the share of this rollout's actions the shield replaced
+                    row["charts/shield_replaced"] = ((self.shield.interventions - judged[0])
+                                                     / max(1, self.shield.decisions - judged[1]))
                 row["iteration"] = self.iteration
                 row["global_step"] = self.global_step
                 logger.write(row, self.global_step)
@@ -366,7 +390,13 @@ class Trainer:
         self.stop_requested = True
 
     def _step_env(self, action: np.ndarray):
-        obs, reward, term, trunc, info = self.env.step(np.clip(action, self.act_low, self.act_high))
+        action = np.clip(action, self.act_low, self.act_high)
+        if self.shield is not None:
+            action = self.shield(action)
+        obs, reward, term, trunc, info = self.env.step(action)
+        reward = reward.astype(np.float64)
+        if self.shield is not None:
+            reward[self.shield.replaced] += self.cfg.shield_penalty
         done = term | trunc
         final = obs
         if done.any():
@@ -375,7 +405,7 @@ class Trainer:
                 final[i] = info["final_obs"][i]
         if not np.isfinite(reward).all():
             raise NonFiniteError("environment reward became non-finite; training stopped")
-        return obs, final, reward.astype(np.float64), term, trunc, done, info
+        return obs, final, reward, term, trunc, done, info
 
     def _learn_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
         r = reward * self.cfg.reward_scale
