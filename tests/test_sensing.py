@@ -491,8 +491,25 @@ def test_training_behind_the_shield_replaces_vetoed_actions_and_pays_the_penalty
             assert trainer.shield.interventions > 0
     assert physics.EV_OUT_OF_BOUNDS in events[False]
     assert physics.EV_OUT_OF_BOUNDS not in events[True]
+    # shield_ends: the first veto ends the episode there (terminated, the penalty its last reward),
+    # and the env starts its next episode at once; the training statistics count it apart.
+    cfg = TrainConfig(algo="ppo", scenario=str(path), num_envs=2, num_steps=8, total_steps=16, train_shield=True,
+                      shield_penalty=-1234.0, shield_ends=True)
+    trainer = Trainer(cfg, tmp_path / "run-ends")
+    stats = trainer._new_stats()
+    for step in range(40):
+        obs, final, reward, term, _, done, info = trainer._step_env(np.zeros((2, 2)))
+        trainer._episodes(stats, reward, done, info)
+        if trainer.shield.replaced.any():
+            break
+    np.testing.assert_array_equal(term, trainer.shield.replaced)
+    assert (reward[term] < -1000.0).all() and (trainer.env.state.steps[term] == 0).all()
+    assert not np.array_equal(obs[term], final[term])  # the next episode's first observation
+    assert stats["events"]["shield_end"] == term.sum() and sum(stats["events"].values()) == term.sum()
     with pytest.raises(UserError, match="train_shield"):
         TrainConfig(algo="ppo", env_id="Pendulum-v1", train_shield=True).check()
+    with pytest.raises(UserError, match="shield_ends needs train_shield"):
+        TrainConfig(algo="ppo", shield_ends=True).check()
 
 
 def test_shield_settings_are_checked():

@@ -107,6 +107,10 @@ class TrainConfig:
     shield_penalty: float = -50.0
     """With ``train_shield``: the reward added for each replaced action, in the world's units (before
     ``reward_scale``; a collision pays -50)."""
+    shield_ends: bool = False
+    """With ``train_shield``: a replaced action also ends the episode there (terminated, the penalty
+    its last reward, the env reset), as if the veto were a collision: the learner meets the danger
+    that many steps earlier and never leans on the shield's rescue. Counted as ``events/shield_end``."""
 
     def check(self) -> None:
         if self.algo not in ALGOS:
@@ -141,6 +145,8 @@ class TrainConfig:
             if self.env_id is not None:
                 raise UserError("curriculum draws UAV layouts: it cannot go with env_id")
             Curriculum.parse(self.curriculum)
+        if self.shield_ends and not self.train_shield:
+            raise UserError("shield_ends needs train_shield=true")
         if self.train_shield and self.env_id is not None:
             raise UserError("train_shield: the shield flies the UAV world; it cannot go with env_id")
         if not math.isfinite(self.shield_penalty):
@@ -395,14 +401,23 @@ class Trainer:
             action = self.shield(action)
         obs, reward, term, trunc, info = self.env.step(action)
         reward = reward.astype(np.float64)
+        ended = None
         if self.shield is not None:
-            reward[self.shield.replaced] += self.cfg.shield_penalty
+            vetoed = self.shield.replaced
+            reward[vetoed] += self.cfg.shield_penalty
+            if self.cfg.shield_ends and vetoed.any():
+                ended = vetoed & ~(term | trunc)  # the rest ended by themselves this step
+                term = term | ended
+                info["shield_ended"] = ended
         done = term | trunc
         final = obs
         if done.any():
             final = obs.copy()
             for i in np.flatnonzero(done):
-                final[i] = info["final_obs"][i]
+                if ended is None or not ended[i]:
+                    final[i] = info["final_obs"][i]
+        if ended is not None and ended.any():  # their next episodes start now
+            obs, _ = self.env.reset(options={"reset_mask": ended})
         if not np.isfinite(reward).all():
             raise NonFiniteError("environment reward became non-finite; training stopped")
         return obs, final, reward, term, trunc, done, info
@@ -419,16 +434,21 @@ class Trainer:
         idx = np.flatnonzero(done)
         stats["returns"].extend(self.ep_return[idx].tolist())
         stats["lengths"].extend(self.ep_length[idx].tolist())
-        if "final_info" in info and "event" in info["final_info"]:
+        ended = info.get("shield_ended")
+        if ended is not None:
+            stats["events"]["shield_end"] += int(ended.sum())
+            idx = idx[~ended[idx]]
+        if idx.size and "final_info" in info and "event" in info["final_info"]:
             for e in info["final_info"]["event"][idx]:
                 stats["events"][EVENT_NAMES[int(e)]] += 1
         self.ep_return[idx] = 0.0
         self.ep_length[idx] = 0
 
-    @staticmethod
-    def _new_stats() -> dict:
-        return {"returns": [], "lengths": [], "events": {name: 0 for name in EVENT_NAMES[1:]},
-                "subgoals": 0, "reached": 0, "unreachable": 0}
+    def _new_stats(self) -> dict:
+        events = {name: 0 for name in EVENT_NAMES[1:]}
+        if self.cfg.shield_ends:
+            events["shield_end"] = 0
+        return {"returns": [], "lengths": [], "events": events, "subgoals": 0, "reached": 0, "unreachable": 0}
 
     def _collect_flat(self) -> dict:
         cfg, ppo = self.cfg, self.low
