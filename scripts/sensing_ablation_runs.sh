@@ -2,7 +2,8 @@
 # The per-preset ablation of docs/sensing.md ("Each option on every preset"): flat PPO at today's
 # defaults, each preset's paper budget, seeds 0-2, one observation, reward or memory option at a time
 # (and the three that helped on paper-5's validation scenarios together; last, the GRU on top of the
-# best inputs and reward), every run tested on the 1,000 test scenarios of its preset:
+# best inputs and reward, and training behind the shield), every run tested on the 1,000 test scenarios
+# of its preset:
 #   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
 #   SHIELD=recover bash scripts/sensing_ablation_runs.sh OPTION   # also (or, on finished runs, only) the
 #                                                                # same test scenarios behind the safety shield
@@ -28,9 +29,15 @@ declare -A SETS=(
   [rays16-border-sincos-aligned]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned"
   # the GRU on top of the best inputs and reward at the paper's budgets (docs/sensing.md)
   [rays16-border-sincos-aligned-gain-gru]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true low.recurrent=gru"
+  # the best inputs and reward, trained behind the shield (docs/sensing.md, "Training behind the shield"):
+  # a vetoed action replaced and paid -10 or -50, or (shieldend) ending the episode with -50
+  [rays16-border-sincos-aligned-gain-shield10]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-10"
+  [rays16-border-sincos-aligned-gain-shield50]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-50"
+  [rays16-border-sincos-aligned-gain-shieldend50]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-50 shield_ends=true"
 )
 ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos rays16-border-sincos-aligned gru
-       rays16-border-sincos-aligned-gain-gru)
+       rays16-border-sincos-aligned-gain-gru rays16-border-sincos-aligned-gain-shield10
+       rays16-border-sincos-aligned-gain-shield50 rays16-border-sincos-aligned-gain-shieldend50)
 [ $# -gt 0 ] && ORDER=("$@")
 for opt in "${ORDER[@]}"; do
   [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }

@@ -39,12 +39,26 @@ ROWS = (  # (label, the record of one preset and seed under results/)
      "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, a GRU policy",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-gru-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, trained behind the shield, "
+     "a veto paid -10",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shield10-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, trained behind the shield, "
+     "a veto paid -50",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shield50-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, trained behind the shield, "
+     "a veto ending the episode with -50",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shieldend50-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
      "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays + sin/cos behind the shield",
      "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval-shield-recover.json"),
+    ("the same + aligned reward + R_mot from the distance closed, trained behind the shield (a veto paid -50), "
+     "behind the shield",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shield50-{preset}-paper-s{seed}/eval-shield-recover.json"),
+    ("the same, a veto ending the episode with -50, behind the shield",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shieldend50-{preset}-paper-s{seed}/eval-shield-recover.json"),
 )
 
 
@@ -94,7 +108,9 @@ def draw(png: Path) -> None:
             if hi == hi:
                 ax.errorbar(x, mean, yerr=[[mean - lo], [min(hi, 100.0) - mean]], color="black", capsize=2, lw=1)
             ax.plot([x] * len(values), values, "k.", ms=3)
-    short = {"R_mot from the distance closed": "R_mot from gain", "aligned reward": "aligned", "border rays": "border"}
+    short = {"R_mot from the distance closed": "R_mot from gain", "aligned reward": "aligned", "border rays": "border",
+             "trained behind the shield": "shield-trained", "a veto ending the episode with": "veto ends",
+             "a veto paid": "veto"}
     labels = []
     for label, _ in ROWS:
         label = label.split(" (`")[0]
