@@ -437,14 +437,15 @@ def test_the_shield_sees_polygon_zones_within_range_and_keeps_out_of_them():
         np.testing.assert_allclose(np.sort(edges, axis=0), np.sort(np.array(sq), axis=0))
 
 
-def test_the_batch_shield_decides_each_env_as_the_one_env_shield_does():
-    """The batch judge reads env i of the world: on every step of a paper-15 batch, each env's
-    decision (the action flown, replaced or not) is the one a batch of one holding a copy of that
-    env's state makes for the same action."""
+@pytest.mark.parametrize("preset", ["paper-15", "clutter-12"])
+def test_the_batch_shield_decides_each_env_as_the_one_env_shield_does(preset):
+    """The batch judge reads env i of the world (its circles, and its polygons on clutter-12): on
+    every step of a batch, each env's decision (the action flown, replaced or not) is the one a
+    batch of one holding a copy of that env's state makes for the same action."""
     from hppo_uav.controllers.shield import BatchShield
 
-    batch = ManeuverVectorEnv(6, "paper-15")
-    one = ManeuverVectorEnv(1, "paper-15")
+    batch = ManeuverVectorEnv(6, preset)
+    one = ManeuverVectorEnv(1, preset)
     batch.reset(seed=5)
     one.reset(seed=0)
     judge, single = BatchShield(batch), BatchShield(one)
@@ -497,19 +498,25 @@ def test_training_behind_the_shield_replaces_vetoed_actions_and_pays_the_penalty
                       shield_penalty=-1234.0, shield_ends=True)
     trainer = Trainer(cfg, tmp_path / "run-ends")
     stats = trainer._new_stats()
-    for step in range(40):
-        obs, final, reward, term, _, done, info = trainer._step_env(np.zeros((2, 2)))
+    circling = np.array([[0.0, 0.0], [0.0, 1.0]])  # env 0 flies on to the border, env 1 turns hard
+    flown = 0
+    while not trainer.shield.replaced.any() and flown < 40:
+        obs, final, reward, term, _, done, info = trainer._step_env(circling)
         trainer._episodes(stats, reward, done, info)
-        if trainer.shield.replaced.any():
-            break
-    np.testing.assert_array_equal(term, trainer.shield.replaced)
-    assert (reward[term] < -1000.0).all() and (trainer.env.state.steps[term] == 0).all()
-    assert not np.array_equal(obs[term], final[term])  # the next episode's first observation
-    assert stats["events"]["shield_end"] == term.sum() and sum(stats["events"].values()) == term.sum()
+        flown += 1
+    np.testing.assert_array_equal(term, [True, False])
+    np.testing.assert_array_equal(trainer.shield.replaced, [True, False])
+    assert reward[0] < -1000.0 < reward[1]
+    np.testing.assert_array_equal(trainer.env.state.steps, [0, flown])  # env 0 starts again, env 1 flies on
+    assert not np.array_equal(obs[0], final[0]) and np.array_equal(obs[1], final[1])
+    assert trainer.ep_return[0] == 0.0 and trainer.ep_length[0] == 0 and trainer.ep_length[1] == flown
+    assert stats["events"]["shield_end"] == 1 and sum(stats["events"].values()) == 1 and len(stats["returns"]) == 1
     with pytest.raises(UserError, match="train_shield"):
         TrainConfig(algo="ppo", env_id="Pendulum-v1", train_shield=True).check()
     with pytest.raises(UserError, match="shield_ends needs train_shield"):
         TrainConfig(algo="ppo", shield_ends=True).check()
+    with pytest.raises(UserError, match="built for flat PPO"):
+        TrainConfig(algo="hppo", train_shield=True).check()
 
 
 def test_shield_settings_are_checked():

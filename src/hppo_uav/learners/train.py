@@ -98,7 +98,7 @@ class TrainConfig:
     each stage's generator for its share of total_steps, the last for the rest (learners/curriculum.py,
     docs/curriculum.md). Empty: every layout from ``scenario``, which names the run either way."""
     train_shield: bool = False
-    """Train behind the safety shield (controllers/shield.py at its defaults: the recovery check, 16
+    """Flat PPO: train behind the safety shield (controllers/shield.py at its defaults: the recovery check, 16
     steps): before each step every env's action is judged, a vetoed one is replaced by the shield's
     choice, and that step's reward gets ``shield_penalty``. The learner keeps its own action in its
     buffer, so it is paid the penalty for the vetoed action rather than the crash. The policy saved is
@@ -106,7 +106,8 @@ class TrainConfig:
     docs/sensing.md, "Training behind the shield"."""
     shield_penalty: float = -50.0
     """With ``train_shield``: the reward added for each replaced action, in the world's units (before
-    ``reward_scale``; a collision pays -50)."""
+    ``reward_scale``; a collision pays -50). It adds to that step's own reward, a collision's or an
+    exit's included when the shield's choice could not avoid one."""
     shield_ends: bool = False
     """With ``train_shield``: a replaced action also ends the episode there (terminated, the penalty
     its last reward, the env reset), as if the veto were a collision: the learner meets the danger
@@ -147,6 +148,9 @@ class TrainConfig:
             Curriculum.parse(self.curriculum)
         if self.shield_ends and not self.train_shield:
             raise UserError("shield_ends needs train_shield=true")
+        if self.train_shield and self.algo != "ppo":
+            raise UserError("train_shield: built for flat PPO (algo ppo); H-PPO's low level earns its own reward, "
+                            "which the shield's penalty does not reach")
         if self.train_shield and self.env_id is not None:
             raise UserError("train_shield: the shield flies the UAV world; it cannot go with env_id")
         if not math.isfinite(self.shield_penalty):
@@ -435,11 +439,11 @@ class Trainer:
         stats["returns"].extend(self.ep_return[idx].tolist())
         stats["lengths"].extend(self.ep_length[idx].tolist())
         ended = info.get("shield_ended")
+        by_world = idx if ended is None else idx[~ended[idx]]  # the episodes the world ended
         if ended is not None:
             stats["events"]["shield_end"] += int(ended.sum())
-            idx = idx[~ended[idx]]
-        if idx.size and "final_info" in info and "event" in info["final_info"]:
-            for e in info["final_info"]["event"][idx]:
+        if by_world.size and "final_info" in info and "event" in info["final_info"]:
+            for e in info["final_info"]["event"][by_world]:
                 stats["events"][EVENT_NAMES[int(e)]] += 1
         self.ep_return[idx] = 0.0
         self.ep_length[idx] = 0
