@@ -14,33 +14,15 @@ bit, on those observations.
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def _module_at(rev: str):
-    """policy.py at ``rev`` as a module of its own (the rest of the package is today's)."""
-    try:
-        src = subprocess.run(["git", "show", f"{rev}:src/hppo_uav/learners/policy.py"], cwd=ROOT, check=True,
-                             capture_output=True, text=True).stdout
-    except (subprocess.CalledProcessError, FileNotFoundError) as exc:
-        sys.exit(f"bench_policy_call: cannot read policy.py at {rev!r}: {exc}")
-    path = Path(tempfile.mkdtemp(prefix="bench-policy-")) / "policy_at_rev.py"
-    path.write_text(src)
-    spec = importlib.util.spec_from_file_location("policy_at_rev", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from module_at_rev import module_at
 
 
 def main() -> None:
@@ -59,7 +41,7 @@ def main() -> None:
 
     source = policy_path(args.policy)
     new = TrainedPolicy.load(source)
-    old = _module_at(args.against).TrainedPolicy.load(source)
+    old = module_at(args.against, "src/hppo_uav/learners/policy.py", "policy_at_rev").TrainedPolicy.load(source)
     env = ManeuverEnv(new.scenario if new.scenario in ("paper-5", "paper-10", "paper-15") else "paper-5",
                       config=new.world)
     obs, _ = env.reset(seed=0)

@@ -22,6 +22,7 @@ RESULTS = ROOT / "results"
 PRESETS = ("paper-5", "paper-10", "paper-15")
 SEEDS = (0, 1, 2)
 BASE = "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval.json"
+GAIN = "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"
 ROWS = (  # (label, the record of one preset and seed under results/)
     ("paper's observation and reward (base)", BASE),
     ("16 rays (`rays16`)", "sensing/ablation/ppo-rays16-{preset}-paper-s{seed}/eval.json"),
@@ -36,7 +37,7 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("16 rays + border rays + sin/cos + aligned reward",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed",
-     "sensing/aligned-gain/ppo-rays16-border-sincos-aligned-gain-{preset}-paper-s{seed}/eval.json"),
+     GAIN),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, a GRU policy",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-gru-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, trained behind the shield, "
@@ -54,10 +55,11 @@ ROWS = (  # (label, the record of one preset and seed under results/)
      "sensing/rays16-border-shield/ppo-rays16-border-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays + sin/cos behind the shield",
      "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval-shield-recover.json"),
-    ("the same + aligned reward + R_mot from the distance closed, trained behind the shield (a veto paid -50), "
-     "behind the shield",
+    ("the same + aligned reward + R_mot from the distance closed behind the shield",
+     GAIN.replace("eval.json", "eval-shield-recover.json")),
+    ("the same, trained behind the shield (a veto paid -50), behind the shield",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shield50-{preset}-paper-s{seed}/eval-shield-recover.json"),
-    ("the same, a veto ending the episode with -50, behind the shield",
+    ("the same, trained behind the shield (a veto ending the episode with -50), behind the shield",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shieldend50-{preset}-paper-s{seed}/eval-shield-recover.json"),
 )
 
@@ -81,7 +83,7 @@ def _cell(records: list[dict | None], base: list[dict | None], compare: bool) ->
     if compare and diffs:
         text += f" {sum(diffs) / len(diffs):+.1f}"
     return (text + f"; {c['collision_per_1000']:.0f} / {c['out_of_bounds_per_1000']:.0f}"
-            + ("" if len(got) == len(SEEDS) else f"; {len(got)} seeds"))
+            + ("" if len(got) == len(SEEDS) else f"; {len(got)} seed{'s' * (len(got) > 1)}"))
 
 
 def _success(pattern: str, preset: str) -> list[float]:
@@ -147,6 +149,16 @@ def main() -> None:
     print(f"\nEach cell: success % over seeds 0-2, mean (95% CI, Student t), then the mean difference from the "
           f"base on the same seeds in points, then collisions / exits per 1,000 flights. "
           f"Ablation runs trained at {', '.join(commits) or 'n/a'}.")
+    print("\nTrained behind the shield, against the same inputs and reward trained without it (the rows '... R_mot "
+          "from the distance closed', flown the same way; mean difference over the same seeds, points):\n")
+    print(head)
+    print("|---" * (len(PRESETS) + 1) + "|")
+    for label, pattern in ROWS:
+        if "trained behind the shield" in label:
+            ref = GAIN.replace("eval.json", pattern.rsplit("/", 1)[1])
+            cells = [_cell([_record(pattern, p, s) for s in SEEDS], [_record(ref, p, s) for s in SEEDS], compare=True)
+                     for p in PRESETS]
+            print(f"| {label} | " + " | ".join(cells) + " |")
     if args.png is not None:
         draw(args.png)
 

@@ -170,16 +170,19 @@ def _load_start(state, i, start, detection_m, margin_m):
 def _decide(state, actions, executed, replaced, grid_always, detection_m, margin_m, candidates, horizon, recover,
             P, rays, start, row, mid, out, first):
     """The shield's choice for each env ``i`` of the world's ``state``, in one compiled call (a safe
-    decision pays one dispatch): the controller's action ``actions[i]`` when its look-ahead is safe,
+    decision pays one dispatch): the controller's action ``actions[i]`` (clipped to the action box)
+    when its look-ahead is safe,
     else the grid's action (``candidates[1:]``) whose first violation comes latest, the nearest to
     ``actions[i]`` among those (Euclidean distance in the action box; the first in grid order on a
     tie). Writes the choice to ``executed[i]`` and whether it was replaced to ``replaced[i]``.
     ``candidates[0]`` is scratch for the controller's action; ``first`` keeps the last env's
-    look-aheads. ``grid_always``: fly the grid even when the action is safe (the same choices)."""
+    look-aheads. ``grid_always``: fly the grid even when the action is safe (the same choices).
+    Returns the number replaced."""
     n_cand = candidates.shape[0]
+    n_replaced = 0
     for i in range(actions.shape[0]):
-        a0 = actions[i, 0]
-        a1 = actions[i, 1]
+        a0 = min(max(actions[i, 0], -1.0), 1.0)  # the action box, as np.clip has it
+        a1 = min(max(actions[i, 1], -1.0), 1.0)
         _load_start(state, i, start, detection_m, margin_m)
         candidates[0, 0] = a0
         candidates[0, 1] = a1
@@ -192,6 +195,7 @@ def _decide(state, actions, executed, replaced, grid_always, detection_m, margin
             executed[i, 0] = a0
             executed[i, 1] = a1
             continue
+        n_replaced += 1
         best = first[1]
         for c in range(2, n_cand):
             best = max(best, first[c])
@@ -205,6 +209,7 @@ def _decide(state, actions, executed, replaced, grid_always, detection_m, margin
                     pick_d = d
         executed[i, 0] = candidates[pick, 0]
         executed[i, 1] = candidates[pick, 1]
+    return n_replaced
 
 
 class BatchShield:
@@ -232,7 +237,7 @@ class BatchShield:
         self._shape = None
         self._allocate()
         self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
-        self._executed = np.zeros((batch.num_envs, 2))
+        self._shape_in = (batch.num_envs, 2)
         self.replaced = np.zeros(batch.num_envs, np.bool_)
         self.interventions = 0
         self.decisions = 0
@@ -258,18 +263,19 @@ class BatchShield:
     def __call__(self, actions: np.ndarray) -> np.ndarray:
         """The actions flown behind the shield for ``actions`` (num_envs, 2), each clipped to the
         action box first, as a new array."""
-        actions = np.clip(np.asarray(actions, np.float64), -1.0, 1.0)
-        if actions.shape != self._executed.shape:
-            raise UserError(f"the shield judges one action per env, {self._executed.shape[0]} at a time; "
+        actions = np.asarray(actions, np.float64)
+        if actions.shape != self._shape_in:
+            raise UserError(f"the shield judges one action per env, {self._shape_in[0]} at a time; "
                             f"got an array of shape {actions.shape}")
         s = self.settings
         self._allocate()
-        _decide(self.batch.state, actions, self._executed, self.replaced, self.grid_always, self._detection_m,
-                s.margin_m, self._candidates, s.horizon_steps, s.recover, self._params, self._rays, self._start,
-                self._row, self._mid, self._out, self.first)
-        self.decisions += len(actions)
-        self.interventions += int(np.count_nonzero(self.replaced))
-        return self._executed.copy()
+        executed = np.empty(self._shape_in)
+        self.interventions += _decide(self.batch.state, actions, executed, self.replaced, self.grid_always,
+                                      self._detection_m, s.margin_m, self._candidates, s.horizon_steps, s.recover,
+                                      self._params, self._rays, self._start, self._row, self._mid, self._out,
+                                      self.first)
+        self.decisions += self._shape_in[0]
+        return executed
 
 
 class Shield:
