@@ -97,7 +97,7 @@ def draw(png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(11, 6.5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(13, 7), constrained_layout=True)
     width = 0.8 / len(PRESETS)
     for k, preset in enumerate(PRESETS):
         for i, (_, pattern) in enumerate(ROWS):
@@ -119,6 +119,8 @@ def draw(png: Path) -> None:
         if len(label) > 45:  # the long combinations, shortened for the axis
             for long, abbrev in short.items():
                 label = label.replace(long, abbrev)
+            label = label.replace("16 rays + border + sin/cos + aligned + R_mot from gain, ",
+                                  "the row with R_mot from gain, ")
         labels.append(textwrap.fill(label, 38))
     ax.set_xticks(range(len(ROWS)), labels, rotation=55, ha="right", rotation_mode="anchor", fontsize=8)
     ax.set_ylabel("success on the 1,000 test scenarios, %")
