@@ -171,13 +171,12 @@ def _decide(state, actions, executed, replaced, grid_always, detection_m, margin
             P, rays, start, row, mid, out, first):
     """The shield's choice for each env ``i`` of the world's ``state``, in one compiled call (a safe
     decision pays one dispatch): the controller's action ``actions[i]`` (clipped to the action box)
-    when its look-ahead is safe,
-    else the grid's action (``candidates[1:]``) whose first violation comes latest, the nearest to
-    ``actions[i]`` among those (Euclidean distance in the action box; the first in grid order on a
-    tie). Writes the choice to ``executed[i]`` and whether it was replaced to ``replaced[i]``.
-    ``candidates[0]`` is scratch for the controller's action; ``first`` keeps the last env's
-    look-aheads. ``grid_always``: fly the grid even when the action is safe (the same choices).
-    Returns the number replaced."""
+    when its look-ahead is safe, else the grid's action (``candidates[1:]``) whose first violation
+    comes latest, the nearest to ``actions[i]`` among those (Euclidean distance in the action box;
+    the first in grid order on a tie). Writes the choice to ``executed[i]`` and whether it was
+    replaced to ``replaced[i]``. ``candidates[0]`` is scratch for the controller's action;
+    ``first`` keeps the last env's look-aheads. ``grid_always``: fly the grid even when the action
+    is safe (the same choices). Returns the number replaced."""
     n_cand = candidates.shape[0]
     n_replaced = 0
     for i in range(actions.shape[0]):
@@ -225,10 +224,9 @@ class BatchShield:
         self._params = physics.pack_motion_params(batch.config, arena.length_m, arena.width_m)
         self._params[physics.P_MAXSTEPS] = np.inf  # the time limit is no danger
         turns = np.linspace(-1.0, 1.0, s.turns)
-        self.grid = np.array([(a, w) for a in s.accels for w in turns], np.float64)
-        """The replacement actions (accelerations x turn rates), in the order that breaks ties."""
-        self._candidates = np.zeros((len(self.grid) + 1, 2))
-        self._candidates[1:] = self.grid
+        grid = [(a, w) for a in s.accels for w in turns]  # the replacements, in the order that breaks ties
+        self._candidates = np.zeros((len(grid) + 1, 2))
+        self._candidates[1:] = grid
         self.first = np.zeros(len(self._candidates), np.int64)
         """The last env's look-aheads: the step of each candidate's first violation (horizon + 1:
         none), the controller's action first, then the grid (flown only on a veto)."""
@@ -237,7 +235,6 @@ class BatchShield:
         self._shape = None
         self._allocate()
         self._out = physics.StepOutputs.zeros(1, physics.MOTION_OBS_SIZE)
-        self._shape_in = (batch.num_envs, 2)
         self.replaced = np.zeros(batch.num_envs, np.bool_)
         self.interventions = 0
         self.decisions = 0
@@ -264,17 +261,18 @@ class BatchShield:
         """The actions flown behind the shield for ``actions`` (num_envs, 2), each clipped to the
         action box first, as a new array."""
         actions = np.asarray(actions, np.float64)
-        if actions.shape != self._shape_in:
-            raise UserError(f"the shield judges one action per env, {self._shape_in[0]} at a time; "
+        n = len(self.replaced)
+        if actions.shape != (n, 2):
+            raise UserError(f"the shield judges one action per env, {n} at a time; "
                             f"got an array of shape {actions.shape}")
         s = self.settings
         self._allocate()
-        executed = np.empty(self._shape_in)
+        executed = np.empty((n, 2))
         self.interventions += _decide(self.batch.state, actions, executed, self.replaced, self.grid_always,
                                       self._detection_m, s.margin_m, self._candidates, s.horizon_steps, s.recover,
                                       self._params, self._rays, self._start, self._row, self._mid, self._out,
                                       self.first)
-        self.decisions += self._shape_in[0]
+        self.decisions += n
         return executed
 
 
