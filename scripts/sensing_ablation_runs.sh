@@ -34,10 +34,14 @@ declare -A SETS=(
   [rays16-border-sincos-aligned-gain-shield10]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-10"
   [rays16-border-sincos-aligned-gain-shield50]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-50"
   [rays16-border-sincos-aligned-gain-shieldend50]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true train_shield=true shield_penalty=-50 shield_ends=true"
+  # the best inputs and reward with the tracker's picture of the 4 nearest threats in range (what the
+  # shield knows: their edge distance, bearing, size and velocity; docs/sensing.md)
+  [rays16-border-sincos-aligned-gain-track4]="world.n_rays=16 world.border_rays=true world.angles=sincos world.reward.mode=aligned world.reward.motion_from_gain=true world.tracked_threats=4"
 )
 ORDER=(rays16 border aligned sincos stack4 closing rays16-border-sincos rays16-border-sincos-aligned gru
        rays16-border-sincos-aligned-gain-gru rays16-border-sincos-aligned-gain-shield10
-       rays16-border-sincos-aligned-gain-shield50 rays16-border-sincos-aligned-gain-shieldend50)
+       rays16-border-sincos-aligned-gain-shield50 rays16-border-sincos-aligned-gain-shieldend50
+       rays16-border-sincos-aligned-gain-track4)
 [ $# -gt 0 ] && ORDER=("$@")
 for opt in "${ORDER[@]}"; do
   [ -n "${SETS[$opt]:-}" ] || { echo "$0: unknown option '$opt' (one of: ${!SETS[*]})" >&2; exit 2; }

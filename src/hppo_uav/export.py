@@ -164,6 +164,19 @@ def _observation_entries(policy: TrainedPolicy) -> list[dict[str, Any]]:
         diag = math.hypot(length_m, width_m)
         rows.append({"name": "target_distance", "formula": f"hypot(target_x_m - x_m, target_y_m - y_m) / {diag}",
                      "unit": "m"})
+    for t in range(w.tracked_threats):
+        note = (f"the tracker's {t + 1}. nearest circular threat by edge distance among those whose edge lies "
+                f"within {w.detection_range_m} m; all seven 0 when fewer are")
+        rows += [
+            {"name": f"threat_{t}_edge", "formula": f"max(edge_m, -{w.detection_range_m}) / {w.detection_range_m}",
+             "unit": "m", "note": note},
+            {"name": f"threat_{t}_bearing_cos", "formula": "cos(bearing of the centre from the heading)", "unit": "1"},
+            {"name": f"threat_{t}_bearing_sin", "formula": "sin(bearing of the centre from the heading)", "unit": "1"},
+            {"name": f"threat_{t}_radius", "formula": f"radius_m / (radius_m + {w.detection_range_m})", "unit": "m"},
+            {"name": f"threat_{t}_velocity_forward", "formula": f"v_forward_mps / {w.max_speed_mps}", "unit": "m/s"},
+            {"name": f"threat_{t}_velocity_left", "formula": f"v_left_mps / {w.max_speed_mps}", "unit": "m/s"},
+            {"name": f"threat_{t}_present", "formula": "1 for a tracked threat, 0 for an empty slot", "unit": "1"},
+        ]
     assert len(rows) == w.frame_size()
     frame = list(rows)
     for back in range(1, w.frame_stack):  # frame stacking: the earlier frames after the newest

@@ -77,6 +77,10 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
         high[layout["ray_closing_speed"]] = 1.0 + vel
     if "target_distance" in layout:
         high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
+    if "tracked_threats" in layout:  # per threat: edge, bearing cos, sin, radius, velocity forward, left, present
+        track = layout["tracked_threats"]
+        low[track] = np.tile([-1.0, -1.0, -1.0, 0.0, -vel, -vel, 0.0], cfg.tracked_threats)
+        high[track] = np.tile([1.0, 1.0, 1.0, 1.0, vel, vel, 1.0], cfg.tracked_threats)
     k = cfg.frame_stack  # every frame has the same bounds
     return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 

@@ -19,6 +19,8 @@ from hppo_uav.settings import coerce, coerce_fields
 
 OBSERVATIONS = ("paper", "rich")
 ANGLE_ENCODINGS = ("scaled", "sincos")
+TRACKED_THREAT_FEATURES = 7
+"""Entries per threat of the ``tracked_threats`` observation part."""
 REWARD_MODES = ("paper", "aligned")
 
 TERM_NAMES = ("approach", "safety", "motion", "threats", "outcome")
@@ -230,6 +232,12 @@ class WorldConfig:
     ray_closing_speed: bool = False
     """n_rays more entries: per ray, how fast the UAV and the threat that ray hits close along the
     ray (relative velocity on the ray's direction, / V_max; positive when closing, 0 when none)."""
+    tracked_threats: int = 0
+    """k > 0: 7 k more entries at the end of the frame, a tracker's picture of the k nearest circular
+    threats whose edge lies within the detection range (what the safety shield knows), nearest edge
+    first: per threat the edge distance / L, the cosine and sine of the centre's bearing from the
+    heading, radius / (radius + L), the velocity forward and left / V_max, and 1 (an empty slot: all
+    seven 0). 0: none (the paper)."""
     frame_stack: int = 1
     """Frames in the observation: the newest frame (the layout above) first, then the k - 1 before it,
     oldest last; at an episode start every slot holds the first frame. 1: no stacking (the paper)."""
@@ -261,6 +269,8 @@ class WorldConfig:
             ("angles", self.angles in ANGLE_ENCODINGS, f"must be one of {', '.join(ANGLE_ENCODINGS)}"),
             ("border_rays", isinstance(self.border_rays, bool), "must be true or false"),
             ("ray_closing_speed", isinstance(self.ray_closing_speed, bool), "must be true or false"),
+            ("tracked_threats", isinstance(self.tracked_threats, int) and self.tracked_threats >= 0,
+             "must be an integer >= 0"),
             ("frame_stack", isinstance(self.frame_stack, int) and self.frame_stack >= 1, "must be an integer >= 1"),
             ("reward.mode", self.reward.mode in REWARD_MODES, f"must be one of {', '.join(REWARD_MODES)}"),
             ("reward.avoid_engage_range_m", self.reward.avoid_engage_range_m > 0, "must be > 0"),
@@ -297,7 +307,8 @@ class WorldConfig:
         ``own`` x, y, v, heading, t (``heading``: one entry, or cos and sin with angles="sincos";
         ``time``); ``rays``; ``border_rays`` (border_rays only); ``ray_velocities`` (rich only;
         forward, left per ray); ``ray_closing_speed`` (ray_closing_speed only); ``target`` xt, yt,
-        bearing (``bearing``: one entry or cos and sin); ``target_distance`` (rich only)."""
+        bearing (``bearing``: one entry or cos and sin); ``target_distance`` (rich only);
+        ``tracked_threats`` (``TRACKED_THREAT_FEATURES`` per tracked threat)."""
         n = self.n_rays
         na = 2 if self.angles == "sincos" else 1
         rich = self.observation == "rich"
@@ -311,8 +322,12 @@ class WorldConfig:
                 j += size
         layout["target"] = slice(j, j + 2 + na)
         layout["bearing"] = slice(j + 2, j + 2 + na)
+        j += 2 + na
         if rich:
-            layout["target_distance"] = slice(j + 2 + na, j + 3 + na)
+            layout["target_distance"] = slice(j, j + 1)
+            j += 1
+        if self.tracked_threats:
+            layout["tracked_threats"] = slice(j, j + TRACKED_THREAT_FEATURES * self.tracked_threats)
         return layout
 
     def read_angle(self, obs: np.ndarray, part: str) -> np.ndarray:

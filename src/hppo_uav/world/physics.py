@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from hppo_uav.world.config import TERM_NAMES, WorldConfig
+from hppo_uav.world.config import TERM_NAMES, TRACKED_THREAT_FEATURES, WorldConfig
 from hppo_uav.world.polygons import (
     layout_avoidance,
     layout_clearance,
@@ -52,7 +52,7 @@ T_APPROACH, T_SAFETY, T_MOTION, T_THREATS, T_OUTCOME = (TERM_NAMES.index(name) f
 (P_DT, P_VMIN, P_VMAX, P_AMAX, P_WMAX, P_LATMAX, P_RANGE, P_MARGIN, P_ARRIVE, P_MAXSTEPS,
  P_WEIGHTS, _, _, _, _, P_AVOID, P_COLL, P_OOB, P_ARRBONUS, P_NOARR, P_TIMEPEN,
  P_ENGAGE, P_ARENA_X, P_ARENA_Y, P_SINCOS, P_O_TIME, P_O_RAYS, P_O_BORDER, P_O_VEL, P_O_CLOSE, P_O_TARGET,
- P_O_DIST, P_ALIGNED, P_TIMEOUT_FORFEITS, P_MOTION_GAIN, P_SIZE) = range(36)
+ P_O_DIST, P_ALIGNED, P_TIMEOUT_FORFEITS, P_MOTION_GAIN, P_O_TRACK, P_TRACK_K, P_SIZE) = range(38)
 # P_O_*: where each part of the observation starts (WorldConfig.observation_layout; -1: absent).
 
 
@@ -207,8 +207,9 @@ def pack_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: float) -
     layout = cfg.observation_layout()
     for index, part in ((P_O_TIME, "time"), (P_O_RAYS, "rays"), (P_O_BORDER, "border_rays"),
                         (P_O_VEL, "ray_velocities"), (P_O_CLOSE, "ray_closing_speed"), (P_O_TARGET, "target"),
-                        (P_O_DIST, "target_distance")):
+                        (P_O_DIST, "target_distance"), (P_O_TRACK, "tracked_threats")):
         p[index] = layout[part].start if part in layout else -1.0
+    p[P_TRACK_K] = cfg.tracked_threats
     p[P_ALIGNED] = 1.0 if cfg.reward.mode == "aligned" else 0.0
     p[P_TIMEOUT_FORFEITS] = 1.0 if cfg.reward.timeout_forfeits else 0.0
     p[P_MOTION_GAIN] = 1.0 if cfg.reward.motion_from_gain else 0.0
@@ -220,7 +221,7 @@ def pack_motion_params(cfg: WorldConfig, arena_length_m: float, arena_width_m: f
     with one ray and a detection range of zero, so the step skips the ray casts (they never affect
     motion, collision or arrival); its observation row needs ``MOTION_OBS_SIZE`` entries."""
     plain = dataclasses.replace(cfg, observation="paper", angles="scaled", border_rays=False,
-                                ray_closing_speed=False, n_rays=1)
+                                ray_closing_speed=False, tracked_threats=0, n_rays=1)
     p = pack_params(plain, arena_length_m, arena_width_m)
     p[P_RANGE] = 1e-9
     return p
@@ -400,6 +401,53 @@ def _write_angle(i, P, obs, j, a):
         obs[i, j] = a / math.pi
 
 
+@_jit
+def _tracked_threats(i, P, state, obs, x, y, cb, sb):
+    """The tracker's picture (``WorldConfig.tracked_threats``): the P[P_TRACK_K] nearest circular
+    threats by edge distance (ties: the lower slot first) among those whose edge lies within the
+    detection range, TRACKED_THREAT_FEATURES (7) entries each from P[P_O_TRACK] on, the empty slots
+    zero."""
+    threat_pos, threat_vel, threat_radius = state.threat_pos, state.threat_vel, state.threat_radius
+    big_l = P[P_RANGE]
+    vmax = P[P_VMAX]
+    j = int(P[P_O_TRACK])
+    prev_e = -math.inf
+    prev_k = -1
+    for _slot in range(int(P[P_TRACK_K])):
+        best_k = -1
+        best_e = math.inf
+        for k in range(threat_radius.shape[1]):
+            rad = threat_radius[i, k]
+            if rad <= 0.0:
+                continue
+            e = math.hypot(threat_pos[i, k, 0] - x, threat_pos[i, k, 1] - y) - rad
+            if e >= big_l or e < prev_e or (e == prev_e and k <= prev_k):
+                continue  # beyond range, or already listed
+            if e < best_e:
+                best_e = e
+                best_k = k
+        if best_k < 0:
+            for f in range(TRACKED_THREAT_FEATURES):
+                obs[i, j + f] = 0.0
+        else:
+            prev_e = best_e
+            prev_k = best_k
+            dx = threat_pos[i, best_k, 0] - x
+            dy = threat_pos[i, best_k, 1] - y
+            d = math.hypot(dx, dy)
+            rad = threat_radius[i, best_k]
+            wx = threat_vel[i, best_k, 0]
+            wy = threat_vel[i, best_k, 1]
+            obs[i, j] = max(best_e, -big_l) / big_l
+            obs[i, j + 1] = (dx * cb + dy * sb) / d if d > 0.0 else 1.0
+            obs[i, j + 2] = (-dx * sb + dy * cb) / d if d > 0.0 else 0.0
+            obs[i, j + 3] = rad / (rad + big_l)
+            obs[i, j + 4] = (wx * cb + wy * sb) / vmax
+            obs[i, j + 5] = (-wx * sb + wy * cb) / vmax
+            obs[i, j + 6] = 1.0
+        j += TRACKED_THREAT_FEATURES
+
+
 @nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
 def _observe_one(i, P, rays, state, obs) -> float:
     """Write env i's observation row and return R_safe (section 4.1 and 4.3).
@@ -488,6 +536,8 @@ def _observe_one(i, P, rays, state, obs) -> float:
     _write_angle(i, P, obs, j + 2, wrap_angle(math.atan2(ty - y, tx - x) - b))
     if P[P_O_DIST] >= 0.0:
         obs[i, int(P[P_O_DIST])] = math.hypot(tx - x, ty - y) / math.hypot(ax, ay)
+    if P[P_O_TRACK] >= 0.0:
+        _tracked_threats(i, P, state, obs, x, y, cb, sb)
     # R_safe: (sum of front ranges + min of rear ranges) / ((n_front + 1) L), in [0, 1]; positive
     # when nothing is detected, shifted to [-1, 0) as soon as any ray sees a threat. The aligned
     # reward shifts it always (continuous: 0 when nothing is detected).
