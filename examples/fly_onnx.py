@@ -11,7 +11,11 @@
      "target_x_m": .., "target_y_m": ..,
      "ray_ranges_m": [..],                      # in the contract's ray order; > max range: nothing seen
      "ray_threat_velocity_mps": [[fwd, left], ..],   # only for a "rich" observation
-     "ray_closing_speed_mps": [..]}             # only with ray_closing_speed
+     "ray_closing_speed_mps": [..],             # only with ray_closing_speed
+     "tracked_threats": [{"x_m": .., "y_m": .., "radius_m": .., "vx_mps": .., "vy_mps": ..}, ..]}
+                                                # only with tracked_threats: the tracker's circular
+                                                # threats, world frame, any order (those beyond range
+                                                # are left out here)
 
 and the output is one {"action": [u_accel, u_turn], "accel_mps2": .., "turn_rate_rad_s": ..} per
 state. For an autopilot, ``OnnxController(EXPORT_DIR).decide(state)`` is the one call per period.
@@ -110,6 +114,8 @@ class OnnxController:
         if "ray_0_closing_speed" in self.at:
             closing = np.asarray(s["ray_closing_speed_mps"], np.float64) / self.max_speed
             v.update({f"ray_{r}_closing_speed": closing[r] for r in range(n)})
+        if "threat_0_edge" in self.at:
+            v.update(self._tracked(s["tracked_threats"], x, y, b))
         frame = np.array([v[name] for name in self.entries], np.float32)
         d = self.frame_size
         if s.get("episode_start") or self.k_frames == 0:  # every slot holds the first frame
@@ -119,6 +125,33 @@ class OnnxController:
             self.obs[0, :d] = frame
         self.k_frames += 1
         return self.obs
+
+    def _tracked(self, threats: list[dict], x: float, y: float, b: float) -> dict[str, float]:
+        """The tracked-threat entries: the nearest edges first among those within range, empty slots 0."""
+        rng, c, s = self.range_m, math.cos(b), math.sin(b)
+        near = []
+        for t in threats:
+            dx, dy = t["x_m"] - x, t["y_m"] - y
+            edge = math.hypot(dx, dy) - t["radius_m"]
+            if t["radius_m"] > 0 and edge < rng:
+                near.append((edge, dx, dy, t))
+        near.sort(key=lambda item: item[0])
+        out = {}
+        slots = sum(1 for name in self.entries if name.endswith("_present"))
+        for k in range(slots):
+            names = [f"threat_{k}_{f}" for f in ("edge", "bearing_cos", "bearing_sin", "radius", "velocity_forward",
+                                                  "velocity_left", "present")]
+            if k >= len(near):
+                out.update(dict.fromkeys(names, 0.0))
+                continue
+            edge, dx, dy, t = near[k]
+            d = math.hypot(dx, dy)
+            vx, vy = t["vx_mps"], t["vy_mps"]
+            values = (max(edge, -rng) / rng, (dx * c + dy * s) / d if d > 0 else 1.0,
+                      (-dx * s + dy * c) / d if d > 0 else 0.0, t["radius_m"] / (t["radius_m"] + rng),
+                      (vx * c + vy * s) / self.max_speed, (-vx * s + vy * c) / self.max_speed, 1.0)
+            out.update(zip(names, values))
+        return out
 
     def _from_observation(self, obs: np.ndarray) -> tuple[float, float, float, float, float]:
         """(x, y, heading, target x, target y) as the graphs see them: read back from the float32

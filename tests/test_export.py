@@ -40,6 +40,7 @@ def policies(tmp_path_factory) -> dict[str, Path]:
     # hppo-rich: every sensing option on (sin/cos angles, border rays, velocities, closing speeds)
     for name, algo, world in (("ppo", "ppo", {}), ("hppo", "hppo", {}), ("hppo-rich", "hppo", {"variant": "rich"}),
                               ("ppo-stack", "ppo", {"frame_stack": 3, "angles": "sincos"}),
+                              ("ppo-track", "ppo", {"tracked_threats": 2}),
                               ("ppo-gru", "ppo", {}), ("hppo-gru", "hppo", {})):
         gru = PPOConfig(hidden=(32, 32), update_epochs=1, num_minibatches=2, recurrent="gru", recurrent_size=16)
         cfg = TrainConfig(algo=algo, scenario="paper-5", total_steps=4 * 32, seed=1, num_envs=4, num_steps=32,
@@ -73,7 +74,7 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "sac", "ddpg", "sb3-ppo", "paper-5",
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "ppo-track", "sac", "ddpg", "sb3-ppo", "paper-5",
                                   "ppo-gru", "hppo-gru"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
@@ -145,6 +146,11 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
                                                 * vmax).reshape(-1, 2).tolist()
             if "ray_closing_speed" in lay:
                 s["ray_closing_speed_mps"] = (obs[lay["ray_closing_speed"]].astype(np.float64) * vmax).tolist()
+            if "tracked_threats" in lay:  # the tracker's picture: every threat, the example picks
+                s["tracked_threats"] = [{"x_m": float(b.threat_pos[0, k, 0]), "y_m": float(b.threat_pos[0, k, 1]),
+                                         "radius_m": float(b.threat_radius[0, k]),
+                                         "vx_mps": float(b.threat_vel[0, k, 0]), "vy_mps": float(b.threat_vel[0, k, 1])}
+                                        for k in range(b.threat_radius.shape[1])]
             action = policy(obs[None, :])[0]
             states.append(s)
             actions.append(action)
@@ -154,7 +160,7 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
     return states, np.array(actions)
 
 
-@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich", "ppo-stack", "ppo-gru", "hppo-gru"])
+@pytest.mark.parametrize("kind", ["paper-5", "ppo", "hppo-rich", "ppo-stack", "ppo-track", "ppo-gru", "hppo-gru"])
 def test_fly_onnx_example_acts_as_the_projects_controller(kind, policies, tmp_path):
     export_policy(policies[kind], tmp_path / "export")
     states, expected = _measured_states(TrainedPolicy.load(policies[kind]), seeds=[3, 4])
@@ -202,6 +208,16 @@ def test_contract_names_every_entry_of_a_rich_observation(policies, tmp_path):
     assert names[lay["border_rays"]] == [f"ray_{r}_border" for r in range(w.n_rays)]
     assert names[lay["ray_closing_speed"]] == [f"ray_{r}_closing_speed" for r in range(w.n_rays)]
     assert names[lay["target_distance"]] == ["target_distance"] and names[lay["time"]] == ["time"]
+
+
+def test_contract_names_the_tracked_threats(policies, tmp_path):
+    export_policy(policies["ppo-track"], tmp_path)
+    c = json.loads((tmp_path / "contract.json").read_text())
+    w = TrainedPolicy.load(policies["ppo-track"]).world
+    names = [e["name"] for e in c["observation"]["entries"]]
+    features = ("edge", "bearing_cos", "bearing_sin", "radius", "velocity_forward", "velocity_left", "present")
+    assert len(names) == w.observation_size() == c["observation"]["size"] == 14 + 14
+    assert names[w.observation_layout()["tracked_threats"]] == [f"threat_{t}_{f}" for t in range(2) for f in features]
 
 
 def test_contract_of_a_stacked_observation_repeats_the_frame(policies, tmp_path):

@@ -44,13 +44,16 @@ def fmap(start, target, heading_deg=0.0, speed=10.0, static=(), moving=(), arena
     ({"observation": "rich"}, 5 + 18 + 4),
     ({"observation": "rich", "angles": "sincos", "border_rays": True, "ray_closing_speed": True, "n_rays": 8},
      6 + 8 * 5 + 4 + 1),
+    ({"tracked_threats": 3}, 5 + 6 + 3 + 21),
+    ({"observation": "rich", "tracked_threats": 2}, 5 + 18 + 4 + 14),
 ])
 def test_layout_parts_tile_the_observation(fields, size):
     cfg = WorldConfig.from_dict(fields)
     lay = cfg.observation_layout()
     assert cfg.observation_size() == size
     covered = np.zeros(size, int)
-    for name in ("own", "rays", "border_rays", "ray_velocities", "ray_closing_speed", "target", "target_distance"):
+    for name in ("own", "rays", "border_rays", "ray_velocities", "ray_closing_speed", "target", "target_distance",
+                 "tracked_threats"):
         if name in lay:
             covered[lay[name]] += 1
     assert covered.tolist() == [1] * size
@@ -185,6 +188,73 @@ def test_closing_speed_of_a_threat_moving_away_is_negative():
     env = ManeuverEnv(m, ray_closing_speed=True)
     obs, _ = env.reset(seed=0)
     assert obs[env.config.observation_layout()["ray_closing_speed"]][0] == pytest.approx(-10.0 / 15.0, **F32)
+
+
+# ---------------------------------------------------------------------------------------------
+# The tracker's picture (tracked_threats).
+
+
+def test_tracked_threats_by_hand_nearest_edge_first_and_beyond_range_left_out():
+    # UAV at (100, 300) heading +y (90 deg) at 10 m/s. A: centre (100, 420) R 20, moving +x at 3 m/s:
+    # edge 100 m dead ahead. B: centre (160, 300) R 50 (static): edge 10 m, on the right. C: centre
+    # (100, 30) R 60: edge 210 m > L, beyond range. With k = 3 the third slot stays empty.
+    m = fmap((100.0, 300.0), (900.0, 300.0), heading_deg=90.0, static=[(160.0, 300.0, 50.0), (100.0, 30.0, 60.0)],
+             moving=[(100.0, 420.0, 20.0, 3.0, 0.0)])
+    env = ManeuverEnv(m, tracked_threats=3)
+    obs, _ = env.reset(seed=0)
+    rows = obs[env.config.observation_layout()["tracked_threats"]].reshape(3, 7)
+    # B first: edge 10 / L, centre to the right (bearing -90 deg: cos 0, sin -1), 50 / 250, still.
+    assert rows[0] == pytest.approx([10 / L, 0.0, -1.0, 50 / 250, 0.0, 0.0, 1.0], **F32)
+    # A: edge 100 / L, dead ahead, 20 / 220; moving +x, which is to the UAV's right: left = -3 / 15.
+    assert rows[1] == pytest.approx([100 / L, 1.0, 0.0, 20 / 220, 0.0, -3 / 15, 1.0], **F32)
+    assert np.all(rows[2] == 0.0)
+
+
+def test_tracked_threats_match_an_independent_reading_of_the_state_on_random_flights():
+    k = 4
+    env = ManeuverVectorEnv(16, "paper-15", seed=7, tracked_threats=k, n_rays=16, angles="sincos")
+    obs, _ = env.reset()
+    cols = env.config.observation_layout()["tracked_threats"]
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(60):
+        st = env.state
+        for i in range(16):
+            centres, radii, vels = st.threat_pos[i], st.threat_radius[i], st.threat_vel[i]
+            rel = centres - st.pos[i]
+            edge = np.hypot(rel[:, 0], rel[:, 1]) - radii
+            seen = [j for j in np.argsort(edge, kind="stable") if radii[j] > 0 and edge[j] < L][:k]
+            c, s = math.cos(st.heading[i]), math.sin(st.heading[i])
+            want = np.zeros((k, 7))
+            for slot, j in enumerate(seen):
+                d = math.hypot(*rel[j])
+                want[slot] = [max(edge[j], -L) / L, (rel[j, 0] * c + rel[j, 1] * s) / d,
+                              (-rel[j, 0] * s + rel[j, 1] * c) / d, radii[j] / (radii[j] + L),
+                              (vels[j, 0] * c + vels[j, 1] * s) / 15.0, (-vels[j, 0] * s + vels[j, 1] * c) / 15.0, 1.0]
+            assert obs[i, cols].reshape(k, 7) == pytest.approx(want, rel=1e-5, abs=1e-5)
+            checked += len(seen)
+        assert all(env.single_observation_space.contains(row) for row in obs)
+        obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
+    assert checked > 16 * 60  # the flights do meet threats
+
+
+def test_tracked_threats_leave_every_other_entry_as_it_was():
+    plain = ManeuverVectorEnv(8, "paper-10", seed=2, n_rays=16)
+    tracked = ManeuverVectorEnv(8, "paper-10", seed=2, n_rays=16, tracked_threats=2)
+    a, _ = plain.reset()
+    b, _ = tracked.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        assert np.array_equal(a, b[:, :a.shape[1]])
+        act = rng.uniform(-1, 1, (8, 2))
+        a, ra, *_ = plain.step(act)
+        b, rb, *_ = tracked.step(act)
+        assert np.array_equal(ra, rb)
+
+
+def test_tracked_threats_must_be_a_count():
+    with pytest.raises(UserError, match="tracked_threats must be an integer >= 0"):
+        WorldConfig.from_dict({"tracked_threats": -1})
 
 
 # ---------------------------------------------------------------------------------------------
