@@ -150,7 +150,7 @@ class OnnxController:
             values = (max(edge, -rng) / rng, (dx * c + dy * s) / d if d > 0 else 1.0,
                       (-dx * s + dy * c) / d if d > 0 else 0.0, t["radius_m"] / (t["radius_m"] + rng),
                       (vx * c + vy * s) / self.max_speed, (-vx * s + vy * c) / self.max_speed, 1.0)
-            out.update(zip(names, values))
+            out.update(zip(names, values, strict=True))
         return out
 
     def _from_observation(self, obs: np.ndarray) -> tuple[float, float, float, float, float]:

@@ -74,8 +74,8 @@ def _session(path: Path):
     return ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
 
-@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "ppo-track", "sac", "ddpg", "sb3-ppo", "paper-5",
-                                  "ppo-gru", "hppo-gru"])
+@pytest.mark.parametrize("kind", ["ppo", "hppo", "hppo-rich", "ppo-stack", "ppo-track", "sac", "ddpg", "sb3-ppo",
+                                  "paper-5", "ppo-gru", "hppo-gru"])
 def test_onnx_graphs_match_the_numpy_controller_on_10000_observations(kind, policies, tmp_path):
     policy = TrainedPolicy.load(policies[kind])
     written = export_policy(policies[kind], tmp_path)
