@@ -17,6 +17,10 @@
 #       ...-best-test-shield.json; on a finished run it only adds these tests
 #   OBS=paper bash scripts/long_budget_runs.sh PRESET SEED   # the paper's observation and reward (6 rays, the
 #       grid's inputs) on the same schedule: into $RUNS/paper-obs-kl-PRESET-sSEED, records ppo-paper-obs-kl-10M-sSEED
+#   OBS=rays16-border-sincos-track4 ...   # the same inputs and the 4 nearest tracked threats
+#       (world.tracked_threats=4): runs and records named rays16-border-sincos-track4-...
+#   STEPS=3000000 ...   # a shorter budget (whole millions): run folders ...-kl-3M-PRESET-sSEED, records
+#       ...-kl-3M-sSEED (the schedule, a constant rate, does not depend on the budget)
 #   ALGO=hppo ...   # H-PPO instead of flat PPO (its low level on this schedule, its high level on its own
 #       settings, annealed over the run): runs and records named hppo-... instead of ppo-...
 set -euo pipefail
@@ -28,6 +32,9 @@ REWARD=${REWARD:-paper}
 SHIELD=${SHIELD:-}
 ALGO=${ALGO:-ppo}
 OBS_SET=${OBS:-rays16-border-sincos}
+STEPS=${STEPS:-10000000}
+[[ "$STEPS" =~ ^[1-9][0-9]*000000$ ]] || { echo "$0: STEPS=$STEPS: whole millions of steps, e.g. 3000000" >&2; exit 2; }
+BUDGET="$((STEPS / 1000000))M"
 case $ALGO in
   ppo|hppo) ;;
   *) echo "$0: ALGO=$ALGO: ppo or hppo" >&2; exit 2 ;;
@@ -35,8 +42,9 @@ esac
 SENSE=(--set world.n_rays=16 --set world.border_rays=true --set world.angles=sincos)
 case $OBS_SET in
   rays16-border-sincos) ;;
+  rays16-border-sincos-track4) SENSE+=(--set world.tracked_threats=4) ;;
   paper) SENSE=(); [ "$REWARD" = paper ] || { echo "$0: OBS=paper goes with the paper's reward only" >&2; exit 2; } ;;
-  *) echo "$0: OBS=$OBS_SET: rays16-border-sincos or paper" >&2; exit 2 ;;
+  *) echo "$0: OBS=$OBS_SET: rays16-border-sincos, rays16-border-sincos-track4 or paper" >&2; exit 2 ;;
 esac
 case $SHIELD in
   ''|recover) ;;
@@ -44,18 +52,20 @@ case $SHIELD in
 esac
 GAIN=()
 case $REWARD in
-  paper) STEM=rays16-border-sincos; [ "$OBS_SET" = paper ] && STEM=paper-obs ;;
-  aligned) STEM=rays16-border-sincos-aligned ;;
-  aligned-gain) STEM=rays16-border-sincos-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
+  paper) STEM=$OBS_SET; [ "$OBS_SET" = paper ] && STEM=paper-obs ;;
+  aligned) STEM=$OBS_SET-aligned ;;
+  aligned-gain) STEM=$OBS_SET-aligned-gain; REWARD=aligned; GAIN=(--set world.reward.motion_from_gain=true) ;;
   *) echo "$0: REWARD=$REWARD: one of paper, aligned, aligned-gain" >&2; exit 2 ;;
 esac
-run="$RUNS/$STEM-kl-$PRESET-s$SEED"   # the inputs and reward in the names of the run and its records
-[ "$ALGO" = ppo ] || run="$RUNS/$ALGO-$STEM-kl-$PRESET-s$SEED"
+KL=kl
+[ "$BUDGET" = 10M ] || KL="kl-$BUDGET"   # a shorter budget's run folder apart from the 10M one's
+run="$RUNS/$STEM-$KL-$PRESET-s$SEED"   # the inputs and reward in the names of the run and its records
+[ "$ALGO" = ppo ] || run="$RUNS/$ALGO-$STEM-$KL-$PRESET-s$SEED"
 rec="results/long-budget/$PRESET"
-name="$ALGO-$STEM-kl-10M-s$SEED"
+name="$ALGO-$STEM-kl-$BUDGET-s$SEED"
 mkdir -p "$rec" "$run"
 if [ ! -s "$run/$ALGO/results.json" ]; then  # the curve; a resumed run appends to its log
-  python benchmarks/bench_time_to_success.py --full --algos "$ALGO" --scenario "$PRESET" --max-steps 10000000 \
+  python benchmarks/bench_time_to_success.py --full --algos "$ALGO" --scenario "$PRESET" --max-steps "$STEPS" \
     --seed "$SEED" --every 500000 --episodes 200 \
     "${SENSE[@]}" --set world.reward.mode="$REWARD" "${GAIN[@]}" \
     --set-"$ALGO" low.anneal_lr=false --set-"$ALGO" low.target_kl=0.02 \

@@ -49,6 +49,8 @@ ROWS = (  # (label, the record of one preset and seed under results/)
     ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, trained behind the shield, "
      "a veto ending the episode with -50",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shieldend50-{preset}-paper-s{seed}/eval.json"),
+    ("16 rays + border rays + sin/cos + aligned reward + R_mot from the distance closed, the 4 nearest tracked "
+     "threats", "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-track4-{preset}-paper-s{seed}/eval.json"),
     ("16 rays + border rays, planner teacher", "teacher/ppo-rays16-border-{preset}-s{seed}/eval-test.json"),
     ("base behind the shield", "sensing/rays6-shield/ppo-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("16 rays + border rays behind the shield",
@@ -57,6 +59,8 @@ ROWS = (  # (label, the record of one preset and seed under results/)
      "sensing/ablation/ppo-rays16-border-sincos-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("the same + aligned reward + R_mot from the distance closed behind the shield",
      GAIN.replace("eval.json", "eval-shield-recover.json")),
+    ("the same with the 4 nearest tracked threats, behind the shield",
+     "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-track4-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("the same, trained behind the shield (a veto paid -50), behind the shield",
      "sensing/ablation/ppo-rays16-border-sincos-aligned-gain-shield50-{preset}-paper-s{seed}/eval-shield-recover.json"),
     ("the same, trained behind the shield (a veto ending the episode with -50), behind the shield",
@@ -112,7 +116,7 @@ def draw(png: Path) -> None:
             ax.plot([x] * len(values), values, "k.", ms=3)
     short = {"R_mot from the distance closed": "R_mot from gain", "aligned reward": "aligned", "border rays": "border",
              "trained behind the shield": "shield-trained", "a veto ending the episode with": "veto ends",
-             "a veto paid": "veto"}
+             "a veto paid": "veto", "the 4 nearest tracked threats": "4 tracked threats"}
     labels = []
     for label, _ in ROWS:
         label = label.split(" (`")[0]
@@ -151,12 +155,13 @@ def main() -> None:
     print(f"\nEach cell: success % over seeds 0-2, mean (95% CI, Student t), then the mean difference from the "
           f"base on the same seeds in points, then collisions / exits per 1,000 flights. "
           f"Ablation runs trained at {', '.join(commits) or 'n/a'}.")
-    print("\nTrained behind the shield, against the same inputs and reward trained without it (the rows '... R_mot "
-          "from the distance closed', flown the same way; mean difference over the same seeds, points):\n")
+    print("\nTrained behind the shield, or with the tracked threats, against the same inputs and reward without "
+          "them (the rows '... R_mot from the distance closed', flown the same way; mean difference over the same "
+          "seeds, points):\n")
     print(head)
     print("|---" * (len(PRESETS) + 1) + "|")
     for label, pattern in ROWS:
-        if "trained behind the shield" in label:
+        if "trained behind the shield" in label or "tracked threats" in label:
             ref = GAIN.replace("eval.json", pattern.rsplit("/", 1)[1])
             cells = [_cell([_record(pattern, p, s) for s in SEEDS], [_record(ref, p, s) for s in SEEDS], compare=True)
                      for p in PRESETS]
