@@ -20,7 +20,7 @@
 #   OBS=rays16-border-sincos-track4 ...   # the same inputs and the 4 nearest tracked threats
 #       (world.tracked_threats=4): runs and records named rays16-border-sincos-track4-...
 #   STEPS=3000000 ...   # a shorter budget (whole millions): run folders ...-kl-3M-PRESET-sSEED, records
-#       ...-kl-3M-sSEED (the schedule, a constant rate, does not depend on the budget)
+#       ...-kl-3M-sSEED; flat PPO only (its schedule, a constant rate, does not depend on the budget)
 #   ALGO=hppo ...   # H-PPO instead of flat PPO (its low level on this schedule, its high level on its own
 #       settings, annealed over the run): runs and records named hppo-... instead of ppo-...
 set -euo pipefail
@@ -35,6 +35,9 @@ OBS_SET=${OBS:-rays16-border-sincos}
 STEPS=${STEPS:-10000000}
 [[ "$STEPS" =~ ^[1-9][0-9]*000000$ ]] || { echo "$0: STEPS=$STEPS: whole millions of steps, e.g. 3000000" >&2; exit 2; }
 BUDGET="$((STEPS / 1000000))M"
+if [ "$ALGO" = hppo ] && [ "$STEPS" != 10000000 ]; then
+  echo "$0: STEPS goes with flat PPO only (H-PPO's high level anneals its rate over the whole budget)" >&2; exit 2
+fi
 case $ALGO in
   ppo|hppo) ;;
   *) echo "$0: ALGO=$ALGO: ppo or hppo" >&2; exit 2 ;;

@@ -2,7 +2,7 @@
 # The per-preset ablation of docs/sensing.md ("Each option on every preset"): flat PPO at today's
 # defaults, each preset's paper budget, seeds 0-2, one observation, reward or memory option at a time
 # (and the three that helped on paper-5's validation scenarios together; last, the GRU on top of the
-# best inputs and reward, and training behind the shield), every run tested on the 1,000 test scenarios
+# best inputs and reward, training behind the shield, and the tracked threats), every run tested on the 1,000 test scenarios
 # of its preset:
 #   bash scripts/sensing_ablation_runs.sh [OPTION...]     # default: every option below, in this order
 #   SHIELD=recover bash scripts/sensing_ablation_runs.sh OPTION   # also (or, on finished runs, only) the

@@ -126,8 +126,10 @@ def test_contract_describes_observation_action_and_subgoals(policies, tmp_path):
     assert {"units", "frames", "angles"} <= set(c)
 
 
-def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict], np.ndarray]:
-    """Flights of the project's controller as measured states, and its actions at each."""
+def _measured_states(policy: TrainedPolicy, seeds: list[int], observations: list | None = None
+                     ) -> tuple[list[dict], np.ndarray]:
+    """Flights of the project's controller as measured states, and its actions at each (and, into
+    ``observations``, the env's observation at each)."""
     env = ManeuverEnv(policy.scenario or "paper-5", config=policy.world)
     lay = env.config.observation_layout()
     big_l, vmax = env.config.detection_range_m, env.config.max_speed_mps
@@ -152,6 +154,8 @@ def _measured_states(policy: TrainedPolicy, seeds: list[int]) -> tuple[list[dict
                                          "vx_mps": float(b.threat_vel[0, k, 0]), "vy_mps": float(b.threat_vel[0, k, 1])}
                                         for k in range(b.threat_radius.shape[1])]
             action = policy(obs[None, :])[0]
+            if observations is not None:
+                observations.append(obs.copy())
             states.append(s)
             actions.append(action)
             obs, _, term, trunc, _ = env.step(action)
@@ -218,6 +222,27 @@ def test_contract_names_the_tracked_threats(policies, tmp_path):
     features = ("edge", "bearing_cos", "bearing_sin", "radius", "velocity_forward", "velocity_left", "present")
     assert len(names) == w.observation_size() == c["observation"]["size"] == 14 + 14
     assert names[w.observation_layout()["tracked_threats"]] == [f"threat_{t}_{f}" for t in range(2) for f in features]
+
+
+def test_fly_onnx_builds_the_envs_observation_with_tracked_threats(policies, tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fly_onnx", ROOT / "examples" / "fly_onnx.py")
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    export_policy(policies["ppo-track"], tmp_path)
+    observations: list[np.ndarray] = []
+    states, _ = _measured_states(TrainedPolicy.load(policies["ppo-track"]), seeds=[3, 4], observations=observations)
+    controller = example.OnnxController(tmp_path)
+    lay = TrainedPolicy.load(policies["ppo-track"]).world.observation_layout()["tracked_threats"]
+    seen = 0
+    for s, obs in zip(states, observations, strict=True):
+        if s["episode_start"]:
+            controller.reset()
+        built = controller.observation(s)[0]
+        np.testing.assert_allclose(built, obs, atol=2e-6)
+        seen += int(obs[lay][6] == 1.0)
+    assert seen > 10  # the flights meet threats within range
 
 
 def test_contract_of_a_stacked_observation_repeats_the_frame(policies, tmp_path):

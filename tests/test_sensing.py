@@ -261,7 +261,8 @@ def test_tracked_threats_must_be_a_count():
 # Observation bounds and disturbances with every option on.
 
 
-ALL_ON = {"observation": "rich", "angles": "sincos", "border_rays": True, "ray_closing_speed": True, "n_rays": 12}
+ALL_ON = {"observation": "rich", "angles": "sincos", "border_rays": True, "ray_closing_speed": True, "n_rays": 12,
+          "tracked_threats": 3}
 
 
 def test_every_option_stays_in_its_box_on_random_flights():
@@ -271,6 +272,30 @@ def test_every_option_stays_in_its_box_on_random_flights():
     for _ in range(150):
         assert all(env.single_observation_space.contains(row) for row in obs)
         obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
+
+
+def test_randomised_threat_speeds_stay_in_the_box():
+    env = ManeuverVectorEnv(16, "paper-15", seed=5, **ALL_ON, disturbances={"threat_speed_jitter_frac": 0.5})
+    obs, _ = env.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        assert all(env.single_observation_space.contains(row) for row in obs)
+        obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
+
+
+def test_sensor_disturbances_leave_the_tracked_threats_as_they_are():
+    noisy = {"heading_noise_deg": 20.0, "position_noise_m": 5.0, "ray_dropout_prob": 0.5, "ray_noise_frac": 0.1}
+    still = ManeuverVectorEnv(8, "paper-15", seed=3, **ALL_ON)
+    disturbed = ManeuverVectorEnv(8, "paper-15", seed=3, **ALL_ON, disturbances=noisy)
+    cols = still.config.observation_layout()["tracked_threats"]
+    a, _ = still.reset()
+    b, _ = disturbed.reset()
+    rng = np.random.default_rng(2)
+    for _ in range(40):
+        assert np.array_equal(a[:, cols], b[:, cols]) and not np.array_equal(a, b)
+        act = rng.uniform(-1, 1, (8, 2))
+        a, *_ = still.step(act)
+        b, *_ = disturbed.step(act)
 
 
 def test_disturbed_sincos_stays_on_the_unit_circle_and_dropout_clears_the_ray_extras():

@@ -165,8 +165,8 @@ def _observation_entries(policy: TrainedPolicy) -> list[dict[str, Any]]:
         rows.append({"name": "target_distance", "formula": f"hypot(target_x_m - x_m, target_y_m - y_m) / {diag}",
                      "unit": "m"})
     for t in range(w.tracked_threats):
-        note = (f"the tracker's {t + 1}. nearest circular threat by edge distance among those whose edge lies "
-                f"within {w.detection_range_m} m; all seven 0 when fewer are")
+        note = (f"tracked threat {t}: the circular threats whose edge lies within {w.detection_range_m} m, "
+                f"ordered by edge distance, nearest first (0); all seven entries 0 when fewer are tracked")
         rows += [
             {"name": f"threat_{t}_edge", "formula": f"max(edge_m, -{w.detection_range_m}) / {w.detection_range_m}",
              "unit": "m", "note": note},

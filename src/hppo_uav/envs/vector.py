@@ -18,7 +18,7 @@ from gymnasium.vector.utils import batch_space
 
 from hppo_uav.errors import UserError
 from hppo_uav.world import physics
-from hppo_uav.world.config import WorldConfig
+from hppo_uav.world.config import TRACKED_THREAT_FEATURES, WorldConfig
 from hppo_uav.world.physics import TERM_NAMES
 from hppo_uav.world.scenario import (
     FixedMap,
@@ -58,7 +58,8 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
         threat_speed = scenario.threat_speed_mps if scenario.n_moving else 0.0
     else:
         threat_speed = max((math.hypot(t.vx_mps, t.vy_mps) for t in scenario.moving_threats), default=0.0)
-    vel = threat_speed / cfg.max_speed_mps
+    # threat randomisation (disturbances) draws speeds up to (1 + jitter) times the scenario's
+    vel = threat_speed * (1.0 + cfg.disturbances.threat_speed_jitter_frac) / cfg.max_speed_mps
     # An out-of-bounds final position lies at most one step outside the arena.
     over_x = cfg.max_speed_mps * cfg.dt_s / arena_length_m
     over_y = cfg.max_speed_mps * cfg.dt_s / arena_width_m
@@ -78,9 +79,11 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     if "target_distance" in layout:
         high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
     if "tracked_threats" in layout:  # per threat: edge, bearing cos, sin, radius, velocity forward, left, present
-        track = layout["tracked_threats"]
-        low[track] = np.tile([-1.0, -1.0, -1.0, 0.0, -vel, -vel, 0.0], cfg.tracked_threats)
-        high[track] = np.tile([1.0, 1.0, 1.0, 1.0, vel, vel, 1.0], cfg.tracked_threats)
+        track, per_threat = layout["tracked_threats"], ([-1.0, -1.0, -1.0, 0.0, -vel, -vel, 0.0],
+                                                         [1.0, 1.0, 1.0, 1.0, vel, vel, 1.0])
+        assert len(per_threat[0]) == TRACKED_THREAT_FEATURES
+        low[track] = np.tile(per_threat[0], cfg.tracked_threats)
+        high[track] = np.tile(per_threat[1], cfg.tracked_threats)
     k = cfg.frame_stack  # every frame has the same bounds
     return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 

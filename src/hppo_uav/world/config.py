@@ -234,10 +234,10 @@ class WorldConfig:
     ray (relative velocity on the ray's direction, / V_max; positive when closing, 0 when none)."""
     tracked_threats: int = 0
     """k > 0: 7 k more entries at the end of the frame, a tracker's picture of the k nearest circular
-    threats whose edge lies within the detection range (what the safety shield knows), nearest edge
-    first: per threat the edge distance / L, the cosine and sine of the centre's bearing from the
-    heading, radius / (radius + L), the velocity forward and left / V_max, and 1 (an empty slot: all
-    seven 0). 0: none (the paper)."""
+    threats whose edge lies within the detection range (what the safety shield knows of the circles),
+    nearest edge first: per threat the edge distance max(e, -L) / L, the cosine and sine of the
+    centre's bearing from the heading, radius / (radius + L), the velocity forward and left / V_max,
+    and 1 (an empty slot: all seven 0). 0: none (the paper)."""
     frame_stack: int = 1
     """Frames in the observation: the newest frame (the layout above) first, then the k - 1 before it,
     oldest last; at an episode start every slot holds the first frame. 1: no stacking (the paper)."""

@@ -455,7 +455,8 @@ def _observe_one(i, P, rays, state, obs) -> float:
     paper: [x/X, y/Y, v/Vmax, beta/pi, t/T | l_1/L .. l_n/L | xt/X, yt/Y, phi/pi]
     The options (WorldConfig; the parts start at P[P_O_*], docs/environment.md): sin/cos angles;
     border rays after the threat rays; rich: n ray-hit threat velocities (body frame, /Vmax), and
-    the target distance / arena diagonal at the end; per-ray closing speeds.
+    the target distance / arena diagonal at the end; per-ray closing speeds; the tracked threats
+    (``_tracked_threats``) last.
     rays: cosine and sine of each ray's offset from the heading, and which rays look forward.
     """
     ray_cos, ray_sin, front_mask = rays
