@@ -265,20 +265,13 @@ ALL_ON = {"observation": "rich", "angles": "sincos", "border_rays": True, "ray_c
           "tracked_threats": 3}
 
 
-def test_every_option_stays_in_its_box_on_random_flights():
-    env = ManeuverVectorEnv(16, "paper-15", seed=4, **ALL_ON)
+@pytest.mark.parametrize("disturbances", [{}, {"threat_speed_jitter_frac": 0.5}],
+                         ids=["still", "randomised-threat-speeds"])
+def test_every_option_stays_in_its_box_on_random_flights(disturbances):
+    env = ManeuverVectorEnv(16, "paper-15", seed=4, **ALL_ON, disturbances=disturbances)
     obs, _ = env.reset()
     rng = np.random.default_rng(0)
     for _ in range(150):
-        assert all(env.single_observation_space.contains(row) for row in obs)
-        obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
-
-
-def test_randomised_threat_speeds_stay_in_the_box():
-    env = ManeuverVectorEnv(16, "paper-15", seed=5, **ALL_ON, disturbances={"threat_speed_jitter_frac": 0.5})
-    obs, _ = env.reset()
-    rng = np.random.default_rng(1)
-    for _ in range(100):
         assert all(env.single_observation_space.contains(row) for row in obs)
         obs, *_ = env.step(rng.uniform(-1, 1, (16, 2)))
 
