@@ -73,6 +73,7 @@ class OnnxController:
         self.range_m = c["rays"]["max_range_m"]
         self.offsets = np.radians(np.asarray(c["rays"]["offsets_deg"], np.float64))
         self.sincos = "heading_cos" in self.at
+        self.n_tracked = sum(1 for name in self.entries if name.endswith("_present"))  # tracked-threat slots
         self.obs = np.zeros((1, c["observation"]["size"]), np.float32)
         self.max_speed = c["observation"]["max_speed_mps"]
         self.max_steps = c["observation"]["max_steps"]
@@ -137,8 +138,7 @@ class OnnxController:
                 near.append((edge, dx, dy, t))
         near.sort(key=lambda item: item[0])
         out = {}
-        slots = sum(1 for name in self.entries if name.endswith("_present"))
-        for k in range(slots):
+        for k in range(self.n_tracked):
             names = [f"threat_{k}_{f}" for f in ("edge", "bearing_cos", "bearing_sin", "radius", "velocity_forward",
                                                   "velocity_left", "present")]
             if k >= len(near):

@@ -79,11 +79,10 @@ def observation_bounds(cfg: WorldConfig, scenario: Scenario) -> tuple[np.ndarray
     if "target_distance" in layout:
         high[layout["target_distance"]] = 1.0 + max(over_x, over_y)
     if "tracked_threats" in layout:  # per threat: edge, bearing cos, sin, radius, velocity forward, left, present
-        track, per_threat = layout["tracked_threats"], ([-1.0, -1.0, -1.0, 0.0, -vel, -vel, 0.0],
-                                                         [1.0, 1.0, 1.0, 1.0, vel, vel, 1.0])
-        assert len(per_threat[0]) == TRACKED_THREAT_FEATURES
-        low[track] = np.tile(per_threat[0], cfg.tracked_threats)
-        high[track] = np.tile(per_threat[1], cfg.tracked_threats)
+        lo, hi = [-1.0, -1.0, -1.0, 0.0, -vel, -vel, 0.0], [1.0, 1.0, 1.0, 1.0, vel, vel, 1.0]
+        assert len(lo) == len(hi) == TRACKED_THREAT_FEATURES
+        low[layout["tracked_threats"]] = np.tile(lo, cfg.tracked_threats)
+        high[layout["tracked_threats"]] = np.tile(hi, cfg.tracked_threats)
     k = cfg.frame_stack  # every frame has the same bounds
     return np.tile(low, k).astype(np.float32), np.tile(high, k).astype(np.float32)
 
