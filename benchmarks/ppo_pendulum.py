@@ -28,7 +28,7 @@ from hppo_uav.learners.train import TrainConfig, Trainer
 def zoo_config(seed: int, steps: int) -> TrainConfig:
     ppo = PPOConfig(hidden=(64, 64), activation="tanh", learning_rate=1e-3, anneal_lr=True, gamma=0.9,
                     gae_lambda=0.95, clip_coef=0.2, clip_vloss=False, update_epochs=10, num_minibatches=64,
-                    ent_coef=0.0, max_grad_norm=0.5)
+                    ent_coef=0.0, max_grad_norm=0.5, vf_coef=0.5, init_log_std=0.0)
     return TrainConfig(algo="ppo", env_id="Pendulum-v1", total_steps=steps, seed=seed, num_envs=4, num_steps=1024,
                        reward_scale=1.0, norm_reward=True, low=ppo, checkpoint_every=10**9, torch_threads=1)
 

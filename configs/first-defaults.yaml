@@ -5,3 +5,4 @@ low:
   clip_vloss: true
   update_epochs: 4
   init_log_std: 0.0
+  vf_coef: 0.5

@@ -200,9 +200,10 @@ def test_report_beside_another_grid_and_with_records_only(smoke, tmp_path, capsy
     import shutil
 
     out, _ = smoke
-    here, there = tmp_path / "here", tmp_path / "there"
+    here, there, third = tmp_path / "here", tmp_path / "there", tmp_path / "third"
     shutil.copytree(out, here)
     shutil.copytree(out, there)
+    shutil.copytree(out, third)
     carried = here / "runs" / "sac-paper-5-smoke-s0"
     for name in ("policy.json", "policy.safetensors"):
         (carried / name).unlink()
@@ -211,10 +212,11 @@ def test_report_beside_another_grid_and_with_records_only(smoke, tmp_path, capsy
     (carried / "eval.json").write_text(json.dumps(record))
     capsys.readouterr()
     assert main(["reproduce", "--budget", "smoke", "--out", str(here), "--report", "--quiet",
-                 "--beside", str(there)]) == 0
+                 "--beside", str(there), "--beside", str(third)]) == 0
     text = (here / "REPORT.md").read_text()
     assert f"## This grid beside the grid in `{there}`" in text
-    assert f"--beside {there}" in text
+    assert f"## This grid beside the grid in `{third}`" in text  # one table per --beside
+    assert f"--beside {there} --beside {third}" in text
     assert "record only, no policy on disk" in text
     assert "not recorded" in text and git_commit() in text
     with open(here / "table3_paper-5.csv") as f:
@@ -230,7 +232,7 @@ def test_report_beside_another_grid_and_with_records_only(smoke, tmp_path, capsy
         assert "sac" in {r["algorithm"] for r in csv.DictReader(f)}
     beside_rows = [line for line in text.splitlines() if line.startswith("| paper-5 | SAC |")]
     theirs = json.loads((there / "runs" / "sac-paper-5-smoke-s0" / "eval.json").read_text())
-    assert len(beside_rows) == 1 and f"{100 * theirs['success_rate']:.1f}" in beside_rows[0]
+    assert len(beside_rows) == 2 and all(f"{100 * theirs['success_rate']:.1f}" in row for row in beside_rows)
 
 
 def test_beside_a_missing_folder_is_one_line(tmp_path, capfd):

@@ -184,7 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true", help="no progress display")
     rp.add_argument("--only", nargs="+", default=None, metavar="ALGO",
                     help="run only these methods' runs (e.g. hppo ppo); the report covers every finished run")
-    rp.add_argument("--beside", default=None, metavar="DIR",
+    rp.add_argument("--beside", action="append", default=None, metavar="DIR",
                     help="another grid's results folder (e.g. results/paper-first-defaults): its success per "
-                         "method and preset in a table beside this grid's")
+                         "method and preset in a table beside this grid's (repeatable: one table per folder)")
     return p

@@ -185,10 +185,10 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def report(budget: str, out: str | Path, command: str, backend: str = "local", workers: int = 1,
-           wall_s: float | None = None, beside: str | Path | None = None) -> list[Path]:
+           wall_s: float | None = None, beside: str | Path | list[str | Path] | None = None) -> list[Path]:
     """Write the CSV files, figures and REPORT.md of the grid's finished runs into ``out``; returns
-    the files written (REPORT.md last). ``beside``: another grid's folder, whose success per method
-    and preset gets a table beside this grid's."""
+    the files written (REPORT.md last). ``beside``: other grids' folders (or one), whose success per
+    method and preset gets a table beside this grid's, one per folder."""
     out = Path(out)
     c = collect(budget, out)
     files: list[Path] = []
@@ -204,8 +204,8 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     _copy_records(c, out)
     lines = _header(c, command, backend, workers, wall_s)
     lines += _table_section(cells)
-    if beside is not None:
-        lines += _beside_section(cells, Path(beside), c.budget.episodes)
+    for other in [beside] if isinstance(beside, (str, Path)) else (beside or ()):
+        lines += _beside_section(cells, Path(other), c.budget.episodes)
     lines += ["## Fig. 8: learning rate (H-PPO, both levels, on paper-5)", "", "![Fig. 8](fig08_lr_sweep.png)", "",
               "CSV: [fig08_lr_sweep.csv](fig08_lr_sweep.csv)", ""]
     lines += _md_table(["learning rate", "seeds", "success % (95% CI)", "final training return (95% CI)"],

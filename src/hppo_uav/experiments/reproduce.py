@@ -58,7 +58,7 @@ def plan(budget: str, out: str | Path, workers: int) -> str:
 def reproduce(budget: str, out: str | None = None, backend: str = "local", address: str | None = None,
               workers: int | None = None, quiet: bool = False, report_only: bool = False, dry_run: bool = False,
               echo: Callable[[str], None] = print, only: list[str] | None = None,
-              beside: str | None = None) -> int:
+              beside: str | list[str] | None = None) -> int:
     """The ``hppo-uav reproduce`` command: run the budget's grid into ``out`` (resumable), then write
     the report. Returns the exit code: 0, or 1 when a run failed (the report is written all the same)."""
     if budget not in GRID_BUDGETS:
@@ -76,9 +76,11 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
     for name in only or ():
         if name not in known:
             raise UserError(f"--only {name!r}: must be among {', '.join(known)}")
-    if beside is not None and not Path(beside).is_dir():
-        raise UserError(f"--beside {beside}: no such folder (expected another grid's results)")
-    command = command_line(budget, out_text, backend, address, workers) + (f" --beside {beside}" if beside else "")
+    besides = [beside] if isinstance(beside, str) else list(beside or ())
+    for other in besides:
+        if not Path(other).is_dir():
+            raise UserError(f"--beside {other}: no such folder (expected another grid's results)")
+    command = command_line(budget, out_text, backend, address, workers) + "".join(f" --beside {b}" for b in besides)
     if dry_run:
         echo(plan(budget, out_dir, n_workers))
         return 0
@@ -93,7 +95,7 @@ def reproduce(budget: str, out: str | None = None, backend: str = "local", addre
                 jobs = [j for j in grid(budget, out_dir.resolve()) if not only or j.algo in only]
                 outcomes = run_jobs(jobs, engine, quiet=quiet, workers=n_workers)
             files = report(budget, out_dir, command + (" --report" if report_only else ""), backend, n_workers,
-                           time.perf_counter() - t0, beside)
+                           time.perf_counter() - t0, besides)
     finally:
         if engine is not None:
             engine.close()

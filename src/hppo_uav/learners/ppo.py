@@ -54,8 +54,11 @@ class PPOConfig:
     """Normalise advantages to zero mean and unit deviation in each minibatch."""
     ent_coef: float = 0.0
     """Entropy bonus coefficient."""
-    vf_coef: float = 0.5
-    """Value loss coefficient."""
+    vf_coef: float = 1.0
+    """Value loss coefficient: the loss is ``vf_coef * 0.5 * mean((V - R)^2)`` (CleanRL's form), so 1.0
+    gives the critic SB3 PPO's weight (SB3's ``vf_coef`` 0.5 times its MSE without the 0.5); it also
+    sets the critic's share of the one clipped gradient norm. 1.0 on validation scenarios, docs/tuning.md
+    ("Our PPO set as SB3's"); was 0.5."""
     max_grad_norm: float = 0.5
     """Clip the global gradient norm to this value (<= 0: no clipping)."""
     target_kl: float | None = None
@@ -66,9 +69,9 @@ class PPOConfig:
     """Orthogonal initialisation: gain sqrt(2) hidden, 0.01 policy output, 1 value output."""
     state_independent_log_std: bool = True
     """The log standard deviation is a learned vector, not an output of the actor network."""
-    init_log_std: float = -1.0
-    """Initial log standard deviation of the Gaussian policy (-1: std 0.37 on a [-1, 1] action, the
-    tuning sweep's choice, docs/tuning.md; was 0)."""
+    init_log_std: float = 0.0
+    """Initial log standard deviation of the Gaussian policy (0: std 1 on a [-1, 1] action, SB3's; with
+    ``vf_coef`` 1.0 the second round's choice, docs/tuning.md; -1 from the first round, before it 0)."""
     bootstrap_truncation: bool = True
     """On a time-limit truncation add gamma * V(final observation) to the last reward instead of
     treating the end as terminal (Pardo et al. 2018)."""

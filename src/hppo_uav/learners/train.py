@@ -48,8 +48,9 @@ from hppo_uav.world.scenario import PRESETS, load_scenario, scenario_to_dict
 def _high_default() -> PPOConfig:
     # A quiet start: std 0.2 keeps the first sub-goals within about 25 degrees of the target bearing
     # (at -0.5 the high level's noise alone scatters sub-goals by +-70 degrees; see the ablation).
+    # Its own settings throughout: the low level's defaults (PPOConfig) are tuned for the low level.
     return PPOConfig(hidden=(64, 64, 64), learning_rate=3e-4, num_minibatches=4, init_log_std=-1.6,
-                     clip_vloss=True, update_epochs=4)
+                     clip_vloss=True, update_epochs=4, vf_coef=0.5)
 
 
 @dataclass
