@@ -1,5 +1,5 @@
 """The tables of docs/curriculum.md, from the committed records of results/curriculum (made by
-scripts/curriculum_runs.sh) and the per-preset flat PPO runs of results/paper and results/tuning.
+scripts/curriculum_runs.sh) and the per-preset flat PPO runs of results/paper-first-tuning and results/tuning.
 
     python scripts/curriculum_table.py
 """
@@ -63,8 +63,8 @@ def main() -> None:
     tuned = _seeds("results/tuning/ppo-round*/ppo-nvc-ls1-e10-paper-5-paper-s*/eval.json")
     print(f"| per preset: results/tuning nvc-ls1-e10 (today's defaults) | 303,104 | validation (500) | {tuned} "
           "| not run | not run | | | |")
-    cells = [_seeds(f"results/paper/records/ppo-{p}-paper-s*/eval.json") for p in PAPER]
-    print("| per preset: results/paper flat PPO (mean, 95% CI over seeds) | 303,104 / 483,328 / 720,896 | "
+    cells = [_seeds(f"results/paper-first-tuning/records/ppo-{p}-paper-s*/eval.json") for p in PAPER]
+    print("| per preset: results/paper-first-tuning flat PPO (mean, 95% CI over seeds) | 303,104 / 483,328 / 720,896 | "
           "test (1000) | " + " | ".join(cells) + " | | | |")
     print("\n### Structured families (500 validation scenarios each): success % (95% CI); "
           "collision / out of bounds / timeout per 1000\n")

@@ -20,7 +20,7 @@ prints instead the grid's two on-policy learners at 10M steps with the paper's o
 per run, its validation curve at a few steps, the policy chosen on validation and the last one, each on
 the 1,000 test scenarios (Wilson 95 % CI over the episodes where the run kept them); then, per preset and
 learner, the same over the seeds run (Student t), beside the grid's runs at the paper's budget
-(results/paper/records) and the paper's own figure.
+(results/paper-first-tuning/records) and the paper's own figure.
 """
 
 from __future__ import annotations

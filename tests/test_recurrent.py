@@ -151,7 +151,8 @@ def test_the_gru_solves_a_memory_task_that_a_feed_forward_policy_cannot(tmp_path
         scores = {}
         for kind in ("none", "gru"):
             low = PPOConfig(hidden=(32,), activation="tanh", recurrent=kind, recurrent_size=16, bptt_steps=8,
-                            learning_rate=3e-3, gamma=0.9, init_log_std=-0.5, num_minibatches=2, update_epochs=4)
+                            learning_rate=3e-3, gamma=0.9, init_log_std=-0.5, num_minibatches=2, update_epochs=4,
+                            vf_coef=0.5)
             cfg = TrainConfig(algo="ppo", env_id="HppoTestCue-v0", total_steps=16 * 32 * 12, num_envs=16,
                               num_steps=32, low=low, reward_scale=1.0, checkpoint_every=100, torch_threads=1)
             trainer = Trainer(cfg, tmp_path / kind)

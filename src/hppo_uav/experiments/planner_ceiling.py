@@ -8,7 +8,7 @@ episode, with every committed run of the other controllers on the same scenarios
 For each preset: the planner controller is tested by ``evaluate`` on test seeds 2^32 .. 2^32 + 999
 (exactly as ``hppo-uav evaluate --algo planner`` does), and its outcome counts (solved, unsolvable,
 not found) get 95% Wilson intervals. Against ``results/paper-first-defaults/records/*/eval.json`` and
-``results/paper/records/*/eval.json`` (H-PPO, PPO, SAC, DDPG and the reactive controller, every seed
+``results/paper-first-tuning/records/*/eval.json`` (H-PPO, PPO, SAC, DDPG and the reactive controller, every seed
 of both grids; runs of another world, the V_max sweep, left out) it counts the scenarios some
 controller arrives on and the planner has no plan for (the target is zero), and what its fallback
 flew there; ``--summarize`` adds each method's optimality gap (over the first grid's runs) on every
@@ -32,7 +32,7 @@ EPISODES = 1000
 RESULTS = Path(__file__).resolve().parents[3] / "results"
 RECORDS = RESULTS / "paper-first-defaults" / "records"
 """The first grid's runs: the optimality gaps are read over them."""
-TUNED_RECORDS = RESULTS / "paper" / "records"
+TUNED_RECORDS = RESULTS / "paper-first-tuning" / "records"
 """The grid with the tuned defaults: its runs join the ceiling check (those it carried over unchanged
 from the first grid, SAC's and DDPG's, are not counted twice)."""
 
