@@ -235,6 +235,31 @@ def test_report_beside_another_grid_and_with_records_only(smoke, tmp_path, capsy
     assert len(beside_rows) == 2 and all(f"{100 * theirs['success_rate']:.1f}" in row for row in beside_rows)
 
 
+def test_the_report_names_the_code_state_before_it_rewrites_its_own_files(smoke, tmp_path, monkeypatch):
+    """A report rewritten over a committed grid must not call the checkout dirty because of the files
+    it is writing itself (the replay pages carry timings, so they change on every rewrite)."""
+    import shutil
+
+    from hppo_uav.experiments import report as report_module
+
+    out, _ = smoke
+    here = tmp_path / "here"
+    shutil.copytree(out, here)
+    for old in [*here.glob("*.png"), *here.glob("*.html"), *here.glob("*.csv")]:
+        old.unlink()
+    seen = []
+
+    def state():
+        seen.append(sorted(p.name for p in [*here.glob("*.png"), *here.glob("*.html"), *here.glob("*.csv")]))
+        return "the state before writing"
+
+    monkeypatch.setattr(report_module, "_git_state", state)
+    assert main(["reproduce", "--budget", "smoke", "--out", str(here), "--report", "--quiet"]) == 0
+    assert seen == [[]]
+    assert "- commit: the state before writing" in (here / "REPORT.md").read_text()
+    assert list(here.glob("*.png")) and list(here.glob("*.html"))
+
+
 def test_beside_a_missing_folder_is_one_line(tmp_path, capfd):
     assert main(["reproduce", "--budget", "smoke", "--out", str(tmp_path / "r"), "--report",
                  "--beside", str(tmp_path / "nowhere")]) == 2
