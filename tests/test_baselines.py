@@ -213,13 +213,13 @@ def test_targets_bad_threads_or_workers_is_one_line_exit_2_and_writes_nothing(tm
 
 
 def test_targets_summarize_seeds_keeps_only_those_seeds_runs(capsys):
-    """--summarize with --seeds tabulates only the named seeds' records (the committed tuned grid)."""
+    """--summarize with --seeds tabulates only the named seeds' records (the committed first tuning's grid)."""
     import statistics
     from pathlib import Path
 
     from hppo_uav.experiments import targets
 
-    records = Path(__file__).resolve().parent.parent / "results" / "paper" / "records"
+    records = Path(__file__).resolve().parent.parent / "results" / "paper-first-tuning" / "records"
     assert targets.main(["--summarize", str(records), "--seeds", "0", "1", "2"]) == 0
     row = next(line for line in capsys.readouterr().out.splitlines() if "| paper-5 | hppo |" in line)
     cells = [c.strip() for c in row.split("|")]
