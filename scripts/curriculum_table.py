@@ -61,8 +61,8 @@ def main() -> None:
             print(f"| {label} (one policy) | {steps.get(run, 0):,} | {split} ({n}) | "
                   + " | ".join(_cell(d) for d in ds) + " | " + " | ".join(_events(d) for d in ds) + " |")
     tuned = _seeds("results/tuning/ppo-round*/ppo-nvc-ls1-e10-paper-5-paper-s*/eval.json")
-    print(f"| per preset: results/tuning nvc-ls1-e10 (today's defaults) | 303,104 | validation (500) | {tuned} "
-          "| not run | not run | | | |")
+    print(f"| per preset: results/tuning nvc-ls1-e10 (the first tuning's defaults) | 303,104 | validation (500) "
+          f"| {tuned} | not run | not run | | | |")
     cells = [_seeds(f"results/paper-first-tuning/records/ppo-{p}-paper-s*/eval.json") for p in PAPER]
     print("| per preset: results/paper-first-tuning flat PPO (mean, 95% CI over seeds) | 303,104 / 483,328 / 720,896 | "
           "test (1000) | " + " | ".join(cells) + " | | | |")

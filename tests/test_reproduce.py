@@ -245,12 +245,15 @@ def test_the_report_names_the_code_state_before_it_rewrites_its_own_files(smoke,
     out, _ = smoke
     here = tmp_path / "here"
     shutil.copytree(out, here)
-    for old in [*here.glob("*.png"), *here.glob("*.html"), *here.glob("*.csv")]:
+    def outputs():
+        return [p for pattern in ("*.png", "*.html", "*.csv") for p in here.glob(pattern)]
+
+    for old in outputs():
         old.unlink()
     seen = []
 
     def state():
-        seen.append(sorted(p.name for p in [*here.glob("*.png"), *here.glob("*.html"), *here.glob("*.csv")]))
+        seen.append(sorted(p.name for p in outputs()))
         return "the state before writing"
 
     monkeypatch.setattr(report_module, "_git_state", state)

@@ -33,7 +33,7 @@ RESULTS = Path(__file__).resolve().parents[3] / "results"
 RECORDS = RESULTS / "paper-first-defaults" / "records"
 """The first grid's runs: the optimality gaps are read over them."""
 TUNED_RECORDS = RESULTS / "paper-first-tuning" / "records"
-"""The grid with the tuned defaults: its runs join the ceiling check (those it carried over unchanged
+"""The first tuning's grid: its runs join the ceiling check (those it carried over unchanged
 from the first grid, SAC's and DDPG's, are not counted twice)."""
 
 

@@ -10,6 +10,7 @@ import os
 import platform
 import shutil
 import subprocess
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -185,10 +186,10 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def report(budget: str, out: str | Path, command: str, backend: str = "local", workers: int = 1,
-           wall_s: float | None = None, beside: str | Path | list[str | Path] | None = None) -> list[Path]:
+           wall_s: float | None = None, beside: Sequence[str | Path] = ()) -> list[Path]:
     """Write the CSV files, figures and REPORT.md of the grid's finished runs into ``out``; returns
-    the files written (REPORT.md last). ``beside``: other grids' folders (or one), whose success per
-    method and preset gets a table beside this grid's, one per folder."""
+    the files written (REPORT.md last). ``beside``: other grids' folders, whose success per method and
+    preset gets a table beside this grid's, one per folder."""
     out = Path(out)
     state = _git_state()  # before this report rewrites its own files, which may be tracked
     c = collect(budget, out)
@@ -205,7 +206,7 @@ def report(budget: str, out: str | Path, command: str, backend: str = "local", w
     _copy_records(c, out)
     lines = _header(c, command, backend, workers, wall_s, state)
     lines += _table_section(cells)
-    for other in [beside] if isinstance(beside, (str, Path)) else (beside or ()):
+    for other in beside:
         lines += _beside_section(cells, Path(other), c.budget.episodes)
     lines += ["## Fig. 8: learning rate (H-PPO, both levels, on paper-5)", "", "![Fig. 8](fig08_lr_sweep.png)", "",
               "CSV: [fig08_lr_sweep.csv](fig08_lr_sweep.csv)", ""]
