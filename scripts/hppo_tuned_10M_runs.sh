@@ -16,16 +16,36 @@
 #   python scripts/hppo_tuned_10M_table.py                # the tables of the docs
 #   BORDER=false bash scripts/hppo_tuned_10M_runs.sh train|test PRESET   # the same without border rays:
 #       runs/hppo-tuned-10M/PRESET-no-border, policies/PRESET-no-border.*, test/tuned-PRESET-no-border*.json
+#   RECIPE=shipped bash scripts/hppo_tuned_10M_runs.sh train|test|maps ...   # the shipped H-PPO policies'
+#       own recipe (the rich observation with 16 rays, no border rays, the paper's reward, the rate annealed
+#       to zero) at today's defaults of the PPO core, where scripts/train_shipped.sh gives the first defaults:
+#       runs/hppo-shipped-recipe-10M/PRESET, records under results/hppo-shipped-recipe-10M/ (test/today-PRESET*.json;
+#       maps: the planner, the shipped policies and these; docs/sensing.md, "H-PPO at 10M steps with the
+#       shipped recipe at today's defaults"); python scripts/hppo_tuned_10M_table.py --recipe shipped
 # Resumable: a finished record is not flown again. Each folder's COMMIT names the commit that flew it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 WHAT=${1:-}
-OUT=results/hppo-tuned-10M
 BORDER=${BORDER:-true}
 case $BORDER in
   true) SUFFIX= ;;
   false) SUFFIX=-no-border ;;
   *) echo "$0: BORDER=$BORDER: true or false" >&2; exit 2 ;;
+esac
+case ${RECIPE:=best} in
+  best)  # flat PPO's best 10M-step inputs and reward, the KL-target schedule
+    OUT=results/hppo-tuned-10M RUNS=runs/hppo-tuned-10M NAME=tuned
+    TRAIN=(--set world.n_rays=16 --set world.border_rays="$BORDER" --set world.angles=sincos
+           --set world.reward.mode=aligned --set world.reward.motion_from_gain=true
+           --set low.anneal_lr=false --set low.target_kl=0.02)
+    FLYERS="general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15
+      tuned-paper-5-no-border tuned-paper-10-no-border tuned-paper-15-no-border" ;;
+  shipped)  # the shipped policies' inputs and schedule, today's defaults otherwise
+    [ "$BORDER" = true ] || { echo "$0: BORDER=false: the shipped recipe has no border rays already" >&2; exit 2; }
+    OUT=results/hppo-shipped-recipe-10M RUNS=runs/hppo-shipped-recipe-10M NAME=today
+    TRAIN=(--set world.observation=rich --set world.n_rays=16)
+    FLYERS="shipped-paper-5 shipped-paper-10 shipped-paper-15 today-paper-5 today-paper-10 today-paper-15" ;;
+  *) echo "$0: RECIPE=$RECIPE: best or shipped" >&2; exit 2 ;;
 esac
 H="python -m hppo_uav"
 record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exists
@@ -40,14 +60,12 @@ record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exist
 case $WHAT in
   train)
     p=${2:?train PRESET}
-    run=runs/hppo-tuned-10M/$p$SUFFIX
+    run=$RUNS/$p$SUFFIX
     if [ ! -f "$run/policy.json" ]; then
       resume=()
       [ -f "$run/checkpoint.json" ] && resume=(--resume)
       $H train --algo hppo --scenario "$p" --steps 10000000 --seed 0 --out "$run" "${resume[@]}" \
-        --set world.n_rays=16 --set world.border_rays="$BORDER" --set world.angles=sincos \
-        --set world.reward.mode=aligned --set world.reward.motion_from_gain=true \
-        --set low.anneal_lr=false --set low.target_kl=0.02 --set torch_threads=1 --quiet
+        "${TRAIN[@]}" --set torch_threads=1 --quiet
     fi
     mkdir -p "$OUT/policies"
     cp "$run/policy.json" "$OUT/policies/$p$SUFFIX.json"
@@ -58,8 +76,8 @@ case $WHAT in
     shift
     [ $# -gt 0 ] || set -- paper-5 paper-10 paper-15
     for p in "$@"; do
-      record "$OUT/test/tuned-$p$SUFFIX.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000
-      record "$OUT/test/tuned-$p$SUFFIX-shield.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000 --shield
+      record "$OUT/test/$NAME-$p$SUFFIX.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000
+      record "$OUT/test/$NAME-$p$SUFFIX-shield.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000 --shield
     done
     ;;
   maps)
@@ -68,15 +86,16 @@ case $WHAT in
     for f in scenarios/*.yaml "$MAPS"/*.yaml; do
       grep -q "^kind: map" "$f" || continue
       case $f in scenarios/*) name="repo-$(basename "$f" .yaml)" ;; *) name="outside-$(basename "$f" .yaml)" ;; esac
-      record "$OUT/maps/planner/$name.json" --algo planner --scenario "$f" --episodes 1
-      for flyer in general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15 \
-          tuned-paper-5-no-border tuned-paper-10-no-border tuned-paper-15-no-border; do
-        case $flyer in *-no-border) [ -f "$OUT/policies/${flyer#tuned-}.json" ] || continue ;; esac
-        case $flyer in tuned-*) policy="$OUT/policies/${flyer#tuned-}.json" ;; *) policy=${flyer#shipped-} ;; esac
-        record "$OUT/maps/$flyer/$name.json" "$policy" --scenario "$f" --episodes 1
-        record "$OUT/maps/$flyer-shield/$name.json" "$policy" --scenario "$f" --episodes 1 --shield
+      echo "$OUT/maps/planner/$name.json --algo planner --scenario $f --episodes 1"
+      for flyer in $FLYERS; do
+        case $flyer in
+          $NAME-*) policy="$OUT/policies/${flyer#"$NAME"-}.json"; [ -f "$policy" ] || continue ;;  # not trained yet
+          *) policy=${flyer#shipped-} ;;
+        esac
+        echo "$OUT/maps/$flyer/$name.json $policy --scenario $f --episodes 1"
+        echo "$OUT/maps/$flyer-shield/$name.json $policy --scenario $f --episodes 1 --shield"
       done
-    done
+    done | python scripts/evaluate_many.py  # one process for all the flights; a finished record is not flown again
     ;;
   *)
     echo "usage: $0 train PRESET | test [PRESET ...] | maps MAPS" >&2

@@ -1,13 +1,16 @@
-"""The tables of docs/sensing.md's section "H-PPO at 10M steps with the tuned defaults", from the
-records of results/hppo-tuned-10M (scripts/hppo_tuned_10M_runs.sh) and, beside them, the shipped
-H-PPO policies (results/sensing/shield) and flat PPO with the same inputs, reward and schedule at
-10M steps (results/long-budget, three seeds).
+"""The tables of docs/sensing.md's sections "H-PPO at 10M steps with the first tuning's defaults" and
+"H-PPO at 10M steps with the shipped recipe at today's defaults", from the records of
+results/hppo-tuned-10M and results/hppo-shipped-recipe-10M (scripts/hppo_tuned_10M_runs.sh) and,
+beside them, the shipped H-PPO policies (results/sensing/shield) and, for the first, flat PPO with the
+same inputs, reward and schedule at 10M steps (results/long-budget, three seeds).
 
-    python scripts/hppo_tuned_10M_table.py
+    python scripts/hppo_tuned_10M_table.py                    # the first section's tables
+    python scripts/hppo_tuned_10M_table.py --recipe shipped   # the second's
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -15,6 +18,7 @@ from hppo_uav.experiments.targets import cell_stats, fmt_ci
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "results" / "hppo-tuned-10M"
+SHIPPED_RECIPE = ROOT / "results" / "hppo-shipped-recipe-10M"
 PAPER = ("paper-5", "paper-10", "paper-15")
 FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
           ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
@@ -24,6 +28,10 @@ FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-P
           ("tuned-paper-10-no-border", "tuned H-PPO paper-10, no border rays"),
           ("tuned-paper-15-no-border", "tuned H-PPO paper-15, no border rays"))
 """The map flyers: the folder under results/hppo-tuned-10M/maps and the column's label."""
+SHIPPED_RECIPE_FLYERS = (("shipped-paper-5", "shipped H-PPO paper-5"), ("shipped-paper-10", "shipped H-PPO paper-10"),
+                         ("shipped-paper-15", "shipped H-PPO paper-15"), ("today-paper-5", "retrained paper-5"),
+                         ("today-paper-10", "retrained paper-10"), ("today-paper-15", "retrained paper-15"))
+"""The same for results/hppo-shipped-recipe-10M/maps: the retrained ones are the shipped recipe at today's defaults."""
 
 
 def _load(path: Path) -> dict | None:
@@ -45,6 +53,25 @@ def _cell(paths: list[Path]) -> str:
             + " / ".join(f"{c[f'{k}_per_1000']:.0f}" for k in ("collision", "out_of_bounds", "timeout")))
 
 
+def _shipped_row(shield: str) -> str:
+    shipped = "test-recover-16" if shield == "yes" else "test-none"
+    return (f"| H-PPO, shipped (one seed, 10M steps, rich observation, first defaults) | {shield} | "
+            + " | ".join(_cell([ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json"]) for p in PAPER)
+            + " |")
+
+
+def shipped_recipe_table() -> None:
+    print("### The 1,000 test scenarios of each preset: success % (95 % CI); collision / out of bounds / "
+          "timeout per 1000\n")
+    print("| policy | shield | " + " | ".join(PAPER) + " |")
+    print("|---|---|---|---|---|")
+    for shield, suffix in (("no", ""), ("yes", "-shield")):
+        print(f"| **H-PPO, the shipped recipe at today's defaults** (one seed, 10M steps) | {shield} | "
+              + " | ".join(f"**{_cell([SHIPPED_RECIPE / 'test' / f'today-{p}{suffix}.json'])}**" for p in PAPER)
+              + " |")
+        print(_shipped_row(shield))
+
+
 def test_table() -> None:
     print("### The 1,000 test scenarios of each preset: success % (95 % CI); collision / out of bounds / "
           "timeout per 1000\n")
@@ -56,27 +83,24 @@ def test_table() -> None:
               + " | ".join(f"**{_cell([OUT / 'test' / f'tuned-{p}{suffix}.json'])}**" for p in PAPER) + " |")
         print(f"| H-PPO, the same without border rays (one seed, 10M steps) | {shield} | "
               + " | ".join(_cell([OUT / "test" / f"tuned-{p}-no-border{suffix}.json"]) for p in PAPER) + " |")
-        shipped = "test-recover-16" if shield == "yes" else "test-none"
-        print(f"| H-PPO, shipped (one seed, 10M steps, rich observation, first defaults) | {shield} | "
-              + " | ".join(_cell([ROOT / "results" / "sensing" / "shield" / f"{shipped}-{p}.json"]) for p in PAPER)
-              + " |")
+        print(_shipped_row(shield))
         print(f"| flat PPO, the same inputs, reward and schedule (10M steps, mean over seeds) | {shield} | "
               + " | ".join(_cell(sorted((ROOT / "results" / "long-budget" / p).glob(f"{flat}{suffix}.json")))
                            for p in PAPER) + " |")
 
 
-def maps_table() -> None:
+def maps_table(out: Path = OUT, flyer_labels: tuple[tuple[str, str], ...] = FLYERS) -> None:
     print("\n### Fixed maps, one flight each (the policies and the maps are deterministic)\n")
     flyers = [("planner", "planner")] + [(f"{f}{s}", f"{label}{', shield' if s else ''}")
-                                         for f, label in FLYERS for s in ("", "-shield")]
-    flyers = [(f, label) for f, label in flyers if (OUT / "maps" / f).is_dir()]
-    names = sorted({p.stem for f, _ in flyers for p in (OUT / "maps" / f).glob("*.json")})
+                                         for f, label in flyer_labels for s in ("", "-shield")]
+    flyers = [(f, label) for f, label in flyers if (out / "maps" / f).is_dir()]
+    names = sorted({p.stem for f, _ in flyers for p in (out / "maps" / f).glob("*.json")})
     print("| map | " + " | ".join(label for _, label in flyers) + " |")
     print("|---|" + "---|" * len(flyers))
     for name in names:
         row = []
         for f, _ in flyers:
-            d = _load(OUT / "maps" / f / f"{name}.json")
+            d = _load(out / "maps" / f / f"{name}.json")
             if d is None:
                 row.append("not run")
                 continue
@@ -88,11 +112,20 @@ def maps_table() -> None:
     for f, label in flyers:
         cells = []
         for where in ("repo", "outside"):
-            ds = [d for n in names if n.startswith(where) and (d := _load(OUT / "maps" / f / f"{n}.json"))]
+            ds = [d for n in names if n.startswith(where) and (d := _load(out / "maps" / f / f"{n}.json"))]
             cells.append(f"{sum(d['events'].get('arrival', 0) for d in ds)} of {len(ds)}")
         print(f"| {label} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
-    test_table()
-    maps_table()
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--recipe", choices=("best", "shipped"), default="best",
+                        help="best: flat PPO's best inputs (results/hppo-tuned-10M); shipped: the shipped "
+                             "policies' recipe at today's defaults (results/hppo-shipped-recipe-10M)")
+    args = parser.parse_args()
+    if args.recipe == "shipped":
+        shipped_recipe_table()
+        maps_table(SHIPPED_RECIPE, SHIPPED_RECIPE_FLYERS)
+    else:
+        test_table()
+        maps_table()
