@@ -20,7 +20,7 @@
 #       own recipe (the rich observation with 16 rays, no border rays, the paper's reward, the rate annealed
 #       to zero) at today's defaults of the PPO core, where scripts/train_shipped.sh gives the first defaults:
 #       runs/hppo-shipped-recipe-10M/PRESET, records under results/hppo-shipped-recipe-10M/ (test/today-PRESET*.json;
-#       maps: the planner, the shipped policies and these; docs/sensing.md, "H-PPO at 10M steps with the
+#       maps: the planner, every shipped policy and these; docs/sensing.md, "H-PPO at 10M steps with the
 #       shipped recipe at today's defaults"); python scripts/hppo_tuned_10M_table.py --recipe shipped
 # Resumable: a finished record is not flown again. Each folder's COMMIT names the commit that flew it.
 set -euo pipefail
@@ -44,7 +44,7 @@ case ${RECIPE:=best} in
     [ "$BORDER" = true ] || { echo "$0: BORDER=false: the shipped recipe has no border rays already" >&2; exit 2; }
     OUT=results/hppo-shipped-recipe-10M RUNS=runs/hppo-shipped-recipe-10M NAME=today
     TRAIN=(--set world.observation=rich --set world.n_rays=16)
-    FLYERS="shipped-paper-5 shipped-paper-10 shipped-paper-15 today-paper-5 today-paper-10 today-paper-15" ;;
+    FLYERS="general shipped-paper-5 shipped-paper-10 shipped-paper-15 today-paper-5 today-paper-10 today-paper-15" ;;
   *) echo "$0: RECIPE=$RECIPE: best or shipped" >&2; exit 2 ;;
 esac
 H="python -m hppo_uav"

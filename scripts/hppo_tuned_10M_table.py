@@ -28,9 +28,10 @@ FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-P
           ("tuned-paper-10-no-border", "tuned H-PPO paper-10, no border rays"),
           ("tuned-paper-15-no-border", "tuned H-PPO paper-15, no border rays"))
 """The map flyers: the folder under results/hppo-tuned-10M/maps and the column's label."""
-SHIPPED_RECIPE_FLYERS = (("shipped-paper-5", "shipped H-PPO paper-5"), ("shipped-paper-10", "shipped H-PPO paper-10"),
-                         ("shipped-paper-15", "shipped H-PPO paper-15"), ("today-paper-5", "retrained paper-5"),
-                         ("today-paper-10", "retrained paper-10"), ("today-paper-15", "retrained paper-15"))
+SHIPPED_RECIPE_FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
+                         ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
+                         ("today-paper-5", "retrained paper-5"), ("today-paper-10", "retrained paper-10"),
+                         ("today-paper-15", "retrained paper-15"))
 """The same for results/hppo-shipped-recipe-10M/maps: the retrained ones are the shipped recipe at today's defaults."""
 
 
