@@ -6,6 +6,9 @@ same inputs, reward and schedule at 10M steps (results/long-budget, three seeds)
 
     python scripts/hppo_tuned_10M_table.py                    # the first section's tables
     python scripts/hppo_tuned_10M_table.py --recipe shipped   # the second's
+    python scripts/hppo_tuned_10M_table.py --recipe shipped --plot results/hppo-shipped-recipe-10M/training.png
+        # and its picture: training success and the low level's entropy against env steps, the shipped
+        # runs (results/hppo-ppo/hppo-rich-PRESET-long-s0) beside the retrained ones
 """
 
 from __future__ import annotations
@@ -73,6 +76,46 @@ def shipped_recipe_table() -> None:
         print(_shipped_row(shield))
 
 
+def training_plot(png: Path) -> None:
+    """Success of the training episodes (a moving mean over 50 iterations) and the low level's policy
+    entropy against env steps: the shipped runs beside the shipped recipe at today's defaults."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    runs = (("shipped: first defaults (4 epochs, value clipping, value weight 0.5)",
+             lambda p: ROOT / "results" / "hppo-ppo" / f"hppo-rich-{p}-long-s0" / "metrics.csv", "tab:blue"),
+            ("retrained: today's defaults (10 epochs, no value clipping, value weight 1.0)",
+             lambda p: SHIPPED_RECIPE / "policies" / f"{p}-metrics.csv", "tab:red"))
+    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    for col, preset in enumerate(PAPER):
+        for label, path, colour in runs:
+            with open(path(preset)) as f:
+                rows = list(csv.DictReader(f))
+            steps = np.array([float(r["global_step"]) for r in rows]) / 1e6
+            success = np.array([float(r["charts/success_rate"] or "nan") for r in rows])
+            entropy = np.array([float(r["losses/entropy"]) for r in rows])
+            k = 50
+            smooth = np.convolve(np.nan_to_num(success), np.ones(k) / k, mode="valid")
+            axes[0, col].plot(steps[k - 1:], 100 * smooth, color=colour, label=label)
+            axes[1, col].plot(steps, entropy, color=colour, label=label)
+        axes[0, col].set_title(preset)
+        axes[0, col].set_ylim(0, 100)
+        axes[1, col].set_xlabel("env steps (millions)")
+    axes[0, 0].set_ylabel("training success % (mean of 50 iterations)")
+    axes[1, 0].set_ylabel("low level's policy entropy (nats)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    fig.suptitle("H-PPO, the shipped recipe (rich observation, 16 rays), seed 0, 10M steps", fontsize=11)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(png, dpi=110)
+    print(f"wrote {png}")
+
+
 def test_table() -> None:
     print("### The 1,000 test scenarios of each preset: success % (95 % CI); collision / out of bounds / "
           "timeout per 1000\n")
@@ -123,8 +166,13 @@ if __name__ == "__main__":
     parser.add_argument("--recipe", choices=("best", "shipped"), default="best",
                         help="best: flat PPO's best inputs (results/hppo-tuned-10M); shipped: the shipped "
                              "policies' recipe at today's defaults (results/hppo-shipped-recipe-10M)")
+    parser.add_argument("--plot", type=Path, help="with --recipe shipped: draw the training curves to this PNG")
     args = parser.parse_args()
-    if args.recipe == "shipped":
+    if args.plot is not None:
+        if args.recipe != "shipped":
+            parser.error("--plot draws the shipped recipe's runs: give --recipe shipped")
+        training_plot(args.plot)
+    elif args.recipe == "shipped":
         shipped_recipe_table()
         maps_table(SHIPPED_RECIPE, SHIPPED_RECIPE_FLYERS)
     else:
