@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# H-PPO at 10M steps with the tuned defaults and flat PPO's best 10M inputs and reward, tried as the
-# shipped H-PPO policies and not shipped (docs/sensing.md, "H-PPO at 10M steps with the tuned defaults"):
+# H-PPO at 10M steps with the first tuning's defaults and flat PPO's best 10M inputs and reward, tried as the
+# shipped H-PPO policies and not shipped (docs/sensing.md, "H-PPO at 10M steps with the first tuning's defaults"):
 # 16 threat rays, border rays, sin/cos angles, the aligned reward with R_mot from the distance closed,
 # and the low level's KL-target schedule of the 10M-step runs (a constant rate, target_kl 0.02); seed 0,
 # one torch thread, 10M steps per preset (about 35 minutes each with two side by side on 2 cores).
@@ -22,6 +22,8 @@
 #       runs/hppo-shipped-recipe-10M/PRESET, records under results/hppo-shipped-recipe-10M/ (test/today-PRESET*.json;
 #       maps: the planner, every shipped policy and these; docs/sensing.md, "H-PPO at 10M steps with the
 #       shipped recipe at today's defaults"); python scripts/hppo_tuned_10M_table.py --recipe shipped
+#   RECIPE=shipped SCHEDULE=kl bash scripts/hppo_tuned_10M_runs.sh train|test PRESET   # the same with the
+#       KL-target schedule of the other 10M-step runs (a constant rate, target_kl 0.02): PRESET-kl
 # Resumable: a finished record is not flown again. Each folder's COMMIT names the commit that flew it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -37,14 +39,21 @@ case ${RECIPE:=best} in
     OUT=results/hppo-tuned-10M RUNS=runs/hppo-tuned-10M NAME=tuned
     TRAIN=(--set world.n_rays=16 --set world.border_rays="$BORDER" --set world.angles=sincos
            --set world.reward.mode=aligned --set world.reward.motion_from_gain=true
-           --set low.anneal_lr=false --set low.target_kl=0.02)
+           --set low.anneal_lr=false --set low.target_kl=0.02
+           --set low.vf_coef=0.5 --set low.init_log_std=-1.0)  # the first tuning's, which the runs had
     FLYERS="general shipped-paper-5 shipped-paper-10 shipped-paper-15 tuned-paper-5 tuned-paper-10 tuned-paper-15
       tuned-paper-5-no-border tuned-paper-10-no-border tuned-paper-15-no-border" ;;
   shipped)  # the shipped policies' inputs and schedule, today's defaults otherwise
     [ "$BORDER" = true ] || { echo "$0: BORDER=false: the shipped recipe has no border rays already" >&2; exit 2; }
     OUT=results/hppo-shipped-recipe-10M RUNS=runs/hppo-shipped-recipe-10M NAME=today
     TRAIN=(--set world.observation=rich --set world.n_rays=16)
-    FLYERS="general shipped-paper-5 shipped-paper-10 shipped-paper-15 today-paper-5 today-paper-10 today-paper-15" ;;
+    case ${SCHEDULE:=anneal} in
+      anneal) ;;
+      kl) SUFFIX=-kl TRAIN+=(--set low.anneal_lr=false --set low.target_kl=0.02) ;;
+      *) echo "$0: SCHEDULE=$SCHEDULE: anneal or kl" >&2; exit 2 ;;
+    esac
+    FLYERS="general shipped-paper-5 shipped-paper-10 shipped-paper-15 today-paper-5 today-paper-10 today-paper-15
+      today-paper-5-kl today-paper-10-kl today-paper-15-kl" ;;
   *) echo "$0: RECIPE=$RECIPE: best or shipped" >&2; exit 2 ;;
 esac
 H="python -m hppo_uav"

@@ -34,7 +34,9 @@ FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-P
 SHIPPED_RECIPE_FLYERS = (("general", "shipped general (SAC)"), ("shipped-paper-5", "shipped H-PPO paper-5"),
                          ("shipped-paper-10", "shipped H-PPO paper-10"), ("shipped-paper-15", "shipped H-PPO paper-15"),
                          ("today-paper-5", "retrained paper-5"), ("today-paper-10", "retrained paper-10"),
-                         ("today-paper-15", "retrained paper-15"))
+                         ("today-paper-15", "retrained paper-15"), ("today-paper-5-kl", "retrained paper-5, KL target"),
+                         ("today-paper-10-kl", "retrained paper-10, KL target"),
+                         ("today-paper-15-kl", "retrained paper-15, KL target"))
 """The same for results/hppo-shipped-recipe-10M/maps: the retrained ones are the shipped recipe at today's defaults."""
 
 
@@ -73,6 +75,10 @@ def shipped_recipe_table() -> None:
         print(f"| **H-PPO, the shipped recipe at today's defaults** (one seed, 10M steps) | {shield} | "
               + " | ".join(f"**{_cell([SHIPPED_RECIPE / 'test' / f'today-{p}{suffix}.json'])}**" for p in PAPER)
               + " |")
+        kl = [SHIPPED_RECIPE / "test" / f"today-{p}-kl{suffix}.json" for p in PAPER]
+        if any(path.is_file() for path in kl):
+            print(f"| H-PPO, the same with the KL-target schedule (one seed, 10M steps) | {shield} | "
+                  + " | ".join(_cell([path]) for path in kl) + " |")
         print(_shipped_row(shield))
 
 
@@ -90,10 +96,14 @@ def training_plot(png: Path) -> None:
     runs = (("shipped: first defaults (4 epochs, value clipping, value weight 0.5)",
              lambda p: ROOT / "results" / "hppo-ppo" / f"hppo-rich-{p}-long-s0" / "metrics.csv", "tab:blue"),
             ("retrained: today's defaults (10 epochs, no value clipping, value weight 1.0)",
-             lambda p: SHIPPED_RECIPE / "policies" / f"{p}-metrics.csv", "tab:red"))
+             lambda p: SHIPPED_RECIPE / "policies" / f"{p}-metrics.csv", "tab:red"),
+            ("retrained, today's defaults with the KL-target schedule (a constant rate, target_kl 0.02)",
+             lambda p: SHIPPED_RECIPE / "policies" / f"{p}-kl-metrics.csv", "tab:green"))
     fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
     for col, preset in enumerate(PAPER):
         for label, path, colour in runs:
+            if not path(preset).is_file():
+                continue
             with open(path(preset)) as f:
                 rows = list(csv.DictReader(f))
             steps = np.array([float(r["global_step"]) for r in rows]) / 1e6
@@ -109,7 +119,7 @@ def training_plot(png: Path) -> None:
     axes[0, 0].set_ylabel("training success % (mean of 50 iterations)")
     axes[1, 0].set_ylabel("low level's policy entropy (nats)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=9, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle("H-PPO, the shipped recipe (rich observation, 16 rays), seed 0, 10M steps", fontsize=11)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(png, dpi=110)
@@ -123,7 +133,8 @@ def test_table() -> None:
     print("|---|---|---|---|---|")
     flat = "ppo-rays16-border-sincos-aligned-gain-kl-10M-s*-last-test"
     for shield, suffix in (("no", ""), ("yes", "-shield")):
-        print(f"| **H-PPO, tuned defaults, flat PPO's best inputs and reward** (one seed, 10M steps) | {shield} | "
+        print(f"| **H-PPO, the first tuning's defaults, flat PPO's best inputs and reward** (one seed, 10M steps) | "
+              f"{shield} | "
               + " | ".join(f"**{_cell([OUT / 'test' / f'tuned-{p}{suffix}.json'])}**" for p in PAPER) + " |")
         print(f"| H-PPO, the same without border rays (one seed, 10M steps) | {shield} | "
               + " | ".join(_cell([OUT / "test" / f"tuned-{p}-no-border{suffix}.json"]) for p in PAPER) + " |")

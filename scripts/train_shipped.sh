@@ -7,9 +7,11 @@
 #   seed 0, one torch thread, 10M steps each, at the first defaults of the PPO core (4 epochs, value
 #   clipping, initial log-std 0, the rate annealed to zero), given explicitly here since the tuned
 #   defaults replaced them. The shipped files were trained so at commit d4d7010 (their policy.json);
-#   about 26 minutes per preset on a 2-core machine. A retrain at the tuned defaults with flat PPO's
-#   best 10M inputs and reward was tried and not shipped: scripts/hppo_tuned_10M_runs.sh and
-#   docs/sensing.md, "H-PPO at 10M steps with the tuned defaults".
+#   about 26 minutes per preset on a 2-core machine. Retrains at the first tuning's defaults with flat
+#   PPO's best 10M inputs and reward, and with this recipe at today's defaults (where the low level's
+#   std collapses over 10M steps), were tried and not shipped: scripts/hppo_tuned_10M_runs.sh and
+#   docs/sensing.md, "H-PPO at 10M steps with the first tuning's defaults" and "... with the shipped
+#   recipe at today's defaults".
 #   bash scripts/train_shipped.sh                # all four
 #   ONLY=general bash scripts/train_shipped.sh   # the general policy only (ONLY=hppo: the three H-PPO ones)
 #   ONLY=hppo PRESETS=paper-10 bash scripts/train_shipped.sh   # one H-PPO policy
