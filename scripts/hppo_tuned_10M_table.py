@@ -93,13 +93,13 @@ def training_plot(png: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
-    runs = (("shipped: first defaults (4 epochs, value clipping, value weight 0.5)",
+    runs = (("shipped: first defaults (4 epochs, value clipping, value weight 0.5), the rate annealed",
              lambda p: ROOT / "results" / "hppo-ppo" / f"hppo-rich-{p}-long-s0" / "metrics.csv", "tab:blue"),
-            ("retrained: today's defaults (10 epochs, no value clipping, value weight 1.0)",
+            ("retrained: today's defaults (10 epochs, no value clipping, value weight 1.0), the rate annealed",
              lambda p: SHIPPED_RECIPE / "policies" / f"{p}-metrics.csv", "tab:red"),
-            ("retrained, today's defaults with the KL-target schedule (a constant rate, target_kl 0.02)",
+            ("retrained: today's defaults, the KL-target schedule (a constant rate, target_kl 0.02)",
              lambda p: SHIPPED_RECIPE / "policies" / f"{p}-kl-metrics.csv", "tab:green"))
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True)
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7.2), sharex=True)
     for col, preset in enumerate(PAPER):
         for label, path, colour in runs:
             if not path(preset).is_file():
@@ -119,9 +119,9 @@ def training_plot(png: Path) -> None:
     axes[0, 0].set_ylabel("training success % (mean of 50 iterations)")
     axes[1, 0].set_ylabel("low level's policy entropy (nats)")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.legend(handles, labels, loc="lower center", ncol=1, fontsize=9, frameon=False)
     fig.suptitle("H-PPO, the shipped recipe (rich observation, 16 rays), seed 0, 10M steps", fontsize=11)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.11, 1, 1))
     fig.savefig(png, dpi=110)
     print(f"wrote {png}")
 
