@@ -57,15 +57,6 @@ case ${RECIPE:=best} in
   *) echo "$0: RECIPE=$RECIPE: best or shipped" >&2; exit 2 ;;
 esac
 H="python -m hppo_uav"
-record() {  # record DEST ARGS...: one evaluate --json into DEST unless it exists
-  local dest=$1
-  shift
-  [ -s "$dest" ] && return 0
-  mkdir -p "$(dirname "$dest")"
-  [ -s "$(dirname "$dest")/COMMIT" ] || git rev-parse --short HEAD > "$(dirname "$dest")/COMMIT"
-  $H evaluate "$@" --json > "$dest.part"
-  mv "$dest.part" "$dest"
-}
 case $WHAT in
   train)
     p=${2:?train PRESET}
@@ -85,9 +76,9 @@ case $WHAT in
     shift
     [ $# -gt 0 ] || set -- paper-5 paper-10 paper-15
     for p in "$@"; do
-      record "$OUT/test/$NAME-$p$SUFFIX.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000
-      record "$OUT/test/$NAME-$p$SUFFIX-shield.json" "$OUT/policies/$p$SUFFIX.json" --episodes 1000 --shield
-    done
+      echo "$OUT/test/$NAME-$p$SUFFIX.json $OUT/policies/$p$SUFFIX.json --episodes 1000"
+      echo "$OUT/test/$NAME-$p$SUFFIX-shield.json $OUT/policies/$p$SUFFIX.json --episodes 1000 --shield"
+    done | python scripts/evaluate_many.py  # a finished record is not flown again
     ;;
   maps)
     MAPS=${2:-}
